@@ -1,0 +1,31 @@
+# radar_lidar_calib parameters (read by the nodes with --ros-args --params-file, and by the CLI).
+# Defaults describe the paper's platform (MulRan: Navtech CIR204-H radar, Ouster OS1-64).
+/**:
+  ros__parameters:
+    bev:
+      size: 300                  # px (rows = cols)
+      resolution: 0.5            # m per px: 300 px = 150 m
+      radar_propagation: forward # forward (paper, sec. 3.1) | backward
+    radar:
+      layout: range_rows         # azimuth_rows | range_rows
+      metadata_columns: 0        # 0 | 11 (Navtech: int64 time, uint16 encoder, flag)
+      range_resolution: 0.0595238  # m per bin
+      range_offset: 0.0          # m
+      scan_period: 0.25          # s
+      stamp: end                 # start | middle | end of the sweep
+      azimuth_direction: cw      # seen from above
+      azimuth_offset: -0.0101229 # rad (-0.58 deg): REP 103 angle of the first azimuth
+      min_range: 0.0             # m
+      max_range: 0.0             # m, 0 = all bins
+      encoder_size: 5600
+    lidar:
+      scan_period: 0.1           # s (only for clouds without a time field)
+      stamp: start               # start | end (only for clouds without a time field)
+      rotation: ccw              # ccw | cw (only for clouds without a time field)
+      start_azimuth: 3.14159265  # rad (only for clouds without a time field)
+      z_min: -1.2                # m, LiDAR frame: drop the ground
+      z_max: 3.0                 # m
+      min_range: 2.0             # m: drop the vehicle itself
+      max_range: 0.0             # m, 0 = no limit
+      bev_mode: density          # density | occupancy | intensity | height
+      bev_saturation: 8.0        # points per cell for a full-scale density pixel

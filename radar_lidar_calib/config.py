@@ -1,0 +1,172 @@
+"""Parameters: one registry of names, defaults and descriptions, read by the CLI and the nodes.
+
+Parameter files are ROS 2 YAML (``/**: ros__parameters: {...}`` or ``<node>: ros__parameters:``);
+the CLI also takes the bare mapping. Nested mappings flatten to dotted names
+(``radar: {layout: ...}`` is ``radar.layout``). Unknown names and wrong types are errors that
+name the file, the parameter and the value.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from .errors import ConfigError
+
+PACKAGE = "radar_lidar_calib"
+
+
+@dataclass(frozen=True)
+class Parameter:
+    name: str
+    default: object
+    description: str
+    choices: tuple = ()
+
+
+def _p(name, default, description, choices=()):
+    return Parameter(name, default, description, tuple(choices))
+
+
+#: Every parameter the package reads, by its ROS name.
+PARAMETERS = {p.name: p for p in [
+    _p("bev.size", 300, "BEV image size in pixels (rows = cols)"),
+    _p("bev.resolution", 0.5, "BEV metres per pixel"),
+    _p("bev.radar_propagation", "forward", "polar to Cartesian: forward (paper) or backward",
+       ("forward", "backward")),
+    _p("radar.layout", "range_rows", "azimuth_rows: one row per azimuth; range_rows: one row per range bin",
+       ("azimuth_rows", "range_rows")),
+    _p("radar.metadata_columns", 0, "0, or 11 Navtech metadata columns (time, encoder, flag) per azimuth row",
+       (0, 11)),
+    _p("radar.range_resolution", 0.0595238, "metres per range bin"),
+    _p("radar.range_offset", 0.0, "metres added to every range"),
+    _p("radar.scan_period", 0.25, "seconds per sweep"),
+    _p("radar.stamp", "end", "where header.stamp falls in the sweep", ("start", "middle", "end")),
+    _p("radar.azimuth_direction", "cw", "azimuth order seen from above", ("ccw", "cw")),
+    _p("radar.azimuth_offset", math.radians(-0.58),
+       "rad, REP 103 angle of the first azimuth (or of encoder 0) from the radar +x axis"),
+    _p("radar.min_range", 0.0, "m, bins nearer are zeroed"),
+    _p("radar.max_range", 0.0, "m, bins farther are dropped (0: keep all)"),
+    _p("radar.encoder_size", 5600, "encoder counts per turn (Navtech metadata)"),
+    _p("lidar.scan_period", 0.1, "seconds per LiDAR turn (for clouds without a time field)"),
+    _p("lidar.stamp", "start", "where the cloud stamp falls in the turn (clouds without a time field)",
+       ("start", "end")),
+    _p("lidar.rotation", "ccw", "LiDAR spin seen from above (clouds without a time field)", ("ccw", "cw")),
+    _p("lidar.start_azimuth", math.pi, "rad, REP 103 angle where a turn starts (clouds without a time field)"),
+    _p("lidar.z_min", -1.2, "m, LiDAR frame: points at or below are dropped (ground)"),
+    _p("lidar.z_max", 3.0, "m, LiDAR frame: points above are dropped"),
+    _p("lidar.min_range", 2.0, "m, horizontal: nearer points are dropped (the vehicle itself)"),
+    _p("lidar.max_range", 0.0, "m, horizontal: farther points are dropped (0: keep all)"),
+    _p("lidar.bev_mode", "density", "what a LiDAR BEV pixel holds",
+       ("density", "occupancy", "intensity", "height")),
+    _p("lidar.bev_saturation", 8.0, "points per cell that make a density pixel full scale"),
+]}
+
+
+def defaults() -> dict:
+    """Flat {name: default} of every parameter."""
+    return {name: p.default for name, p in PARAMETERS.items()}
+
+
+def flatten(tree: dict, prefix: str = "") -> dict:
+    """Nested mapping to dotted names: {'radar': {'layout': x}} -> {'radar.layout': x}."""
+    flat = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def _ros_parameters(doc: dict) -> dict:
+    """The parameters of a ROS 2 parameter file (all node sections merged, ``/**`` first)."""
+    sections = [v["ros__parameters"] for k, v in doc.items()
+                if isinstance(v, dict) and "ros__parameters" in v]
+    if not sections:
+        return doc
+    wildcard = [doc[k]["ros__parameters"] for k in doc if k == "/**" and isinstance(doc[k], dict)
+                and "ros__parameters" in doc[k]]
+    merged = {}
+    for section in wildcard + [s for s in sections if all(s is not w for w in wildcard)]:
+        merged.update(flatten(section or {}))
+    return merged
+
+
+def validate(params: dict, source: str = "parameters") -> dict:
+    """Check names, types and choices of flat ``params``; returns them with ints made floats where due."""
+    out = {}
+    for name, value in params.items():
+        spec = PARAMETERS.get(name)
+        if spec is None:
+            close = difflib.get_close_matches(name, PARAMETERS, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ConfigError(f"{source}: unknown parameter {name!r}{hint}")
+        want = type(spec.default)
+        if want is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        ok = isinstance(value, want) and not (want is not bool and isinstance(value, bool))
+        if name == "bev.size" and isinstance(value, list) and len(value) == 2 and all(
+                isinstance(v, int) for v in value):
+            ok = True
+        if not ok:
+            raise ConfigError(f"{source}: parameter {name!r} = {value!r} is a {type(value).__name__}; "
+                              f"expected a {want.__name__}")
+        if spec.choices and value not in spec.choices:
+            raise ConfigError(f"{source}: parameter {name!r} = {value!r}; expected one of {list(spec.choices)}")
+        out[name] = value
+    return out
+
+
+def file_params(path: str | Path) -> dict:
+    """The validated flat parameters that the file ``path`` sets (no defaults added)."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{path}: cannot read parameter file: {exc}") from exc
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{path}: a parameter file must be a mapping, got {type(doc).__name__}")
+    return validate(flatten(_ros_parameters(doc)), str(path))
+
+
+def load_params(path: str | Path | None = None, overrides: dict | None = None) -> dict:
+    """Defaults, updated by the parameter file ``path`` and then by ``overrides`` (flat names)."""
+    params = defaults()
+    if path is not None:
+        params.update(file_params(path))
+    if overrides:
+        params.update(validate(overrides, "overrides"))
+    return params
+
+
+def share_dir() -> Path:
+    """The installed ``share/radar_lidar_calib``: ament index when sourced, else the Python prefix.
+
+    Falls back to the source tree (an editable install or a checkout).
+    """
+    candidates = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.append(Path(get_package_share_directory(PACKAGE)))
+    except Exception:  # noqa: BLE001 - not a ROS environment, or the package is not indexed
+        pass
+    candidates += [Path(sys.prefix) / "share" / PACKAGE, Path(__file__).resolve().parent.parent]
+    for c in candidates:
+        if (c / "config").is_dir():
+            return c
+    raise ConfigError(f"cannot find share/{PACKAGE} (looked in {', '.join(map(str, candidates))})")
+
+
+def config_file(name: str) -> Path:
+    """Path of an installed config file, e.g. ``config_file('oxford.yaml')``."""
+    path = share_dir() / "config" / name
+    if not path.is_file():
+        raise ConfigError(f"no config file {name!r} in {path.parent}")
+    return path

@@ -1,0 +1,73 @@
+"""``make demo``: what the package can do so far, on an embedded default and the real samples.
+
+Writes the embedded synthetic scene as a MulRan radar PNG and an OS1-64-like ``.bin``, decodes
+them through the same readers users' files go through, and draws their BEV images; the real
+Oxford, Boreas-RT and KITTI samples too when ``../shared/data`` is present. An overview figure
+puts them side by side.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .bev import to_uint8
+from .config import defaults
+from .datasets import samples, synthetic
+from .radar import PRESETS, polar_image
+
+
+def write_synthetic_inputs(folder: Path, stamp_ns: int = 1_600_000_000_250_000_000) -> list[Path]:
+    """The demo scene as a MulRan polar PNG (``<ns>.png``) and a LiDAR ``.bin`` in ``folder``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    scene = synthetic.demo_scene()
+    layout = PRESETS["mulran"]
+    radar = synthetic.radar_scan(scene, layout, stamp=stamp_ns * 1e-9)
+    radar_png = folder / f"{stamp_ns}.png"
+    cv2.imwrite(str(radar_png), polar_image(radar, layout))
+    lidar = synthetic.lidar_scan(scene, stamp=stamp_ns * 1e-9)
+    lidar_bin = folder / f"{stamp_ns}.bin"
+    np.hstack([lidar.xyz, lidar.intensity[:, None]]).astype("<f4").tofile(lidar_bin)
+    return [radar_png, lidar_bin]
+
+
+def run_demo(out: Path):
+    """Run the demo into ``out``; yields one line per result for the terminal."""
+    from .cli import bev_images, write_bev_pngs
+
+    params = defaults()
+    inputs = write_synthetic_inputs(out / "input")
+    yield f"synthetic scene written: {', '.join(str(p) for p in inputs)}"
+    images = bev_images(inputs, params, None, ["forward", "backward"])
+    found = samples.sample_files()
+    if found:
+        real = found["oxford"][:1] + found["boreas_rt"][:1] + found["kitti"][:1]
+        images += bev_images(real, params, None, ["forward", "backward"])
+        yield f"real samples from {samples.shared_data_dir()}: {len(real)} files"
+    else:
+        yield "no ../shared/data beside the checkout: real samples skipped"
+    for path in write_bev_pngs(images, out / "bev"):
+        yield f"BEV: {path}"
+    yield f"overview: {write_overview(images, out / 'overview.png')}"
+
+
+def write_overview(images, target: Path) -> Path:
+    """One figure with every BEV, titled by file and kind."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = 3
+    rows = int(np.ceil(len(images) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 4 * rows), squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for ax, (path, kind, image) in zip(axes.ravel(), images):
+        ax.imshow(to_uint8(image, 1.0), cmap="gray", vmin=0, vmax=255)
+        ax.set_title(f"{Path(path).parent.name}/{Path(path).stem[:16]}\n{kind}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(target, dpi=80)
+    plt.close(fig)
+    return target

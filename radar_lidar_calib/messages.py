@@ -1,0 +1,92 @@
+"""ROS message edges, duck-typed: rclpy messages and rosbags messages go through the same code.
+
+Decoders only read attributes (``msg.header.stamp.sec``, ``msg.data``...), so they accept
+either kind. Builders take a :class:`MessageTypes` that names the classes of one kind;
+``message_types("rclpy")`` needs the ROS 2 Python packages, ``message_types("rosbags")`` only
+the rosbags typestore (Jazzy definitions).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+
+def stamp_seconds(stamp) -> float:
+    """A ``builtin_interfaces/Time`` (or ROS 1 ``time`` with secs/nsecs) as float seconds."""
+    sec = getattr(stamp, "sec", None)
+    if sec is None:
+        sec, nsec = stamp.secs, stamp.nsecs
+    else:
+        nsec = stamp.nanosec
+    return int(sec) + int(nsec) * 1e-9
+
+
+def stamp_parts(t: float) -> tuple[int, int]:
+    """Float seconds as (sec, nanosec) with 0 <= nanosec < 1e9, rounded to the nearest ns."""
+    ns = int(round(t * 1e9))
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+@dataclass(frozen=True)
+class MessageTypes:
+    """Constructors of one message kind, plus how it wants ``uint8[]`` data."""
+
+    kind: str
+    Time: type
+    Header: type
+    PointField: type
+    PointCloud2: type
+    Image: type
+
+    def byte_array(self, data: bytes | np.ndarray):
+        """``uint8[]`` field value: bytes for rclpy (fast path), a uint8 array for rosbags."""
+        if self.kind == "rclpy":
+            return bytes(data) if not isinstance(data, bytes) else data
+        return np.frombuffer(bytes(data), dtype=np.uint8) if isinstance(data, (bytes, bytearray)) \
+            else np.ascontiguousarray(data, dtype=np.uint8).ravel()
+
+    def header(self, stamp: float, frame_id: str):
+        sec, nanosec = stamp_parts(stamp)
+        return self.Header(stamp=self.Time(sec=sec, nanosec=nanosec), frame_id=frame_id)
+
+
+@lru_cache(maxsize=None)
+def message_types(kind: str = "rclpy") -> MessageTypes:
+    """Message classes of ``kind``: ``rclpy`` (ROS 2 Python) or ``rosbags`` (Jazzy typestore)."""
+    if kind == "rclpy":
+        from builtin_interfaces.msg import Time
+        from sensor_msgs.msg import Image, PointCloud2, PointField
+        from std_msgs.msg import Header
+
+        return MessageTypes("rclpy", Time, Header, PointField, PointCloud2, Image)
+    if kind == "rosbags":
+        ts = rosbags_typestore()
+        t = ts.types
+        return MessageTypes("rosbags", t["builtin_interfaces/msg/Time"], t["std_msgs/msg/Header"],
+                            t["sensor_msgs/msg/PointField"], t["sensor_msgs/msg/PointCloud2"],
+                            t["sensor_msgs/msg/Image"])
+    raise ValueError(f"message kind must be 'rclpy' or 'rosbags', got {kind!r}")
+
+
+@lru_cache(maxsize=None)
+def rosbags_typestore():
+    """The rosbags typestore with the ROS 2 Jazzy message definitions."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def image_message(array: np.ndarray, stamp: float, frame_id: str, types: MessageTypes):
+    """A ``sensor_msgs/Image`` of a 2D uint8 (mono8), uint16 (mono16) or float32 (32FC1) array."""
+    encodings = {np.dtype(np.uint8): "mono8", np.dtype(np.uint16): "mono16",
+                 np.dtype(np.float32): "32FC1"}
+    array = np.ascontiguousarray(array)
+    if array.ndim != 2 or array.dtype.newbyteorder("=") not in encodings:
+        raise ValueError(f"image_message needs a 2D uint8/uint16/float32 array, got {array.dtype} {array.shape}")
+    big = array.dtype.byteorder == ">"
+    return types.Image(header=types.header(stamp, frame_id), height=array.shape[0],
+                       width=array.shape[1], encoding=encodings[array.dtype.newbyteorder("=")],
+                       is_bigendian=int(big), step=array.shape[1] * array.itemsize,
+                       data=types.byte_array(array.tobytes()))

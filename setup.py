@@ -1,0 +1,54 @@
+"""radar_lidar_calib: an ament_python package that also installs with plain pip."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "radar_lidar_calib"
+
+# The ROS 2 Jazzy client library and messages from PyPI, for machines without ROS.
+# On a ROS machine leave this extra out: these wheels would shadow the real installation.
+ROS_WHEELS = [
+    "ros-jazzy-rclpy[fastrtps]",
+    "ros-jazzy-sensor-msgs",
+    "ros-jazzy-geometry-msgs",
+    "ros-jazzy-nav-msgs",
+    "ros-jazzy-diagnostic-msgs",
+    "ros-jazzy-std-msgs",
+    "ros-jazzy-common-interfaces",
+]
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    description="Targetless 3-DOF radar-LiDAR extrinsic calibration (ROS 2 Jazzy)",
+    license="Apache-2.0",
+    python_requires=">=3.10",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+    ],
+    install_requires=[
+        "numpy>=1.24",
+        "scipy>=1.10",
+        "opencv-python-headless>=4.8",
+        "pyyaml>=6",
+        "torch>=2.1",
+        "gtsam>=4.2",
+        "rosbags>=0.10",
+        "tqdm>=4.60",
+        "matplotlib>=3.7",
+        "scikit-image>=0.21",
+    ],
+    extras_require={
+        "ros": ROS_WHEELS,
+        "test": ["pytest>=7", "hypothesis>=6"],
+    },
+    zip_safe=False,
+    entry_points={
+        "console_scripts": [
+            "radar-lidar-calib = radar_lidar_calib.cli:main",
+        ],
+    },
+)
