@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -146,22 +147,22 @@ def load_params(path: str | Path | None = None, overrides: dict | None = None) -
 
 
 def share_dir() -> Path:
-    """The installed ``share/radar_lidar_calib``: ament index when sourced, else the Python prefix.
+    """The installed ``share/radar_lidar_calib``, found without needing a sourced ROS environment.
 
-    Falls back to the source tree (an editable install or a checkout).
+    Looks, in order: in each prefix of ``AMENT_PREFIX_PATH`` (a sourced colcon or ROS install),
+    beside the installed module (``<prefix>/lib/pythonX/site-packages/radar_lidar_calib`` ->
+    ``<prefix>/share``: colcon, pip --prefix), in ``sys.prefix/share`` (a venv), and finally in
+    the source checkout (editable installs).
     """
-    candidates = []
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        candidates.append(Path(get_package_share_directory(PACKAGE)))
-    except Exception:  # noqa: BLE001 - not a ROS environment, or the package is not indexed
-        pass
-    candidates += [Path(sys.prefix) / "share" / PACKAGE, Path(__file__).resolve().parent.parent]
+    here = Path(__file__).resolve().parent
+    prefixes = [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    prefixes += list(here.parents) + [Path(sys.prefix)]
+    candidates = [p / "share" / PACKAGE for p in prefixes] + [here.parent]
     for c in candidates:
-        if (c / "config").is_dir():
+        if (c / "config").is_dir() and (c / "package.xml").is_file():
             return c
-    raise ConfigError(f"cannot find share/{PACKAGE} (looked in {', '.join(map(str, candidates))})")
+    raise ConfigError(f"cannot find share/{PACKAGE} with config/ (AMENT_PREFIX_PATH unset or stale, "
+                      f"and not beside {here} or in {sys.prefix})")
 
 
 def config_file(name: str) -> Path:

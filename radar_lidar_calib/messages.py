@@ -25,8 +25,9 @@ def stamp_seconds(stamp) -> float:
 
 def stamp_parts(t: float) -> tuple[int, int]:
     """Float seconds as (sec, nanosec) with 0 <= nanosec < 1e9, rounded to the nearest ns."""
-    ns = int(round(t * 1e9))
-    return ns // 1_000_000_000, ns % 1_000_000_000
+    sec = int(np.floor(t))
+    nanosec = int(round((t - sec) * 1e9))  # t - sec is exact: no 1e18-scale rounding
+    return (sec + 1, 0) if nanosec >= 1_000_000_000 else (sec, nanosec)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,79 @@
+"""The package installs both ways: pip into a fresh venv, and colcon into a ROS-style workspace."""
+import os
+import shutil
+import site
+import subprocess
+import sys
+import sysconfig
+import venv
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARE_FILES = ["share/radar_lidar_calib/package.xml", "share/radar_lidar_calib/config/default.yaml",
+               "share/radar_lidar_calib/config/oxford.yaml",
+               "share/ament_index/resource_index/packages/radar_lidar_calib"]
+
+
+def _source_copy(dst: Path) -> Path:
+    """The tracked sources only (no .venv, build folders or egg-info)."""
+    shutil.copytree(REPO, dst, ignore=shutil.ignore_patterns(
+        ".venv", ".git", "build", "install", "log", "*.egg-info", "__pycache__", "demo_out", ".pytest_cache"))
+    return dst
+
+
+def _run(cmd, **kw):
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600, **kw)
+    assert out.returncode == 0, f"{cmd}\n{out.stdout}\n{out.stderr}"
+    return out.stdout
+
+
+def test_pip_install_into_a_fresh_venv(tmp_path):
+    src = _source_copy(tmp_path / "src")
+    _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
+          "-w", str(tmp_path / "wheels"), str(src)])
+    wheel = next((tmp_path / "wheels").glob("radar_lidar_calib-*.whl"))
+    env_dir = tmp_path / "fresh"
+    venv.create(env_dir, with_pip=True)
+    py = env_dir / "bin" / "python"
+    _run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(wheel)])
+    # the dependencies come from the test venv (a fresh download of torch is not the point here)
+    purelib = _run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]).strip()
+    Path(purelib, "zz_deps.pth").write_text("\n".join(site.getsitepackages()) + "\n")
+    exe = env_dir / "bin" / "radar-lidar-calib"
+    assert exe.is_file() and os.access(exe, os.X_OK)
+    assert not (env_dir / "lib" / "radar_lidar_calib").exists()  # setup.cfg's colcon dirs stay out
+    for rel in SHARE_FILES:
+        assert (env_dir / rel).is_file(), rel
+    env = {k: v for k, v in os.environ.items() if k != "AMENT_PREFIX_PATH"}
+    assert "bev" in _run([str(exe), "--help"], env=env, cwd=tmp_path)
+    found = _run([str(py), "-c", "from radar_lidar_calib.config import share_dir; print(share_dir())"],
+                 env=env, cwd=tmp_path).strip()
+    assert Path(found) == env_dir / "share" / "radar_lidar_calib"
+
+
+@pytest.mark.parametrize("symlink", [False, True], ids=["install", "symlink-install"])
+def test_colcon_build_gives_the_ros_layout(tmp_path, symlink):
+    colcon = shutil.which("colcon") or str(Path(sys.executable).parent / "colcon")
+    if not Path(colcon).exists():
+        pytest.fail("colcon is not installed: `make venv` installs colcon-common-extensions")
+    ws = tmp_path / "ws"
+    _source_copy(ws / "src" / "radar_lidar_calib")
+    cmd = [colcon, "build", "--base-paths", "src", "--event-handlers", "console_cohesion-"]
+    _run(cmd + (["--symlink-install"] if symlink else []), cwd=ws)
+    prefix = ws / "install" / "radar_lidar_calib"
+    exe = prefix / "lib" / "radar_lidar_calib" / "radar-lidar-calib"  # where `ros2 run` looks
+    assert exe.is_file() and os.access(exe, os.X_OK)
+    for rel in SHARE_FILES:
+        assert (prefix / rel).exists(), rel
+    # as a ROS user does: source the workspace, then run the executable `ros2 run` would find
+    env = {k: v for k, v in os.environ.items() if k not in ("AMENT_PREFIX_PATH", "PYTHONPATH")}
+    script = (f"source {ws / 'install' / 'setup.bash'} && {exe} --help && {sys.executable} -c "
+              "'import radar_lidar_calib as m; from radar_lidar_calib.config import share_dir; "
+              "print(m.__file__); print(share_dir())'")
+    out = _run(["bash", "-c", script], env=env, cwd=tmp_path).strip().splitlines()
+    module, found = out[-2], out[-1]
+    assert "radar-lidar-calib" in "\n".join(out[:-2])
+    assert Path(module).resolve().is_relative_to(ws)  # the workspace's copy, not this checkout
+    assert Path(found).resolve() == (prefix / "share" / "radar_lidar_calib").resolve()
