@@ -105,10 +105,10 @@ def cloud_array(msg, names: tuple[str, ...], topic: str = "/lidar/points") -> np
         if int(fields[n].offset) + dt.itemsize > point_step:
             raise DecodeError(topic, f"fields[{n}].offset", int(fields[n].offset),
                               f"a field that fits in point_step {point_step}")
+    if point_step <= 0:
+        raise DecodeError(topic, "point_step", point_step, "> 0")
     dtype = np.dtype({"names": present, "formats": dtypes,
                       "offsets": [int(fields[n].offset) for n in present], "itemsize": point_step})
-    if point_step <= 0 and height * width:
-        raise DecodeError(topic, "point_step", point_step, "> 0")
     if row_step < width * point_step:
         raise DecodeError(topic, "row_step", row_step, f">= width * point_step = {width * point_step}")
     data = np.frombuffer(msg.data, dtype=np.uint8)
@@ -137,10 +137,21 @@ def scan_from_pointcloud2(msg, spin: SpinModel | None = None, topic: str = "/lid
     time_name = next((n for n in TIME_FIELDS if n in names), None)
     wanted = ("x", "y", "z", "intensity") + ((time_name,) if time_name else ())
     arr = cloud_array(msg, wanted, topic)
-    stamp = stamp_seconds(msg.header.stamp)
+    return scan_from_fields(arr, stamp_seconds(msg.header.stamp), spin, str(msg.header.frame_id) or "lidar",
+                            keep_invalid)
+
+
+def scan_from_fields(arr: np.ndarray, stamp: float, spin: SpinModel | None = None, frame_id: str = "lidar",
+                     keep_invalid: bool = False) -> LidarScan:
+    """A :class:`LidarScan` from a structured array with x, y, z and optional intensity and time fields.
+
+    The time field is the first of :data:`TIME_FIELDS` present (see the module docstring);
+    without one the times come from ``spin``. Non-finite points are dropped unless ``keep_invalid``.
+    """
+    names = arr.dtype.names
     xyz = np.stack([arr["x"], arr["y"], arr["z"]], axis=1).astype(np.float64)
-    intensity = (arr["intensity"].astype(np.float32) if "intensity" in arr.dtype.names
-                 else np.zeros(len(arr), np.float32))
+    intensity = arr["intensity"].astype(np.float32) if "intensity" in names else np.zeros(len(arr), np.float32)
+    time_name = next((n for n in TIME_FIELDS if n in names), None)
     if time_name == "t":
         times = stamp + arr["t"].astype(np.float64) * 1e-9
     elif time_name == "time":
@@ -154,7 +165,7 @@ def scan_from_pointcloud2(msg, spin: SpinModel | None = None, topic: str = "/lid
         ok = np.isfinite(xyz).all(axis=1)
         if not ok.all():
             xyz, intensity, times = xyz[ok], intensity[ok], times[ok]
-    return LidarScan(xyz, intensity, times, stamp, str(msg.header.frame_id) or "lidar")
+    return LidarScan(xyz, intensity, times, stamp, frame_id)
 
 
 def pointcloud2_message(scan: LidarScan, types: MessageTypes, time_field: str | None = "t",
@@ -285,18 +296,7 @@ def _read_pcd(path: Path, spin: SpinModel | None, stamp: float) -> LidarScan:
     missing = [n for n in "xyz" if n not in arr.dtype.names]
     if missing:
         raise DecodeError(str(path), "FIELDS", names, "x, y and z")
-    xyz = np.stack([arr["x"], arr["y"], arr["z"]], axis=1).astype(np.float64)
-    intensity = arr["intensity"].astype(np.float32) if "intensity" in arr.dtype.names else np.zeros(len(arr), np.float32)
-    time_name = next((n for n in TIME_FIELDS if n in arr.dtype.names), None)
-    if time_name == "t":
-        times = stamp + arr["t"].astype(np.float64) * 1e-9
-    elif time_name is not None:
-        tv = arr[time_name].astype(np.float64)
-        times = tv if tv.size and np.abs(tv).max() > 1e8 else stamp + tv
-    else:
-        times = (spin or SpinModel()).times(xyz, stamp)
-    ok = np.isfinite(xyz).all(axis=1)
-    return LidarScan(xyz[ok], intensity[ok], times[ok], stamp, "lidar")
+    return scan_from_fields(arr, stamp, spin)
 
 
 # --------------------------------------------------------------------------- BEV

@@ -193,12 +193,8 @@ def scan_from_array(image: np.ndarray, layout: RadarLayout, stamp: float | None 
         n_az = image.shape[0]
         if stamp is None:
             stamp = 0.0
-        k = np.arange(n_az)
-        azimuths = layout.azimuth_offset + layout.direction_sign * (2 * np.pi / n_az) * k
-        dt = layout.scan_period / n_az
-        start = {"start": stamp, "middle": stamp - layout.scan_period / 2 + dt / 2,
-                 "end": stamp - layout.scan_period + dt}[layout.stamp]
-        times = start + dt * k
+        azimuths = layout.azimuth_offset + layout.direction_sign * (2 * np.pi / n_az) * np.arange(n_az)
+        times = sweep_times(n_az, layout.scan_period, stamp, layout.stamp)
         bins = image
     intensity = normalised_intensity(bins)
     if layout.max_range > 0:
@@ -208,8 +204,7 @@ def scan_from_array(image: np.ndarray, layout: RadarLayout, stamp: float | None 
         centres = layout.range_offset + (np.arange(intensity.shape[1]) + 0.5) * layout.range_resolution
         intensity[:, centres < layout.min_range] = 0
     if stamp is None:
-        stamp = float({"start": times[0], "end": times[-1],
-                       "middle": 0.5 * (times[0] + times[-1])}[layout.stamp])
+        stamp = stamp_in_sweep(times, layout.stamp)
     return RadarScan(intensity, azimuths.astype(np.float64), times.astype(np.float64),
                      layout.range_resolution, layout.range_offset, float(stamp), flags)
 
@@ -253,12 +248,25 @@ def unwrap_encoder(encoder: np.ndarray, encoder_size: int) -> np.ndarray:
     return encoder + encoder_size * np.concatenate([[0], np.cumsum(wraps)])
 
 
+def sweep_times(n: int, period: float, stamp: float, where: str) -> np.ndarray:
+    """Times (s) of ``n`` evenly spread azimuths of a ``period`` s sweep stamped at its ``where``.
+
+    ``start``: azimuth 0 at the stamp; ``end``: the last azimuth at the stamp (MulRan);
+    ``middle``: the stamp halfway between the first and the last azimuth.
+    """
+    dt = period / n
+    times = dt * np.arange(n)
+    return stamp + times - stamp_in_sweep(times, where)
+
+
+def stamp_in_sweep(times: np.ndarray, where: str) -> float:
+    """The time that a stamp at the sweep's ``where`` (start | middle | end) stands for."""
+    return float({"start": times[0], "end": times[-1], "middle": 0.5 * (times[0] + times[-1])}[where])
+
+
 def _place_on_stamp(meta_times: np.ndarray, stamp: float | None, where: str) -> np.ndarray:
-    if stamp is None:
-        return meta_times
-    ref = {"start": meta_times[0], "end": meta_times[-1],
-           "middle": 0.5 * (meta_times[0] + meta_times[-1])}[where]
-    return stamp + (meta_times - ref)
+    """Metadata times moved onto the stamp's clock, keeping their spacing."""
+    return meta_times if stamp is None else stamp + (meta_times - stamp_in_sweep(meta_times, where))
 
 
 def normalised_intensity(bins: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..lidar import LidarScan
-from ..radar import RadarLayout, RadarScan
+from ..radar import RadarLayout, RadarScan, sweep_times
 
 
 @dataclass
@@ -79,10 +79,8 @@ def radar_scan(scene: Scene, layout: RadarLayout = RadarLayout(), n_azimuths: in
     floor = 0.08 * rng.exponential(1.0, power.shape) * np.exp(-ranges / 80.0)[None]
     intensity = np.clip(power + floor, 0, 1).astype(np.float32)
     intensity = np.round(intensity * 255) / 255  # an 8-bit sensor
-    dt = layout.scan_period / n_azimuths
-    start = {"start": stamp, "middle": stamp - layout.scan_period / 2 + dt / 2,
-             "end": stamp - layout.scan_period + dt}[layout.stamp]
-    return RadarScan(intensity.astype(np.float32), az, start + dt * k, layout.range_resolution,
+    times = sweep_times(n_azimuths, layout.scan_period, stamp, layout.stamp)
+    return RadarScan(intensity.astype(np.float32), az, times, layout.range_resolution,
                      layout.range_offset, stamp)
 
 
