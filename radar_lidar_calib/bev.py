@@ -66,11 +66,21 @@ class BevGrid:
 
     def flat_index(self, xy: np.ndarray) -> np.ndarray:
         """Flat cell index ``r * cols + c`` of each point (int64), -1 for points outside the grid."""
-        row, col = self.pixel_coords(xy)
-        r = np.floor(row).astype(np.int64)
-        c = np.floor(col).astype(np.int64)
-        inside = (r >= 0) & (r < self.rows) & (c >= 0) & (c < self.cols)
-        return np.where(inside, r * self.cols + c, -1)
+        xy = np.asarray(xy)
+        return self.flat_index_xy(xy[..., 0], xy[..., 1])
+
+    def flat_index_xy(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """:meth:`flat_index` of separate x and y arrays (m), any shape; in place, no stacking."""
+        row = np.subtract(self.x_top, x, dtype=np.float64)
+        row /= self.resolution
+        np.floor(row, out=row)
+        col = np.subtract(self.y_left, y, dtype=np.float64)
+        col /= self.resolution
+        np.floor(col, out=col)
+        inside = (row >= 0) & (row < self.rows) & (col >= 0) & (col < self.cols)
+        row *= self.cols
+        row += col
+        return np.where(inside, row, -1).astype(np.int64)
 
     def cell_centres(self) -> np.ndarray:
         """Metric (x, y) of every pixel centre, shape (rows, cols, 2), m."""

@@ -454,9 +454,9 @@ def _used_bins(scan: RadarScan, grid: BevGrid) -> int:
 def _forward_table(scan: RadarScan, grid: BevGrid, n_bins: int):
     """Sample order sorted by target cell, segment starts and the cells they fill."""
     ranges = scan.range_offset + (np.arange(n_bins) + 0.5) * scan.range_resolution
-    xy = np.stack([np.multiply.outer(np.cos(scan.azimuths), ranges).ravel(),
-                   np.multiply.outer(np.sin(scan.azimuths), ranges).ravel()], axis=1)
-    idx = grid.flat_index(xy)  # the same cells as radar_points -> points_bev
+    idx = grid.flat_index_xy(np.multiply.outer(np.cos(scan.azimuths), ranges),
+                             np.multiply.outer(np.sin(scan.azimuths), ranges)).ravel()
+    # the same arithmetic as radar_points -> points_bev, so both give the same cells
     samples = np.nonzero(idx >= 0)[0]
     order = samples[np.argsort(idx[samples], kind="stable")]
     cells_sorted = idx[order]
