@@ -85,12 +85,14 @@ class SpinModel:
 
 
 def _field_dtype(field, big_endian: bool, topic: str) -> np.dtype:
+    """numpy dtype of one scalar PointField (the fields this package reads have count 1)."""
     code = POINTFIELD_DTYPES.get(int(field.datatype))
     if code is None:
         raise DecodeError(topic, f"fields[{field.name}].datatype", int(field.datatype),
                           "a sensor_msgs/PointField datatype 1..8")
-    dt = np.dtype(("<" if not big_endian else ">") + code)
-    return dt if int(field.count) <= 1 else np.dtype((dt, (int(field.count),)))
+    if int(field.count) != 1:
+        raise DecodeError(topic, f"fields[{field.name}].count", int(field.count), "1")
+    return np.dtype(("<" if not big_endian else ">") + code)
 
 
 def cloud_array(msg, names: tuple[str, ...], topic: str = "/lidar/points") -> np.ndarray:
@@ -282,6 +284,9 @@ def _read_pcd(path: Path, spin: SpinModel | None, stamp: float) -> LidarScan:
         formats.append((name if name != "_" else f"_pad{len(formats)}", "<" + code, (count,) if count > 1 else ()))
     dtype = np.dtype(formats)
     if mode == "binary":
+        if len(blob) - pos < n_points * dtype.itemsize:
+            raise DecodeError(str(path), "data", f"{len(blob) - pos} bytes",
+                              f"POINTS x point size = {n_points * dtype.itemsize} bytes (truncated file?)")
         arr = np.frombuffer(blob, dtype=dtype, count=n_points, offset=pos)
     elif mode == "ascii":
         table = np.loadtxt(blob[pos:].decode("ascii").splitlines(), ndmin=2)
@@ -296,6 +301,9 @@ def _read_pcd(path: Path, spin: SpinModel | None, stamp: float) -> LidarScan:
     missing = [n for n in "xyz" if n not in arr.dtype.names]
     if missing:
         raise DecodeError(str(path), "FIELDS", names, "x, y and z")
+    wide = [n for n in ("x", "y", "z", "intensity", *TIME_FIELDS) if n in arr.dtype.names and arr.dtype[n].shape]
+    if wide:
+        raise DecodeError(str(path), f"COUNT of {wide[0]}", int(np.prod(arr.dtype[wide[0]].shape)), "1")
     return scan_from_fields(arr, stamp, spin)
 
 

@@ -124,8 +124,8 @@ PRESETS = {
 class RadarScan:
     """One radar sweep in the radar frame.
 
-    intensity: (A, R) float32, azimuth rows x range bins; 8- and 16-bit images are scaled to
-    [0, 1] by their full scale, float images are kept as they are.
+    intensity: (A, R) float32 >= 0, azimuth rows x range bins; 8- and 16-bit images are scaled
+    to [0, 1] by their full scale, float images kept as they are (negatives made 0).
     azimuths: (A,) rad, REP 103 angle of each azimuth. times: (A,) float64 s, acquisition time
     of each azimuth on the stamp's clock. stamp: s, the image's stamp.
     flags: (A,) uint8 valid/chirp column of Navtech metadata, or None.
@@ -184,9 +184,9 @@ def scan_from_array(image: np.ndarray, layout: RadarLayout, stamp: float | None 
             raise DecodeError(source, "dtype", image.dtype, "8-bit with Navtech metadata columns")
         if image.shape[1] <= NAVTECH_METADATA_COLUMNS:
             raise DecodeError(source, "width", image.shape[1], "more than 11 columns (metadata + bins)")
-        meta_times, encoder, flags = navtech_metadata(image, source)
+        meta_times, encoder, flags = navtech_metadata(image, source, layout.encoder_size)
         azimuths = layout.azimuth_offset + layout.direction_sign * (
-            unwrap_encoder(encoder, layout.encoder_size) * (2 * np.pi / layout.encoder_size))
+            unwrap_encoder(encoder, layout.encoder_size, source) * (2 * np.pi / layout.encoder_size))
         times = _place_on_stamp(meta_times, stamp, layout.stamp)
         bins = image[:, NAVTECH_METADATA_COLUMNS:]
     else:
@@ -209,11 +209,12 @@ def scan_from_array(image: np.ndarray, layout: RadarLayout, stamp: float | None 
                      layout.range_resolution, layout.range_offset, float(stamp), flags)
 
 
-def navtech_metadata(image: np.ndarray, source: str = "radar image"):
+def navtech_metadata(image: np.ndarray, source: str = "radar image", encoder_size: int = 5600):
     """Per-row (time s, encoder count, flag) from the 11 Navtech metadata columns.
 
     Times are int64 little-endian in µs (Oxford, Boreas) or ns (MulRan's oxford form): the
-    unit is the one that makes the sweep last between 10 ms and 10 s.
+    unit is the one that makes a full turn (time per encoder count x ``encoder_size``) last
+    between 20 ms and 10 s, so partial sweeps and short images are read right too.
     """
     meta = np.ascontiguousarray(image[:, :NAVTECH_METADATA_COLUMNS])
     raw = meta[:, 0:8].copy().view("<i8").ravel()
@@ -224,24 +225,29 @@ def navtech_metadata(image: np.ndarray, source: str = "radar image"):
         bad = int(np.argmin(diffs > 0)) + 1
         raise DecodeError(source, "metadata timestamp", int(raw[bad]),
                           f"strictly increasing per-azimuth times (row {bad} follows {int(raw[bad - 1])})")
-    span = float(raw[-1] - raw[0]) if raw.size > 1 else 0.0
-    for unit in (1e-6, 1e-9, 1e-3):
-        if 0.01 <= span * unit <= 10.0:
+    if raw.size < 2:
+        raise DecodeError(source, "height", raw.size, "at least 2 azimuth rows with metadata")
+    counts = abs(int(unwrap_encoder(encoder, encoder_size, source)[-1] - encoder[0]))
+    if counts == 0:
+        raise DecodeError(source, "metadata encoder", int(encoder[0]), "counts that advance over the sweep")
+    turn = float(raw[-1] - raw[0]) / counts * encoder_size
+    for unit in (1e-6, 1e-9):
+        if 0.02 <= turn * unit <= 10.0:
             break
     else:
-        raise DecodeError(source, "metadata timestamp", f"span {span:g}",
-                          "a sweep of 10 ms to 10 s in µs or ns")
+        raise DecodeError(source, "metadata timestamp", f"{turn:g} per turn",
+                          "µs or ns times with a turn of 20 ms to 10 s")
     return raw.astype(np.float64) * unit, encoder, flags
 
 
-def unwrap_encoder(encoder: np.ndarray, encoder_size: int) -> np.ndarray:
+def unwrap_encoder(encoder: np.ndarray, encoder_size: int, source: str = "radar image") -> np.ndarray:
     """Encoder counts made monotonic across the seam (a wrap from ~size-1 back to ~0).
 
     Works in either counting direction: any jump larger than half a turn is a wrap.
     """
     encoder = np.asarray(encoder, dtype=np.int64)
     if encoder.size and (encoder.min() < 0 or encoder.max() >= encoder_size):
-        raise DecodeError("radar image", "metadata encoder", int(encoder.max()),
+        raise DecodeError(source, "metadata encoder", int(encoder.max()),
                           f"counts in [0, {encoder_size})")
     steps = np.diff(encoder)
     wraps = -np.round(steps / encoder_size).astype(np.int64)
@@ -270,10 +276,11 @@ def _place_on_stamp(meta_times: np.ndarray, stamp: float | None, where: str) -> 
 
 
 def normalised_intensity(bins: np.ndarray) -> np.ndarray:
-    """Bins as float32: 8/16-bit integers scaled to [0, 1] by their full scale, floats as they are."""
+    """Bins as float32: 8/16-bit integers scaled to [0, 1] by their full scale; floats kept, but
+    negatives (and NaN) made 0, because 0 means "no return" in every BEV."""
     if np.issubdtype(bins.dtype, np.integer):
         return bins.astype(np.float32) * np.float32(1.0 / np.iinfo(bins.dtype).max)
-    return bins.astype(np.float32)
+    return np.nan_to_num(np.maximum(bins.astype(np.float32), 0), nan=0.0, posinf=0.0)
 
 
 def image_array(msg, topic: str = "radar image") -> np.ndarray:
@@ -325,7 +332,7 @@ def detect_preset(image: np.ndarray) -> str | None:
         except DecodeError:
             return None
         raw = image[[0, -1], :8].copy().view("<i8").ravel()
-        ns = not 0.01 <= (raw[1] - raw[0]) * 1e-6 <= 10.0  # the span is not µs-plausible
+        ns = not 0.01 <= (raw[1] - raw[0]) * 1e-6 <= 10.0  # a 400-row sweep is not µs-plausible
         bins = image.shape[1] - NAVTECH_METADATA_COLUMNS
         if bins == 3768:
             return "oxford"
@@ -486,11 +493,25 @@ def _backward_maps(scan: RadarScan, grid: BevGrid, n_bins: int):
     sign = 1.0 if az.size < 2 or az[-1] >= az[0] else -1.0
     rel = sign * (az - az[0])  # increasing, from 0
     beta = np.mod(sign * (theta - az[0]), 2 * np.pi)
-    ext_angle = np.concatenate([[rel[-1] - 2 * np.pi], rel, [rel[0] + 2 * np.pi]])
+    step = float(np.median(np.diff(rel))) if az.size > 1 else 2 * np.pi
+    if _closes_the_turn(scan):
+        ext_angle = np.concatenate([[rel[-1] - 2 * np.pi], rel, [rel[0] + 2 * np.pi]])
+    else:  # a partial sweep: the padding rows are zeros, one step beyond each end
+        ext_angle = np.concatenate([[rel[0] - step], rel, [rel[-1] + step]])
     ext_row = np.arange(-1, az.size + 1, dtype=np.float64) + 1.0  # +1: padded image
     map_y = np.interp(beta, ext_angle, ext_row).astype(np.float32)
     map_x = ((r - scan.range_offset) / scan.range_resolution - 0.5).astype(np.float32)
     return map_x, map_y
+
+
+def _closes_the_turn(scan: RadarScan) -> bool:
+    """Whether the last azimuth is within 1.5 steps of the first one turn on (wrap at the seam)."""
+    az = scan.azimuths
+    if az.size < 2:
+        return False
+    rel = np.abs(az[-1] - az[0])
+    step = np.median(np.abs(np.diff(az)))
+    return bool(2 * np.pi - rel <= 1.5 * step)
 
 
 def _backward_bev(scan: RadarScan, grid: BevGrid) -> np.ndarray:
@@ -500,6 +521,10 @@ def _backward_bev(scan: RadarScan, grid: BevGrid) -> np.ndarray:
     map_x, map_y = _BACKWARD_MAPS.get(_geometry_key(scan, grid, n_bins),
                                       lambda: _backward_maps(scan, grid, n_bins))
     polar = scan.intensity[:, :n_bins]
-    padded = np.concatenate([polar[-1:], polar, polar[:1]], axis=0)
+    if _closes_the_turn(scan):
+        padded = np.concatenate([polar[-1:], polar, polar[:1]], axis=0)
+    else:
+        zero = np.zeros((1, n_bins), polar.dtype)
+        padded = np.concatenate([zero, polar, zero], axis=0)
     return cv2.remap(padded, map_x, map_y, interpolation=cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)

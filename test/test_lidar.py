@@ -140,3 +140,22 @@ def test_kitti_bev_shows_structure(samples):
     img = lidar_bev(read_lidar_file(samples["kitti"][0]).xyz, grid)
     lit = np.count_nonzero(img) / img.size
     assert 0.005 < lit < 0.15  # sparse, clean structure (paper Fig. 6), not a filled disc
+
+
+def test_wide_fields_and_truncated_pcd_are_refused(tmp_path):
+    types = message_types("rosbags")
+    msg = pointcloud2_message(make_scan(10), types, "t")
+    msg.fields[3].count = 2
+    with pytest.raises(DecodeError, match=r"fields\[intensity\].count = 2"):
+        scan_from_pointcloud2(msg)
+    head = "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 10\nHEIGHT 1\nPOINTS 10\nDATA binary\n"
+    (tmp_path / "t.pcd").write_bytes(head.encode() + bytes(50))
+    with pytest.raises(DecodeError, match="truncated"):
+        read_lidar_file(tmp_path / "t.pcd")
+
+
+def test_default_spin_model_matches_the_synthetic_os1():
+    from radar_lidar_calib.datasets import synthetic
+
+    scan = synthetic.lidar_scan(synthetic.demo_scene(), stamp=3.0)
+    np.testing.assert_allclose(SpinModel().times(scan.xyz, 3.0), scan.times, atol=1e-3 * 0.1 + 1e-9)

@@ -234,3 +234,82 @@ def test_bad_images_name_the_field_and_value():
     times_back[5, :8] = times_back[3, :8]
     with pytest.raises(DecodeError, match="metadata timestamp"):
         scan_from_array(times_back, PRESETS["oxford"])
+
+
+# ------------------------------------------------------------------ seam, partial sweeps, units
+
+
+def _reference_backward(polar, layout, grid):
+    """Brute-force bilinear sampling with azimuth wrap-around, straight from the documented geometry."""
+    n_az, n_bins = polar.shape
+    centres = grid.cell_centres()
+    r = np.hypot(centres[..., 0], centres[..., 1])
+    theta = np.arctan2(centres[..., 1], centres[..., 0])
+    v = np.mod(layout.direction_sign * (theta - layout.azimuth_offset), 2 * np.pi) / (2 * np.pi / n_az)
+    u = (r - layout.range_offset) / layout.range_resolution - 0.5
+    v0, u0 = np.floor(v).astype(int), np.floor(u).astype(int)
+    fv, fu = v - v0, u - u0
+    out = np.zeros(r.shape)
+    for dv, du, w in ((0, 0, (1 - fv) * (1 - fu)), (1, 0, fv * (1 - fu)), (0, 1, (1 - fv) * fu), (1, 1, fv * fu)):
+        uu = u0 + du
+        ok = (uu >= 0) & (uu < n_bins)
+        out += np.where(ok, w * polar[(v0 + dv) % n_az, np.clip(uu, 0, n_bins - 1)], 0)
+    return out, r
+
+
+@pytest.mark.parametrize("direction", ["cw", "ccw"])
+@pytest.mark.parametrize("offset", [0.0, 0.3, 2.5, -1.0])
+def test_backward_matches_a_wrap_aware_reference(direction, offset):
+    layout = RadarLayout("azimuth_rows", 0, 0.2, 0.0, 0.25, "start", direction, offset)
+    polar = np.random.default_rng(7).random((A, 400)).astype(np.float32)
+    scan = scan_from_array(polar, layout, stamp=0.0)
+    grid = BevGrid(200, 200, 0.5)
+    ref, r = _reference_backward(polar, layout, grid)
+    inside = r > 1.0  # the centre cell samples below the first bin centre differently
+    np.testing.assert_allclose(polar_to_bev(scan, grid, "backward")[inside], ref[inside], atol=1e-4)
+
+
+def test_backward_leaves_an_unobserved_sector_empty():
+    img = raw_polar(PRESETS["oxford"], [])[:100]  # a quarter turn
+    img[:, 11:] = 200
+    scan = scan_from_array(img, PRESETS["oxford"])
+    r = np.hypot(*np.moveaxis(GRID.cell_centres(), -1, 0))
+    ring = (r > 5) & (r < 60)
+    for prop in ("forward", "backward"):
+        lit = np.mean(polar_to_bev(scan, GRID, prop)[ring] > 0)
+        assert 0.15 < lit < 0.3, (prop, lit)
+
+
+def test_range_bins_are_sampled_at_their_centres():
+    layout = RadarLayout("azimuth_rows", 0, 0.25, -0.31, 0.25, "start", "ccw", 0.0)
+    scan = scan_from_array(raw_polar(layout, [(0, 100)]), layout, stamp=0.0)
+    assert scan.ranges[0] == pytest.approx(-0.31 + 0.125)
+    pts = radar.radar_points(scan)
+    np.testing.assert_allclose(pts.xy, [[-0.31 + 100.5 * 0.25, 0.0]], atol=1e-12)
+
+
+def test_ns_metadata_and_short_images_get_their_time_unit():
+    img = np.zeros((400, 11 + 3360), np.uint8)
+    img[:, :8] = (1_600_000_000_000_000_000 + 625_000 * np.arange(400, dtype="<i8"))[:, None].view(np.uint8)
+    img[:, 8:10] = (14 * np.arange(400)).astype("<u2")[:, None].view(np.uint8)
+    assert radar.detect_preset(img) == "mulran_oxford_form"
+    scan = scan_from_array(img, PRESETS["mulran_oxford_form"])
+    assert scan.times[-1] - scan.times[0] == pytest.approx(399 * 0.25 / 400)
+    assert scan.stamp == pytest.approx(1.6e9 + 399 * 0.25 / 400)  # MulRan: stamp = last azimuth
+    short = raw_polar(PRESETS["oxford"], [])[:10]  # ten rows of µs times, 5.6 ms in all
+    times = scan_from_array(short, PRESETS["oxford"]).times
+    assert times[-1] - times[0] == pytest.approx(9 * 625e-6)
+
+
+@pytest.mark.parametrize("kind", ["rclpy", "rosbags"])
+def test_float_images_big_endian_and_negative_values(kind):
+    types = message_types(kind)
+    arr = np.linspace(-1, 2, 12 * 5, dtype=np.float32).reshape(12, 5)
+    msg = types.Image(header=types.header(1.0, "r"), height=12, width=5, encoding="32FC1", is_bigendian=1,
+                      step=20, data=types.byte_array(arr.astype(">f4").tobytes()))
+    np.testing.assert_array_equal(radar.image_array(msg), arr)
+    layout = RadarLayout("azimuth_rows", 0, 1.0, 0.0, 0.25, "start", "ccw", 0.0)
+    scan = radar.scan_from_image_msg(msg, layout)
+    np.testing.assert_array_equal(scan.intensity, np.maximum(arr, 0))  # 0 is "no return"
+    np.testing.assert_allclose(radar.points_bev(radar.radar_points(scan), BevGrid(20, 20, 1.0)),
+                               polar_to_bev(scan, BevGrid(20, 20, 1.0), "forward"))
