@@ -118,7 +118,7 @@ class BevGrid:
         keep = idx >= 0
         idx = idx[keep]
         n = self.rows * self.cols
-        if reduce == "count" or values is None and reduce in ("sum", "count"):
+        if reduce == "count" or (values is None and reduce == "sum"):
             return np.bincount(idx, minlength=n).reshape(self.shape).astype(dtype)
         vals = np.ones(idx.shape, dtype=np.float64) if values is None else np.asarray(values)[keep]
         if reduce == "max":

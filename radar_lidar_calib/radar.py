@@ -16,13 +16,13 @@ import dataclasses
 import math
 import re
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from .bev import BevGrid, max_per_cell
+from .bev import BevGrid
 from .errors import DecodeError
 
 NAVTECH_METADATA_COLUMNS = 11  # int64 time (8 bytes), uint16 encoder (2), valid/chirp flag (1)
