@@ -18,6 +18,7 @@ import re
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -184,10 +185,10 @@ def scan_from_array(image: np.ndarray, layout: RadarLayout, stamp: float | None 
             raise DecodeError(source, "dtype", image.dtype, "8-bit with Navtech metadata columns")
         if image.shape[1] <= NAVTECH_METADATA_COLUMNS:
             raise DecodeError(source, "width", image.shape[1], "more than 11 columns (metadata + bins)")
-        meta_times, encoder, flags = navtech_metadata(image, source, layout.encoder_size)
+        meta = navtech_metadata(image, source, layout.encoder_size)
         azimuths = layout.azimuth_offset + layout.direction_sign * (
-            unwrap_encoder(encoder, layout.encoder_size, source) * (2 * np.pi / layout.encoder_size))
-        times = _place_on_stamp(meta_times, stamp, layout.stamp)
+            meta.encoder * (2 * np.pi / layout.encoder_size))
+        times, flags = _place_on_stamp(meta.times, stamp, layout.stamp), meta.flags
         bins = image[:, NAVTECH_METADATA_COLUMNS:]
     else:
         n_az = image.shape[0]
@@ -209,8 +210,17 @@ def scan_from_array(image: np.ndarray, layout: RadarLayout, stamp: float | None 
                      layout.range_resolution, layout.range_offset, float(stamp), flags)
 
 
-def navtech_metadata(image: np.ndarray, source: str = "radar image", encoder_size: int = 5600):
-    """Per-row (time s, encoder count, flag) from the 11 Navtech metadata columns.
+class NavtechMetadata(NamedTuple):
+    """Per-row metadata: times (s), encoder counts unwrapped across the seam, flags, time unit (s)."""
+
+    times: np.ndarray
+    encoder: np.ndarray
+    flags: np.ndarray
+    unit: float
+
+
+def navtech_metadata(image: np.ndarray, source: str = "radar image", encoder_size: int = 5600) -> NavtechMetadata:
+    """:class:`NavtechMetadata` from the 11 Navtech metadata columns of each row.
 
     Times are int64 little-endian in µs (Oxford, Boreas) or ns (MulRan's oxford form): the
     unit is the one that makes a full turn (time per encoder count x ``encoder_size``) last
@@ -227,7 +237,8 @@ def navtech_metadata(image: np.ndarray, source: str = "radar image", encoder_siz
                           f"strictly increasing per-azimuth times (row {bad} follows {int(raw[bad - 1])})")
     if raw.size < 2:
         raise DecodeError(source, "height", raw.size, "at least 2 azimuth rows with metadata")
-    counts = abs(int(unwrap_encoder(encoder, encoder_size, source)[-1] - encoder[0]))
+    encoder = unwrap_encoder(encoder, encoder_size, source)
+    counts = abs(int(encoder[-1] - encoder[0]))
     if counts == 0:
         raise DecodeError(source, "metadata encoder", int(encoder[0]), "counts that advance over the sweep")
     turn = float(raw[-1] - raw[0]) / counts * encoder_size
@@ -237,7 +248,7 @@ def navtech_metadata(image: np.ndarray, source: str = "radar image", encoder_siz
     else:
         raise DecodeError(source, "metadata timestamp", f"{turn:g} per turn",
                           "µs or ns times with a turn of 20 ms to 10 s")
-    return raw.astype(np.float64) * unit, encoder, flags
+    return NavtechMetadata(raw.astype(np.float64) * unit, encoder, flags, unit)
 
 
 def unwrap_encoder(encoder: np.ndarray, encoder_size: int, source: str = "radar image") -> np.ndarray:
@@ -328,11 +339,9 @@ def detect_preset(image: np.ndarray) -> str | None:
         return "mulran"
     if image.shape[1] > NAVTECH_METADATA_COLUMNS and image.shape[0] >= 2:
         try:
-            navtech_metadata(image)
+            ns = navtech_metadata(image).unit == 1e-9
         except DecodeError:
             return None
-        raw = image[[0, -1], :8].copy().view("<i8").ravel()
-        ns = not 0.01 <= (raw[1] - raw[0]) * 1e-6 <= 10.0  # a 400-row sweep is not µs-plausible
         bins = image.shape[1] - NAVTECH_METADATA_COLUMNS
         if bins == 3768:
             return "oxford"

@@ -31,6 +31,8 @@ def test_dataset_configs_load_and_match_presets(name):
     preset = name.removesuffix(".yaml")
     if preset in PRESETS:
         assert RadarLayout.from_params(params) == PRESETS[preset]
+    else:  # kitti: HDL-64E points stored counter-clockwise from the front
+        assert SpinModel.from_params(params) == SpinModel(0.1, "start", "ccw", 0.0)
 
 
 def test_bare_mapping_and_node_sections(tmp_path):
