@@ -18,7 +18,13 @@
       min_range: 0.0             # m
       max_range: 0.0             # m, 0 = all bins
       encoder_size: 5600
+    base_frame: base_link        # the body frame the odometry describes
+    lidar_frame: lidar           # parent frame of the published extrinsic
+    radar_frame: radar           # child frame of the published extrinsic
+    imu:
+      mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # [x, y, z, roll, pitch, yaw] m, rad in base_frame
     lidar:
+      mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # [x, y, z, roll, pitch, yaw] m, rad in base_frame
       scan_period: 0.1           # s (only for clouds without a time field)
       stamp: start               # start | end (only for clouds without a time field)
       rotation: ccw              # ccw | cw (only for clouds without a time field)

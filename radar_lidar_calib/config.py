@@ -58,6 +58,13 @@ PARAMETERS = {p.name: p for p in [
        ("start", "end")),
     _p("lidar.rotation", "ccw", "LiDAR spin seen from above (clouds without a time field)", ("ccw", "cw")),
     _p("lidar.start_azimuth", math.pi, "rad, REP 103 angle where a turn starts (clouds without a time field)"),
+    _p("lidar.mount", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+       "[x, y, z, roll, pitch, yaw] (m, rad) of the LiDAR in base_frame (T_base_lidar)"),
+    _p("imu.mount", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+       "[x, y, z, roll, pitch, yaw] (m, rad) of the IMU in base_frame (T_base_imu)"),
+    _p("base_frame", "base_link", "the body frame the odometry describes"),
+    _p("lidar_frame", "lidar", "frame of the LiDAR clouds: parent of the published extrinsic"),
+    _p("radar_frame", "radar", "frame of the radar images: child of the published extrinsic"),
     _p("lidar.z_min", -1.2, "m, LiDAR frame: points at or below are dropped (ground)"),
     _p("lidar.z_max", 3.0, "m, LiDAR frame: points above are dropped"),
     _p("lidar.min_range", 2.0, "m, horizontal: nearer points are dropped (the vehicle itself)"),
@@ -111,6 +118,8 @@ def validate(params: dict, source: str = "parameters") -> dict:
         want = type(spec.default)
         if want is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
+        if want is list and isinstance(value, (list, tuple)):
+            value = _number_list(value, len(spec.default), name, source)
         ok = isinstance(value, want) and not (want is not bool and isinstance(value, bool))
         if name == "bev.size" and isinstance(value, list) and len(value) == 2 and all(
                 isinstance(v, int) for v in value):
@@ -122,6 +131,12 @@ def validate(params: dict, source: str = "parameters") -> dict:
             raise ConfigError(f"{source}: parameter {name!r} = {value!r}; expected one of {list(spec.choices)}")
         out[name] = value
     return out
+
+
+def _number_list(value, length: int, name: str, source: str) -> list:
+    if len(value) != length or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise ConfigError(f"{source}: parameter {name!r} = {list(value)!r}; expected {length} numbers")
+    return [float(v) for v in value]
 
 
 def file_params(path: str | Path) -> dict:
@@ -144,6 +159,48 @@ def load_params(path: str | Path | None = None, overrides: dict | None = None) -
     if overrides:
         params.update(validate(overrides, "overrides"))
     return params
+
+
+def nested(params: dict) -> dict:
+    """Flat dotted names to the nested mapping of a parameter file (inverse of :func:`flatten`)."""
+    tree: dict = {}
+    for name, value in params.items():
+        node = tree
+        *parents, leaf = name.split(".")
+        for key in parents:
+            node = node.setdefault(key, {})
+        node[leaf] = value
+    return tree
+
+
+def write_param_file(path: str | Path, params: dict, comment: str = "") -> Path:
+    """Write flat ``params`` (validated) as a ROS 2 parameter file (``/**: ros__parameters:``),
+    atomically: a reader sees the old file or the whole new one."""
+    path = Path(path)
+    params = validate(dict(params), str(path))
+    text = "".join(f"# {line}\n" for line in comment.splitlines()) + yaml.safe_dump(
+        {"/**": {"ros__parameters": nested(params)}}, sort_keys=False, default_flow_style=None)
+    write_text_atomic(path, text)
+    return path
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    import tempfile
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 
 def share_dir() -> Path:

@@ -52,6 +52,20 @@ class MessageTypes:
         sec, nanosec = stamp_parts(stamp)
         return self.Header(stamp=self.Time(sec=sec, nanosec=nanosec), frame_id=frame_id)
 
+    def msg(self, name: str) -> type:
+        """Any message class by its ROS name, e.g. ``msg('sensor_msgs/msg/Imu')``."""
+        return _message_class(self.kind, name)
+
+
+@lru_cache(maxsize=None)
+def _message_class(kind: str, name: str) -> type:
+    package, _, cls = name.split("/")
+    if kind == "rclpy":
+        import importlib
+
+        return getattr(importlib.import_module(f"{package}.msg"), cls)
+    return rosbags_typestore().types[name]
+
 
 @lru_cache(maxsize=None)
 def message_types(kind: str = "rclpy") -> MessageTypes:
