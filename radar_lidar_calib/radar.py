@@ -537,3 +537,24 @@ def _backward_bev(scan: RadarScan, grid: BevGrid) -> np.ndarray:
         padded = np.concatenate([zero, polar, zero], axis=0)
     return cv2.remap(padded, map_x, map_y, interpolation=cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+# --------------------------------------------------------------------------- statistics
+
+#: range bands (m) of :func:`scan_statistics`
+STAT_BANDS = ((0, 3), (3, 10), (10, 30), (30, 60), (60, 100), (100, 160))
+
+
+def scan_statistics(scan: RadarScan) -> dict:
+    """How a scan's 8-bit intensities are spread: mean, percentiles, fractions of zero and bright
+    cells (> 64, > 128 counts), and the mean per range band (:data:`STAT_BANDS`, m)."""
+    counts = np.round(scan.intensity * 255)
+    p = np.percentile(counts, [50, 90, 99, 99.9])
+    out = {"mean": float(counts.mean()), "median": float(p[0]), "p90": float(p[1]), "p99": float(p[2]),
+           "p99.9": float(p[3]), "max": float(counts.max()), "zero": float((counts == 0).mean()),
+           "bright64": float((counts > 64).mean()), "bright128": float((counts > 128).mean())}
+    r = scan.ranges
+    for lo, hi in STAT_BANDS:
+        band = (r >= lo) & (r < hi)
+        out[f"mean {lo}-{hi} m"] = float(counts[:, band].mean()) if band.any() else float("nan")
+    return out

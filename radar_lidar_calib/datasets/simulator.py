@@ -1,0 +1,233 @@
+"""The ground-truth drive simulator: a world, a drive, a sensor rig, and every measurement in time order.
+
+``Simulation(SimConfig(scene=..., duration=..., seed=...))`` makes recordings like those of the
+paper's platform (MulRan: Navtech CIR204-H radar, Ouster OS1-64 LiDAR, Xsens IMU) with known
+ground truth. Times inside are seconds from the drive's start; every stamp handed out is absolute
+(``start_ns`` + t, integer ns). A LiDAR cloud is stamped at the start of its turn (the Ouster
+``t`` field counts from there); a radar image where ``radar.stamp`` of its layout says.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..imu import ImuSample
+from ..lidar import LidarScan
+from ..odometry import OdometrySample
+from ..radar import PRESETS, RadarLayout, RadarScan
+from ..transforms import inverse, matrix_from_xyzrpy, planar, quaternion
+from .drive import Drive, DriveProfile, make_drive
+from .sensor_models import (ImuModel, LidarModel, LidarSweep, OdometryModel, RadarModel, imu_track,
+                            lidar_sweep, odometry_track, radar_sweep)
+from .world import SCENES, World, make_world
+
+DEG = np.pi / 180
+
+
+@dataclass(frozen=True)
+class Rig:
+    """Sensor mountings on the base: ``[x, y, z, roll, pitch, yaw]`` (m, rad) of each sensor (T_base_sensor)."""
+
+    lidar: tuple
+    radar: tuple
+    imu: tuple
+
+    def T_base(self, sensor: str) -> np.ndarray:
+        return matrix_from_xyzrpy(getattr(self, sensor))
+
+    @property
+    def T_lidar_radar(self) -> np.ndarray:
+        return inverse(self.T_base("lidar")) @ self.T_base("radar")
+
+
+#: Rigs: MulRan's (the LiDAR faces backwards), and others with larger offsets and other yaws.
+RIGS = {
+    "mulran": Rig((1.7042, -0.021, 1.8047, 0.0, 0.0, 179.6654 * DEG), (1.50, -0.04, 1.97, 0.0, 0.0, 0.9 * DEG),
+                  (0.0, 0.0, 0.8, 0.0, 0.0, 0.0)),
+    "forward": Rig((1.2, 0.0, 1.9, 0.0, 0.0, 0.0), (2.1, 0.25, 1.55, 0.0, 0.0, -3.0 * DEG),
+                   (0.3, 0.0, 0.9, 0.0, 0.0, 0.0)),
+    "large_offset": Rig((0.4, 0.45, 2.0, 0.0, 0.0, 90.0 * DEG), (3.3, -0.7, 0.95, 0.0, 0.0, -12.0 * DEG),
+                        (-0.5, 0.2, 1.0, 0.0, 0.0, 180.0 * DEG)),
+    "sideways": Rig((1.0, 0.0, 1.95, 0.0, 0.0, -90.0 * DEG), (1.9, 0.85, 1.5, 0.0, 0.0, 45.0 * DEG),
+                    (0.1, -0.2, 1.1, 0.0, 0.0, 90.0 * DEG)),
+}
+
+FRAMES = {"world": "world", "odom": "odom", "base": "base_link", "lidar": "lidar", "radar": "radar", "imu": "imu"}
+TOPICS = {"radar": "/radar/polar", "lidar": "/lidar/points", "imu": "/imu/data", "odom": "/odom"}
+#: log (arrival) delay after a measurement is complete, ns
+LATENCY_NS = {"radar": 8_000_000, "lidar": 6_000_000, "imu": 1_000_000, "odom": 25_000_000}
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """What to simulate. ``start_ns``: the absolute time (ns since the epoch) of the drive's start."""
+
+    scene: str = "street_canyon"
+    duration: float = 10.0
+    seed: int = 0
+    rig: str = "mulran"
+    radar_preset: str = "mulran"
+    start_ns: int = 1_567_000_000_000_000_000
+    lidar: LidarModel = field(default_factory=LidarModel)
+    radar: RadarModel = field(default_factory=RadarModel)
+    imu: ImuModel = field(default_factory=ImuModel)
+    odometry: OdometryModel = field(default_factory=OdometryModel)
+    drive: DriveProfile = field(default_factory=DriveProfile)
+
+    def __post_init__(self):
+        if self.scene not in SCENES:
+            raise ValueError(f"scene {self.scene!r} is not one of {SCENES}")
+        if self.rig not in RIGS:
+            raise ValueError(f"rig {self.rig!r} is not one of {tuple(RIGS)}")
+        if self.radar_preset not in PRESETS:
+            raise ValueError(f"radar preset {self.radar_preset!r} is not one of {tuple(PRESETS)}")
+        if not self.duration > 0:
+            raise ValueError(f"duration {self.duration!r} is not > 0 s")
+
+
+class Simulation:
+    """One simulated recording. Sweeps are computed on demand, each from its own seeded generator."""
+
+    def __init__(self, config: SimConfig = SimConfig(), world: World | None = None, drive: Drive | None = None):
+        self.config = config
+        self.world = world if world is not None else make_world(config.scene, config.seed)
+        self.drive = drive if drive is not None else make_drive(self.world.route, config.duration + 1.0,
+                                                                config.drive, config.seed)
+        self.rig = RIGS[config.rig]
+        self.layout: RadarLayout = config.radar.layout(PRESETS[config.radar_preset])
+        self._imu = self._odom = None
+
+    # ------------------------------------------------------------------ clocks
+
+    @property
+    def start(self) -> float:
+        """Absolute time (s) of the drive's start."""
+        return self.config.start_ns * 1e-9
+
+    def stamp_ns(self, t: float) -> int:
+        """Absolute stamp (ns) of drive time ``t`` s."""
+        return self.config.start_ns + int(round(t * 1e9))
+
+    def _rng(self, stream: int, index: int = 0) -> np.random.Generator:
+        return np.random.default_rng([self.config.seed, stream, index])
+
+    @property
+    def lidar_count(self) -> int:
+        """LiDAR turns wholly inside the drive."""
+        return int(np.floor(self.config.duration / self.config.lidar.scan_period + 1e-9))
+
+    @property
+    def radar_count(self) -> int:
+        return int(np.floor(self.config.duration / self.config.radar.scan_period + 1e-9))
+
+    def lidar_start(self, k: int) -> float:
+        return k * self.config.lidar.scan_period
+
+    def radar_stamp(self, k: int) -> float:
+        """Drive time (s) of radar sweep ``k``'s stamp (sweep k spans [k T, (k + 1) T])."""
+        T = self.config.radar.scan_period
+        return (k + {"start": 0.0, "middle": 0.5, "end": 1.0}[self.layout.stamp]) * T
+
+    # ------------------------------------------------------------------ measurements
+
+    def lidar_sweep(self, k: int) -> LidarSweep:
+        """Turn ``k`` (drive-time columns, organised, with the hit primitive of every beam)."""
+        return lidar_sweep(self.world, self.drive, self.rig.T_base("lidar"), self.config.lidar,
+                           self.lidar_start(k), self._rng(1, k))
+
+    def lidar_scan(self, k: int, sweep: LidarSweep | None = None) -> LidarScan:
+        """Turn ``k`` as a :class:`LidarScan` on the absolute clock, organised beams x columns
+        (row-major; no return = NaN), stamped at the turn's start."""
+        sweep = sweep or self.lidar_sweep(k)
+        B, C = sweep.intensity.shape
+        stamp = self.stamp_ns(sweep.start) * 1e-9
+        times = np.broadcast_to(stamp + (sweep.times - sweep.start)[None, :], (B, C)).ravel()
+        return LidarScan(sweep.xyz.reshape(-1, 3), sweep.intensity.ravel(), times, stamp, FRAMES["lidar"])
+
+    def radar_scan(self, k: int, absolute: bool = True) -> RadarScan:
+        """Sweep ``k``; ``absolute`` puts stamp and azimuth times on the absolute clock."""
+        scan = radar_sweep(self.world, self.drive, self.rig.T_base("radar"), self.config.radar, self.layout,
+                           self.radar_stamp(k), self._rng(2, k))
+        if absolute:
+            stamp = self.stamp_ns(scan.stamp) * 1e-9
+            scan.times = stamp + (scan.times - scan.stamp)
+            scan.stamp = stamp
+        scan.frame_id = FRAMES["radar"]
+        return scan
+
+    def imu(self):
+        """The whole IMU track (drive times)."""
+        if self._imu is None:
+            self._imu = imu_track(self.drive, self.rig.T_base("imu"), self.config.imu, 0.0,
+                                  self.config.duration, self._rng(3))
+        return self._imu
+
+    def odometry(self):
+        """The whole odometry track (drive times)."""
+        if self._odom is None:
+            self._odom = odometry_track(self.drive, self.config.odometry, 0.0, self.config.duration, self._rng(4))
+        return self._odom
+
+    def imu_sample(self, i: int) -> ImuSample:
+        tr = self.imu()
+        return ImuSample(self.stamp_ns(tr.times[i]) * 1e-9, tr.gyro[i], tr.accel[i], tr.orientation[i],
+                         FRAMES["imu"])
+
+    def odometry_sample(self, i: int) -> OdometrySample:
+        tr = self.odometry()
+        return OdometrySample(self.stamp_ns(tr.times[i]) * 1e-9, tr.T_odom_base[i], tr.linear[i], tr.angular[i],
+                              FRAMES["odom"], FRAMES["base"])
+
+    def events(self) -> list[tuple[int, str, int]]:
+        """Every measurement as (arrival ns, sensor, index), in arrival order: a scan arrives when
+        its sweep is complete, plus a small latency."""
+        c = self.config
+        ev = [(self.stamp_ns(self.lidar_start(k) + c.lidar.scan_period) + LATENCY_NS["lidar"], "lidar", k)
+              for k in range(self.lidar_count)]
+        ev += [(self.stamp_ns((k + 1) * c.radar.scan_period) + LATENCY_NS["radar"], "radar", k)
+               for k in range(self.radar_count)]
+        ev += [(self.stamp_ns(t) + LATENCY_NS["imu"], "imu", i) for i, t in enumerate(self.imu().times)]
+        ev += [(self.stamp_ns(t) + LATENCY_NS["odom"], "odom", i) for i, t in enumerate(self.odometry().times)]
+        order = {"imu": 0, "odom": 1, "lidar": 2, "radar": 3}
+        return sorted(ev, key=lambda e: (e[0], order[e[1]], e[2]))
+
+    # ------------------------------------------------------------------ ground truth
+
+    def ground_truth(self, rate: float = 100.0) -> dict:
+        """Plain data of the truth: T_lidar_radar, every mounting, and the base trajectory."""
+        T = self.rig.T_lidar_radar
+        x, y, yaw = planar(T)
+        times = np.arange(0, int(np.floor(self.config.duration * rate)) + 1) / rate
+        poses = self.drive.pose(times)
+        traj = np.column_stack([self.start + times, poses[:, :3, 3], quaternion(poses)])
+        cfg = dataclasses.asdict(self.config)
+        return {
+            "description": "radar_lidar_calib simulator ground truth. T_a_b maps frame b into a (REP 103); "
+                           "mounts are [x, y, z, roll, pitch, yaw] (m, rad) of each sensor in base_link; "
+                           "trajectory rows are [t, x, y, z, qx, qy, qz, qw] of base_link in world.",
+            "scene": self.config.scene, "seed": self.config.seed, "rig": self.config.rig,
+            "duration": self.config.duration, "start_time": self.start, "start_ns": self.config.start_ns,
+            "frames": dict(FRAMES), "topics": dict(TOPICS),
+            "T_lidar_radar": {"x": float(x), "y": float(y), "yaw": float(yaw), "yaw_deg": float(np.degrees(yaw)),
+                              "matrix": np.round(T, 12).tolist()},
+            "mounts": {s: [float(v) for v in getattr(self.rig, s)] for s in ("lidar", "radar", "imu")},
+            "T_world_odom": np.round(self.odometry().T_world_odom, 12).tolist(),
+            "radar_layout": self.layout.to_params(),
+            "config": {k: v for k, v in cfg.items() if not isinstance(v, dict)},
+            "models": {k: v for k, v in cfg.items() if isinstance(v, dict)},
+            "trajectory": np.round(traj, 9).tolist(),
+        }
+
+    def parameters(self) -> dict:
+        """The package parameters (flat names) that read this recording correctly."""
+        c = self.config
+        params = dict(self.layout.to_params())
+        params.update({
+            "lidar.scan_period": c.lidar.scan_period, "lidar.stamp": "start", "lidar.rotation": "ccw",
+            "lidar.start_azimuth": float(c.lidar.start_azimuth),
+            "lidar.mount": [float(v) for v in self.rig.lidar], "imu.mount": [float(v) for v in self.rig.imu],
+            "base_frame": FRAMES["base"], "lidar_frame": FRAMES["lidar"], "radar_frame": FRAMES["radar"],
+        })
+        return params
