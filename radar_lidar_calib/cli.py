@@ -82,6 +82,42 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_simulate(args) -> int:
+    from .datasets.recording import write_recording
+    from .datasets.simulator import SimConfig, Simulation
+
+    try:
+        config = SimConfig(scene=args.scene, duration=args.duration, seed=args.seed, rig=args.rig,
+                           radar_preset=args.radar_preset or "mulran")
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()):
+        raise ConfigError(f"--out {out}: the folder exists and is not empty")
+    sim = Simulation(config)
+    try:
+        target = write_recording(sim, out, args.format, progress=not args.quiet)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+    truth = sim.ground_truth(rate=1.0)["T_lidar_radar"]
+    print(f"{args.format} recording: {target}")
+    print(f"parameters: {out / 'params.yaml'}")
+    print(f"ground truth: {out / 'ground_truth.yaml'} (T_lidar_radar x = {truth['x']:.4f} m, "
+          f"y = {truth['y']:.4f} m, yaw = {truth['yaw_deg']:.4f} deg)")
+    return 0
+
+
+def cmd_mulran_to_bag(args) -> int:
+    from .datasets.mulran import mulran_to_bag
+
+    out = Path(args.out)
+    if (out / "bag").exists():
+        raise ConfigError(f"--out {out}: {out / 'bag'} exists already")
+    print(f"bag: {mulran_to_bag(args.folder, out, args.format, progress=not args.quiet)}")
+    print(f"parameters: {out / 'params.yaml'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="radar-lidar-calib",
@@ -111,6 +147,40 @@ def build_parser() -> argparse.ArgumentParser:
                                    "../shared/data when present) and write their BEV images.")
     p.add_argument("--out", default="demo_out", metavar="DIR")
     p.set_defaults(func=cmd_demo)
+
+    from .datasets.recording import FORMATS
+    from .datasets.simulator import RIGS
+    from .datasets.world import SCENES
+
+    p = sub.add_parser("simulate", help="simulate a drive with ground truth into a ROS 2 bag or a MulRan folder",
+                       description="Simulate a drive of the paper's platform (Navtech CIR204-H-like radar, "
+                                   "Ouster OS1-64-like LiDAR, IMU, drifting odometry) through a seeded world, "
+                                   "and write it to OUT as a ROS 2 bag (OUT/bag, mcap or sqlite3) or a "
+                                   "MulRan sequence folder, with OUT/params.yaml (the parameters that read "
+                                   "it) and OUT/ground_truth.yaml (T_lidar_radar, mounts, trajectory). The "
+                                   "same seed gives the same bytes.")
+    p.add_argument("--scene", default="street_canyon", choices=SCENES)
+    p.add_argument("--duration", type=float, default=10.0, metavar="S", help="seconds of driving (default 10)")
+    p.add_argument("--seed", type=int, default=0, metavar="N")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty)")
+    p.add_argument("--format", default="mcap", choices=FORMATS)
+    p.add_argument("--rig", default="mulran", choices=list(RIGS),
+                   help="sensor mountings: mulran (the LiDAR faces backwards) or another rig")
+    p.add_argument("--radar-preset", choices=list(PRESETS),
+                   help="layout of the radar images in a bag (default mulran; a MulRan folder needs mulran)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("mulran-to-bag", help="convert a MulRan sequence folder into a ROS 2 bag",
+                       description="Convert a MulRan sequence folder (sensor_data/radar/polar, "
+                                   "sensor_data/Ouster, xsens_imu.csv, data_stamp.csv, global_pose.csv) into "
+                                   "OUT/bag with /radar/polar, /lidar/points, /imu/data and /odom, and "
+                                   "OUT/params.yaml.")
+    p.add_argument("folder", metavar="FOLDER")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--format", default="mcap", choices=["mcap", "sqlite3"])
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_mulran_to_bag)
 
     p = sub.add_parser("params", help="list every parameter with its default and meaning")
     p.set_defaults(func=lambda a: print("\n".join(
