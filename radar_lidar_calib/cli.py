@@ -91,6 +91,9 @@ def cmd_simulate(args) -> int:
                            radar_preset=args.radar_preset or "mulran")
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
+    if args.format == "mulran" and config.radar_preset != "mulran":
+        raise ConfigError(f"--format mulran writes MulRan polar PNGs: --radar-preset {config.radar_preset} "
+                          "cannot be used with it")
     out = Path(args.out)
     if out.exists() and any(out.iterdir()):
         raise ConfigError(f"--out {out}: the folder exists and is not empty")

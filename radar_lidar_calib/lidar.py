@@ -49,20 +49,21 @@ class SpinModel:
 
     The head turns ``rotation`` (``ccw`` | ``cw`` seen from above) once per ``scan_period`` s,
     starting at the REP 103 angle ``start_azimuth`` (rad); the stamp marks the ``start`` or
-    the ``end`` of that turn. KITTI's HDL-64E stores its points counter-clockwise from the
-    front (checked on the samples by the tests); drivers that cut the scan at the back use
-    ``start_azimuth`` = pi.
+    the ``end`` of that turn. The default is an Ouster's: clockwise from the back (the Ouster
+    SDK's XYZ table puts column v at encoder angle 2 pi - 2 pi v / W of the lidar frame, which
+    faces the connector, and the sensor frame turns it by pi). KITTI's HDL-64E stores its
+    points counter-clockwise from the front (checked on the samples by the tests).
     """
 
     scan_period: float = 0.1
     stamp: str = "start"
-    rotation: str = "ccw"
+    rotation: str = "cw"
     start_azimuth: float = np.pi
 
     @classmethod
     def from_params(cls, params: dict) -> "SpinModel":
         return cls(float(params.get("lidar.scan_period", 0.1)), str(params.get("lidar.stamp", "start")),
-                   str(params.get("lidar.rotation", "ccw")), float(params.get("lidar.start_azimuth", np.pi)))
+                   str(params.get("lidar.rotation", "cw")), float(params.get("lidar.start_azimuth", np.pi)))
 
     def __post_init__(self):
         if self.stamp not in ("start", "end"):

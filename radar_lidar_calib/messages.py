@@ -23,6 +23,12 @@ def stamp_seconds(stamp) -> float:
     return int(sec) + int(nsec) * 1e-9
 
 
+def ns_seconds(ns: int) -> float:
+    """Integer nanoseconds as float seconds, the way :func:`stamp_seconds` reads a message back."""
+    sec, nsec = divmod(int(ns), 1_000_000_000)
+    return sec + nsec * 1e-9
+
+
 def stamp_parts(t: float) -> tuple[int, int]:
     """Float seconds as (sec, nanosec) with 0 <= nanosec < 1e9, rounded to the nearest ns."""
     sec = int(np.floor(t))
@@ -51,6 +57,11 @@ class MessageTypes:
     def header(self, stamp: float, frame_id: str):
         sec, nanosec = stamp_parts(stamp)
         return self.Header(stamp=self.Time(sec=sec, nanosec=nanosec), frame_id=frame_id)
+
+    def time_ns(self, ns: int):
+        """A ``builtin_interfaces/Time`` of integer nanoseconds, exactly."""
+        sec, nanosec = divmod(int(ns), 1_000_000_000)
+        return self.Time(sec=sec, nanosec=nanosec)
 
     def msg(self, name: str) -> type:
         """Any message class by its ROS name, e.g. ``msg('sensor_msgs/msg/Imu')``."""

@@ -327,7 +327,11 @@ def stamp_from_filename(path: str | Path) -> float | None:
     if not match:
         return None
     digits = match.group(1)
-    unit = {19: 1e-9, 16: 1e-6, 13: 1e-3, 10: 1.0}.get(len(digits))
+    if len(digits) == 19:
+        from .messages import ns_seconds
+
+        return ns_seconds(int(digits))  # the same float a message header of this stamp reads as
+    unit = {16: 1e-6, 13: 1e-3, 10: 1.0}.get(len(digits))
     return None if unit is None else int(digits) * unit
 
 
@@ -376,12 +380,12 @@ def read_radar_png(path: str | Path, layout: RadarLayout | str | None = None) ->
     return scan_from_array(image, layout, stamp, str(path))
 
 
-def polar_image(scan: RadarScan, layout: RadarLayout, dtype=np.uint8) -> np.ndarray:
+def polar_image(scan: RadarScan, layout: RadarLayout, dtype=np.uint8, time_unit: float = 1e-6) -> np.ndarray:
     """The polar image (2D array) that decodes back to ``scan`` under ``layout``.
 
     Inverse of :func:`scan_from_array` for writing files and messages: intensities are scaled
     to the full range of ``dtype``; with metadata columns the rows carry the azimuth times
-    (int64 µs) and encoder counts of the scan.
+    (int64 in ``time_unit`` s: 1e-6 as Oxford and Boreas, 1e-9 as MulRan) and encoder counts.
     """
     dtype = np.dtype(dtype)
     bins = np.clip(scan.intensity, 0, 1) if dtype.kind in "ui" else scan.intensity
@@ -394,7 +398,7 @@ def polar_image(scan: RadarScan, layout: RadarLayout, dtype=np.uint8) -> np.ndar
         turns = layout.direction_sign * (scan.azimuths - layout.azimuth_offset) / (2 * np.pi)
         encoder = np.mod(np.round(turns * layout.encoder_size), layout.encoder_size).astype("<u2")
         meta = np.zeros((bins.shape[0], NAVTECH_METADATA_COLUMNS), np.uint8)
-        meta[:, 0:8] = np.round(scan.times * 1e6).astype("<i8")[:, None].view(np.uint8)
+        meta[:, 0:8] = np.round(scan.times / time_unit).astype("<i8")[:, None].view(np.uint8)
         meta[:, 8:10] = encoder[:, None].view(np.uint8)
         meta[:, 10] = 255 if scan.flags is None else scan.flags
         bins = np.concatenate([meta, bins], axis=1)
@@ -461,7 +465,7 @@ def _geometry_key(scan: RadarScan, grid: BevGrid, n_bins: int):
     return (scan.azimuths.tobytes(), n_bins, scan.range_resolution, scan.range_offset, grid)
 
 
-def _used_bins(scan: RadarScan, grid: BevGrid) -> int:
+def bins_in_grid(scan: RadarScan, grid: BevGrid) -> int:
     """Number of leading bins whose centre can fall inside the grid."""
     reach = (grid.max_radius - scan.range_offset) / scan.range_resolution
     return int(np.clip(np.ceil(reach), 0, scan.intensity.shape[1]))
@@ -481,7 +485,7 @@ def _forward_table(scan: RadarScan, grid: BevGrid, n_bins: int):
 
 
 def _forward_bev(scan: RadarScan, grid: BevGrid) -> np.ndarray:
-    n_bins = _used_bins(scan, grid)
+    n_bins = bins_in_grid(scan, grid)
     out = np.zeros(grid.rows * grid.cols, np.float32)
     if n_bins == 0 or scan.intensity.shape[0] == 0:
         return out.reshape(grid.shape)
@@ -524,7 +528,7 @@ def _closes_the_turn(scan: RadarScan) -> bool:
 
 
 def _backward_bev(scan: RadarScan, grid: BevGrid) -> np.ndarray:
-    n_bins = _used_bins(scan, grid)
+    n_bins = bins_in_grid(scan, grid)
     if n_bins == 0 or scan.intensity.shape[0] == 0:
         return np.zeros(grid.shape, np.float32)
     map_x, map_y = _BACKWARD_MAPS.get(_geometry_key(scan, grid, n_bins),

@@ -93,6 +93,7 @@ def test_bag_reads_back_with_rosbags_and_rclpy(sim, mcap_dir, tmp_path, storage)
     for conn, t, raw, msg in _reader_messages(bag):
         assert t >= last  # written in arrival order
         last = t
+        assert msg.header.stamp.nanosec % 1_000_000 == 0  # exact ns stamps (the sim's clock ticks in ms)
         native = deserialize_message(raw, get_message(conn.msgtype))
         if conn.topic == TOPICS["radar"]:
             k = seen["radar"]
@@ -175,6 +176,9 @@ def test_mulran_folder_reads_back_and_converts_to_a_bag(sim, mulran_dir, tmp_pat
     assert topics["/radar/polar"] == ("sensor_msgs/msg/Image", sim.radar_count)
     assert topics["/lidar/points"] == ("sensor_msgs/msg/PointCloud2", sim.lidar_count)
     assert topics["/imu/data"][1] == len(sim.imu().times) and topics["/odom"][1] == len(stamps)
+    odom = [m for c, _, _, m in _reader_messages(bag) if c.topic == "/odom"]
+    speed = np.linalg.norm([[m.twist.twist.linear.x, m.twist.twist.linear.y] for m in odom], axis=1)
+    assert np.allclose(speed[5:-5], sim.drive.speed((stamps[5:-5] - sim.config.start_ns) * 1e-9), atol=0.05)
     params = load_params(tmp_path / "converted/params.yaml")
     layout = RadarLayout.from_params(params)
     assert layout == PRESETS["mulran"]
@@ -221,3 +225,16 @@ def test_a_bag_in_another_radar_layout_decodes_with_its_parameter_file(tmp_path)
     assert np.allclose(got.times, want.times, atol=1e-6) and np.allclose(got.azimuths, want.azimuths, atol=1e-3)
     with pytest.raises(ValueError, match="mulran radar preset"):
         write_recording(sim, tmp_path / "m", "mulran", progress=False)
+
+
+def test_a_failed_conversion_leaves_no_bag(mulran_dir, tmp_path):
+    from radar_lidar_calib.errors import DecodeError
+
+    shutil.copytree(mulran_dir, tmp_path / "Seq")
+    broken = sorted((tmp_path / "Seq/sensor_data/ouster").glob("*.bin"))[3]
+    broken.write_bytes(broken.read_bytes()[:1000])  # truncated mid-point
+    with pytest.raises(DecodeError, match="size"):
+        mulran_to_bag(tmp_path / "Seq", tmp_path / "out", "mcap", progress=False)
+    assert not (tmp_path / "out" / "bag").exists()
+    assert main(["simulate", "--format", "mulran", "--radar-preset", "oxford", "--out", str(tmp_path / "x"),
+                 "--quiet"]) == 1 and not (tmp_path / "x").exists()

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from radar_lidar_calib.datasets.drive import DriveProfile, make_drive
-from radar_lidar_calib.datasets.raycast import GROUND, first_hits
+from radar_lidar_calib.datasets.raycast import GROUND, first_hits, intersect
 from radar_lidar_calib.datasets.sensor_models import (ImuModel, LidarModel, RadarModel, ideal_imu, imu_track,
                                                       odometry_track, OdometryModel)
 from radar_lidar_calib.datasets.simulator import RIGS, SimConfig, Simulation
@@ -58,8 +58,24 @@ def test_drive_speeds_stops_and_attitude():
     assert np.abs(rpy[:, :2]).max() < np.radians(3) and np.abs(rpy[:, :2]).max() > np.radians(0.1)
     acc = np.linalg.norm(drive._xyz(t, 2)[:, :2], axis=1)
     assert acc.max() < 5.0  # within tyre grip: braking, accelerating and curves
-    # the drive follows the road
+    # the drive follows the road, and drives on after every stop
     assert world.route.distance(drive.xyz_rpy(t)[0][:, :2]).max() < 0.3
+    last_stop = np.nonzero(stopped)[0].max() * 0.01
+    assert last_stop < 59 and speed[-100:].min() > 3.0
+    # it leans out of curves: a left turn (positive lateral acceleration) rolls it right side down
+    vel, acc = drive.velocity(t), drive._xyz(t, 2)
+    a_lat = (vel[:, 0] * acc[:, 1] - vel[:, 1] * acc[:, 0]) / np.maximum(speed, 0.1)
+    turning = np.abs(a_lat) > 1.0
+    assert turning.any() and (np.sign(rpy[turning, 0]) == np.sign(a_lat[turning])).mean() > 0.9
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_long_drives_keep_slowing_for_curves(scene):
+    world = make_world(scene, 0)
+    drive = make_drive(world.route, 300.0, DriveProfile(stops_per_minute=0.0), seed=3)
+    t = np.arange(0, 300, 0.02)
+    assert np.sum(drive.speed(t)) * 0.02 > 1.5 * world.route.length or world.route.length > 3000  # laps
+    assert np.linalg.norm(drive._xyz(t, 2)[:, :2], axis=1).max() < 3.0
 
 
 def test_lidar_points_lie_on_the_surfaces_they_hit(canyon):
@@ -99,6 +115,43 @@ def test_moving_objects_are_hit_where_they_are_at_that_time():
     assert np.isinf(r[0])  # a second later the car is no longer in front of that ray
 
 
+def _brute_first_hits(world, o, d, t, max_range):
+    """Every ray against every primitive, no culling."""
+    n, P = len(o), world.n_primitives
+    rays, prim = np.repeat(np.arange(n), P), np.tile(np.arange(P), n)
+    tt = intersect(world, prim, o[rays], d[rays], t[rays]).reshape(n, P)
+    best = tt.min(1)
+    best_id = np.where(np.isfinite(best), tt.argmin(1), -2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ground = np.where(d[:, 2] < 0, -o[:, 2] / d[:, 2], np.inf)
+    best_id = np.where(ground < best, GROUND, best_id)
+    best = np.minimum(ground, best)
+    return np.where(best > max_range, np.inf, best), np.where(best > max_range, -2, best_id)
+
+
+def test_ray_culling_never_loses_a_hit():
+    # movers off the centreline of a tight loop move faster than the road; culling must still hold
+    route = Route.through([[20 * np.cos(a), 20 * np.sin(a)] for a in np.linspace(0, 2 * np.pi, 40, endpoint=False)])
+    world = custom_world(route, boxes=[(0, 0, 0, 2.3, 0.9, 0, 1.5, "moving_car")] * 4,
+                         cylinders=[(0, 0, 0.25, 0, 1.8, "pedestrian")] * 4)
+    world.box_mover[:], world.cyl_mover[:] = np.arange(4), np.arange(4, 8)
+    world.mover_s0 = np.linspace(0, route.length, 8, endpoint=False)
+    world.mover_speed = np.array([12.0, -12, 12, -12, 1.5, -1.5, 1.5, -1.5])
+    world.mover_offset = np.array([10.0, -5, 8, -10, 12, -8, 6, 9])
+    rng = np.random.default_rng(0)
+    for w, height in ((world, 1.0), (make_world("street_canyon", 1), 1.9)):
+        for trial in range(3):
+            n = 2500
+            t = np.sort(rng.uniform(0, 0.25, n)) + 3 * trial
+            xy = w.route.at(np.array([40.0 * trial]))[0] if w is not world else np.zeros((1, 2))
+            o = np.column_stack([xy + rng.uniform(-0.5, 0.5, (n, 2)), np.full(n, height)])
+            ang, el = rng.uniform(-np.pi, np.pi, n), rng.uniform(-0.29, 0.29, n)
+            d = np.column_stack([np.cos(ang) * np.cos(el), np.sin(ang) * np.cos(el), np.sin(el)])
+            got, want = first_hits(w, o, d, t, 120.0), _brute_first_hits(w, o, d, t, 120.0)
+            assert np.array_equal(got[1], want[1]) and np.allclose(got[0], want[0], equal_nan=True)
+            assert (want[1] >= 0).sum() > 50  # object hits, not only the ground
+
+
 def _bright_cells(scan, threshold):
     az, b = np.nonzero(scan.intensity * 255 > threshold)
     r = scan.ranges[b]
@@ -115,7 +168,30 @@ def test_bright_radar_cells_sit_at_world_objects_with_the_pose_of_their_azimuth(
     r = np.hypot(*xy.T)
     tol = 0.5 + r * np.tan(np.radians(1.2 * sim.config.radar.beamwidth / 2))
     err = sim.world.footprint_distance(world_xy, scan.times[az])
-    assert (err < tol).mean() > 0.99
+    assert (err < tol).mean() > 0.99 and np.median(err) < 0.3
+
+
+def test_radar_returns_of_poles_need_the_pose_of_their_own_azimuth():
+    # sparse poles: a point put with the wrong pose lands away from every object
+    rng = np.random.default_rng(0)
+    route = Route.through([[-200, 0], [600, 0]], closed=False)
+    xy = np.column_stack([rng.uniform(150, 300, 60), rng.choice([-1, 1], 60) * rng.uniform(6, 50, 60)])
+    world = custom_world(route, cylinders=[(x, y, 0.3, 0, 6, "pole") for x, y in xy])
+    profile = DriveProfile(cruise_speed=10, start_speed=10, stops_per_minute=0, undulation=0.0,
+                           roll_per_lateral=0.0, pitch_per_accel=0.0, start_s=400.0)
+    sim = Simulation(SimConfig(duration=1.0, radar=RadarModel(artefacts=False)), world=world,
+                     drive=make_drive(route, 2.0, profile, seed=0))
+    scan = sim.radar_scan(1, absolute=False)
+    az, cells = _bright_cells(scan, 60)
+    P = np.column_stack([cells, np.zeros(len(az))])
+    T_radar = sim.rig.T_base("radar")
+    medians = {}
+    for name, T in (("own", sim.drive.pose(scan.times[az]) @ T_radar),
+                    ("mid-sweep", sim.drive.pose(np.full(len(az), scan.times[200])) @ T_radar),
+                    ("yaw + 1 deg", sim.drive.pose(scan.times[az]) @ T_radar @ matrix_from_xyzrpy([0, 0, 0, 0, 0, 0.01745]))):
+        medians[name] = np.median(world.footprint_distance(apply(T, P)[:, :2], scan.times[az]))
+    assert medians["own"] < 0.25 and medians["mid-sweep"] > 1.6 * medians["own"], medians
+    assert medians["yaw + 1 deg"] > 1.4 * medians["own"], medians
 
 
 def test_radar_artefacts_keep_most_bright_cells_on_objects(canyon):

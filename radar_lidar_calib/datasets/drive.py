@@ -82,11 +82,14 @@ def speed_profile(route: Route, duration: float, profile: DriveProfile, rng: np.
     n = int(np.ceil(duration / dt)) + 1
     t = np.arange(n) * dt
     ds = 0.5
-    s_grid = np.arange(0, route.length + 200, ds)
+    # one lap of a closed route (wrapping around), or the open route and its end
+    s_grid = np.arange(0, route.length, ds) if route.closed else np.arange(0, route.length + 200, ds)
     curve_limit = np.sqrt(profile.max_lateral / np.maximum(np.abs(route.curvature_at(s_grid + profile.start_s)), 1e-6))
     # look ahead far enough to brake: v^2 / (2 a) at max speed
     look = int(profile.max_speed ** 2 / (2 * profile.max_accel) / ds) + 1
-    ahead = minimum_filter1d(curve_limit, size=2 * look + 1, origin=-look, mode="nearest")
+    ahead = minimum_filter1d(curve_limit, size=2 * look + 1, origin=-look, mode="wrap" if route.closed else "nearest")
+    lookup = (lambda s: ahead[int(s / ds) % len(ahead)]) if route.closed else \
+        (lambda s: ahead[min(int(s / ds), len(ahead) - 1)])
     stops = []
     n_stops = int(np.floor(profile.stops_per_minute * duration / 60.0 + 0.5))
     if n_stops and duration > 12:  # spread over the drive, each somewhere in its own stretch
@@ -99,10 +102,10 @@ def speed_profile(route: Route, duration: float, profile: DriveProfile, rng: np.
     pending = list(stops)
     halt_until = None  # while stopping: the time to drive on again (set once the vehicle stands)
     for k in range(1, n):  # a rate-limited speed controller, once per 10 ms knot
-        target = min(profile.cruise_speed, profile.max_speed, ahead[min(int(s[k - 1] / ds), len(ahead) - 1)])
+        target = min(profile.cruise_speed, profile.max_speed, lookup(s[k - 1]))
         if pending and t[k] >= pending[0] - v[k - 1] / profile.max_accel - 1.5:
             target = 0.0
-            if v[k - 1] == 0.0:
+            if v[k - 1] < 0.05:  # standing (the controller only approaches 0)
                 halt_until = t[k] + profile.stop_duration if halt_until is None else halt_until
                 if t[k] >= halt_until:
                     pending.pop(0)
@@ -110,6 +113,8 @@ def speed_profile(route: Route, duration: float, profile: DriveProfile, rng: np.
         a = np.clip((target - v[k - 1]) / 1.0, -profile.max_accel, profile.max_accel)
         a = a_prev + np.clip(a - a_prev, -3.0 * dt, 3.0 * dt)  # jerk at most 3 m/s^3
         v[k] = max(0.0, v[k - 1] + a * dt)
+        if target == 0.0 and v[k] < 0.05:
+            v[k], a = 0.0, 0.0
         a_prev = a if v[k] > 0 else 0.0
         s[k] = s[k - 1] + 0.5 * (v[k - 1] + v[k]) * dt
     return t, s + profile.start_s, v
@@ -137,7 +142,8 @@ def make_drive(route: Route, duration: float, profile: DriveProfile | None = Non
     a_long = np.gradient(v, dt)
     a_lat = v ** 2 * route.curvature_at(s)
     smooth = lambda x: gaussian_filter1d(rng.normal(0, 1, len(t)), 1.5 * RATE) * x * 12  # noqa: E731
-    roll = -profile.roll_per_lateral * gaussian_filter1d(a_lat, 10) + smooth(profile.undulation)
+    # the body leans out of a curve: a left turn (a_lat > 0) lowers the right side, roll > 0
+    roll = profile.roll_per_lateral * gaussian_filter1d(a_lat, 10) + smooth(profile.undulation)
     pitch = -profile.pitch_per_accel * gaussian_filter1d(a_long, 10) + smooth(profile.undulation)
     xyz = np.column_stack([xy, np.zeros(len(t))])
     return Drive(t, xyz, np.column_stack([roll, pitch, np.unwrap(heading)]), v)

@@ -23,8 +23,9 @@ import numpy as np
 from ..errors import DecodeError
 from ..imu import ImuSample
 from ..lidar import LidarScan, SpinModel
+from ..messages import ns_seconds
 from ..radar import PRESETS, RadarScan, polar_image, read_radar_png
-from ..transforms import matrix
+from ..transforms import inverse, matrix
 
 OUSTER_BEAMS, OUSTER_COLUMNS, OUSTER_PERIOD = 64, 1024, 0.1
 IMU_COLUMNS = 17
@@ -87,7 +88,7 @@ def _sensor_dir(folder: Path, *names: str) -> Path | None:
 
 def read_ouster_bin(path: Path, stamp: float | None = None) -> LidarScan:
     """A MulRan Ouster ``.bin``: point times from the column (index // 64) of a full 64 x 1024 scan,
-    from azimuth (counter-clockwise from the back) for scans with another count; zeros dropped."""
+    from azimuth (an Ouster's: clockwise from the back) for scans with another count; zeros dropped."""
     from ..radar import stamp_from_filename
 
     stamp = stamp_from_filename(path) if stamp is None else stamp
@@ -114,7 +115,7 @@ def read_imu_csv(path: Path) -> list[tuple[int, ImuSample]]:
         raise DecodeError(str(path), "columns", rows.shape[1],
                           f"{IMU_COLUMNS} (stamp, quaternion, euler, gyro, acc, mag); the 8-column "
                           "release has no angular rates or accelerations")
-    return [(int(s), ImuSample(int(s) * 1e-9, r[8:11].copy(), r[11:14].copy(), r[1:5].copy(), "imu"))
+    return [(int(s), ImuSample(ns_seconds(s), r[8:11].copy(), r[11:14].copy(), r[1:5].copy(), "imu"))
             for s, r in zip(stamps, rows)]
 
 
@@ -169,7 +170,7 @@ def read_mulran(folder: str | Path, sensors=("radar", "lidar", "imu")) -> Iterat
         elif sensor == "ouster" and "lidar" in sensors and ouster_dir is not None:
             path = ouster_dir / f"{stamp_ns}.bin"
             if path.is_file():
-                yield MulranRecord(stamp_ns, "lidar", read_ouster_bin(path, stamp_ns * 1e-9), path)
+                yield MulranRecord(stamp_ns, "lidar", read_ouster_bin(path, ns_seconds(stamp_ns)), path)
         elif sensor == "imu" and stamp_ns in imu:
             yield MulranRecord(stamp_ns, "imu", imu[stamp_ns])
 
@@ -180,17 +181,11 @@ def mulran_to_bag(folder: str | Path, out: str | Path, storage: str = "mcap", pr
     Topics (the nodes' defaults): ``/radar/polar`` (sensor_msgs/Image, mono8, the PNG as it is),
     ``/lidar/points`` (PointCloud2, organised 64 x 1024 with the Ouster ``t`` field when the scan
     is whole), ``/imu/data`` (Imu) and ``/odom`` (nav_msgs/Odometry: global_pose.csv relative to
-    its first pose, frame ``odom``, child ``base_link``). Returns the bag's path.
+    its first pose, frame ``odom``, child ``base_link``, twist by central differences). Header
+    stamps are the files' nanoseconds exactly. A failed conversion leaves no bag behind.
     """
-    from tqdm import tqdm
-
     from ..config import write_param_file
-    from ..imu import imu_message
-    from ..lidar import pointcloud2_message
-    from ..messages import image_message, message_types
-    from ..odometry import OdometrySample, odometry_message
-    from ..transforms import inverse
-    from .bag import BagWriter
+    from ..messages import message_types
 
     folder, out = Path(folder), Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -198,38 +193,70 @@ def mulran_to_bag(folder: str | Path, out: str | Path, storage: str = "mcap", pr
     records = list(_stamp_list(folder))
     poses = read_global_pose(folder) if (folder / "global_pose.csv").is_file() else None
     bag_path = out / "bag"
-    with BagWriter(bag_path, storage) as bag:
-        bar = tqdm(total=len(records) + (len(poses[0]) if poses else 0), desc="mulran -> bag",
-                   disable=not progress, unit="msg")
-        for rec in read_mulran(folder):
-            if rec.sensor == "radar":
-                img = cv2.imread(str(rec.path), cv2.IMREAD_GRAYSCALE)
-                bag.write("/radar/polar", "sensor_msgs/msg/Image", rec.stamp_ns,
-                          image_message(img, rec.stamp_ns * 1e-9, "radar", types))
-            elif rec.sensor == "lidar":
-                bag.write("/lidar/points", "sensor_msgs/msg/PointCloud2", rec.stamp_ns,
-                          pointcloud2_message(_organised(rec.path, rec.stamp_ns), types, "t",
-                                              organised=(OUSTER_BEAMS, OUSTER_COLUMNS)
-                                              if _full(rec.path) else None))
-            else:
-                bag.write("/imu/data", "sensor_msgs/msg/Imu", rec.stamp_ns, imu_message(rec.data, types))
-            bar.update()
-        if poses is not None:
-            stamps, T = poses
-            rel = inverse(T[0]) @ T
-            for s, t in zip(stamps, rel):
-                bag.write("/odom", "nav_msgs/msg/Odometry", int(s),
-                          odometry_message(OdometrySample(int(s) * 1e-9, t), types))
-                bar.update()
-        bar.close()
+    try:
+        _convert(folder, bag_path, storage, records, poses, types, progress)
+    except BaseException:
+        import shutil
+
+        shutil.rmtree(bag_path, ignore_errors=True)  # no half-written bag to trip the next run
+        raise
     params = dict(PRESETS["mulran"].to_params())
-    params.update({"lidar.scan_period": OUSTER_PERIOD, "lidar.stamp": "start", "lidar.rotation": "ccw",
+    params.update({"lidar.scan_period": OUSTER_PERIOD, "lidar.stamp": "start", "lidar.rotation": "cw",
                    "lidar.start_azimuth": float(np.pi), "lidar.mount": MULRAN_LIDAR_MOUNT,
                    "lidar_frame": "ouster", "radar_frame": "radar"})
     write_param_file(out / "params.yaml", params,
                      f"parameters for the bag converted from {folder} (MulRan layout and LiDAR mounting; "
                      "imu.mount is not known from the folder: set it)")
     return bag_path
+
+
+def _convert(folder: Path, bag_path: Path, storage: str, records, poses, types, progress: bool) -> None:
+    from tqdm import tqdm
+
+    from ..imu import imu_message
+    from ..lidar import pointcloud2_message
+    from ..messages import image_message
+    from ..odometry import OdometrySample, odometry_message
+    from .bag import BagWriter
+
+    with BagWriter(bag_path, storage) as bag, tqdm(total=len(records) + (len(poses[0]) if poses else 0),
+                                                   desc="mulran -> bag", disable=not progress, unit="msg") as bar:
+        for rec in read_mulran(folder):
+            if rec.sensor == "radar":
+                img = cv2.imread(str(rec.path), cv2.IMREAD_GRAYSCALE)
+                topic, msgtype = "/radar/polar", "sensor_msgs/msg/Image"
+                msg = image_message(img, ns_seconds(rec.stamp_ns), "radar", types)
+            elif rec.sensor == "lidar":
+                topic, msgtype = "/lidar/points", "sensor_msgs/msg/PointCloud2"
+                msg = pointcloud2_message(_organised(rec.path, rec.stamp_ns), types, "t",
+                                          organised=(OUSTER_BEAMS, OUSTER_COLUMNS) if _full(rec.path) else None)
+            else:
+                topic, msgtype = "/imu/data", "sensor_msgs/msg/Imu"
+                msg = imu_message(rec.data, types)
+            msg.header.stamp = types.time_ns(rec.stamp_ns)
+            bag.write(topic, msgtype, rec.stamp_ns, msg)
+            bar.update()
+        if poses is not None:
+            stamps, T = poses
+            rel = inverse(T[0]) @ T
+            linear, angular = _body_twist(stamps * 1e-9, rel)
+            for s, t, v, w in zip(stamps, rel, linear, angular):
+                msg = odometry_message(OdometrySample(ns_seconds(s), t, v, w), types, 1e-4, 1e-2)
+                msg.header.stamp = types.time_ns(int(s))
+                bag.write("/odom", "nav_msgs/msg/Odometry", int(s), msg)
+                bar.update()
+
+
+def _body_twist(times: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Body-frame linear (m/s) and angular (rad/s) velocity by central differences of poses."""
+    from ..transforms import se3_log
+
+    if len(times) < 2:
+        return np.zeros((len(times), 3)), np.zeros((len(times), 3))
+    lo = np.r_[0, np.arange(len(times) - 2), len(times) - 2]
+    hi = np.r_[1, np.arange(2, len(times)), len(times) - 1]
+    xi = se3_log(inverse(T[lo]) @ T[hi]) / np.maximum(times[hi] - times[lo], 1e-9)[:, None]
+    return xi[:, :3], xi[:, 3:]
 
 
 def _full(path: Path) -> bool:
@@ -241,8 +268,8 @@ def _organised(path: Path, stamp_ns: int) -> LidarScan:
     no return, others as they are."""
     raw = np.fromfile(path, dtype="<f4").reshape(-1, 4)
     if not _full(path):
-        return read_ouster_bin(path, stamp_ns * 1e-9)
-    stamp = stamp_ns * 1e-9
+        return read_ouster_bin(path, ns_seconds(stamp_ns))
+    stamp = ns_seconds(stamp_ns)
     grid = raw.reshape(OUSTER_COLUMNS, OUSTER_BEAMS, 4).transpose(1, 0, 2).reshape(-1, 4)
     xyz = grid[:, :3].astype(np.float64)
     xyz[np.abs(xyz).sum(axis=1) == 0] = np.nan

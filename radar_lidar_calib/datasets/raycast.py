@@ -42,8 +42,8 @@ def candidate_pairs(world: World, view: np.ndarray, t_mid: float, half_span: flo
                         np.pi)
     phi = np.arctan2(rel[ids, 1], rel[ids, 0])
     start, end = phi - half, phi + half
-    boxes = np.nonzero(ids < world.n_boxes)[0]
-    if len(boxes):  # long boxes (facades, rails): their corners' angles, far tighter than a circle
+    boxes = np.nonzero((ids < world.n_boxes) & (speed[ids] == 0))[0]
+    if len(boxes):  # static long boxes (facades, rails): their corners' angles, far tighter than a circle
         b = ids[boxes]
         g = (grown - radius)[b]
         box_start, box_end, inside = _box_interval(world, b, view, t_mid, g)

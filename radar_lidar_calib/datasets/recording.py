@@ -63,20 +63,24 @@ def _write_bag(sim: Simulation, path: Path, storage: str, progress: bool) -> Pat
     organised = (cfg.lidar.beams, cfg.lidar.columns)
     imu_var = (cfg.imu.gyro_noise ** 2, cfg.imu.accel_noise ** 2, cfg.imu.orientation_noise ** 2)
     events = sim.events()
+    time_unit = 1e-9 if cfg.radar_preset == "mulran_oxford_form" else 1e-6  # MulRan's metadata is in ns
     with BagWriter(path, storage) as bag, _progress(len(events), f"simulate {cfg.scene} -> {storage}", progress) as bar:
         for log_ns, sensor, k in events:
             if sensor == "lidar":
                 msg = pointcloud2_message(sim.lidar_scan(k), types, "t", point_step=24, organised=organised)
-                bag.write(TOPICS["lidar"], "sensor_msgs/msg/PointCloud2", log_ns, msg)
+                topic, msgtype, stamp_ns = TOPICS["lidar"], "sensor_msgs/msg/PointCloud2", sim.stamp_ns(sim.lidar_start(k))
             elif sensor == "radar":
                 scan = sim.radar_scan(k)
-                msg = image_message(polar_image(scan, sim.layout), scan.stamp, FRAMES["radar"], types)
-                bag.write(TOPICS["radar"], "sensor_msgs/msg/Image", log_ns, msg)
+                msg = image_message(polar_image(scan, sim.layout, time_unit=time_unit), scan.stamp, FRAMES["radar"], types)
+                topic, msgtype, stamp_ns = TOPICS["radar"], "sensor_msgs/msg/Image", sim.stamp_ns(sim.radar_stamp(k))
             elif sensor == "imu":
-                bag.write(TOPICS["imu"], "sensor_msgs/msg/Imu", log_ns, imu_message(sim.imu_sample(k), types, *imu_var))
+                msg = imu_message(sim.imu_sample(k), types, *imu_var)
+                topic, msgtype, stamp_ns = TOPICS["imu"], "sensor_msgs/msg/Imu", sim.stamp_ns(sim.imu().times[k])
             else:
-                bag.write(TOPICS["odom"], "nav_msgs/msg/Odometry", log_ns,
-                          odometry_message(sim.odometry_sample(k), types, 1e-4, 1e-3))
+                msg = odometry_message(sim.odometry_sample(k), types, 1e-4, 1e-3)
+                topic, msgtype, stamp_ns = TOPICS["odom"], "nav_msgs/msg/Odometry", sim.stamp_ns(sim.odometry().times[k])
+            msg.header.stamp = types.time_ns(stamp_ns)  # exact: float seconds would be off by ~0.1 us
+            bag.write(topic, msgtype, log_ns, msg)
             bar.update()
     return path
 

@@ -28,8 +28,9 @@ from .world import LIDAR_REFLECTIVITY, RADAR_RCS, RADAR_TRANSMISSION, World
 class LidarModel:
     """An Ouster OS1-64-like LiDAR: 64 beams over +-16.6 deg, 1024 columns, 10 Hz.
 
-    Columns turn counter-clockwise seen from above, starting at ``start_azimuth`` (rad, REP 103
-    in the LiDAR frame: pi = straight back); all beams of a column fire at the column's time.
+    Columns turn clockwise seen from above (as an Ouster's do), starting at ``start_azimuth``
+    (rad, REP 103 in the LiDAR frame: pi = straight back); all beams of a column fire at the
+    column's time.
     """
 
     beams: int = 64
@@ -49,7 +50,7 @@ class LidarModel:
 
     def azimuths(self) -> np.ndarray:
         """Column azimuths (rad) in the LiDAR frame."""
-        return self.start_azimuth + 2 * np.pi * np.arange(self.columns) / self.columns
+        return self.start_azimuth - 2 * np.pi * np.arange(self.columns) / self.columns
 
 
 @dataclass
@@ -85,7 +86,7 @@ def lidar_sweep(world: World, drive: Drive, T_base_lidar: np.ndarray, model: Lid
     # weak, far returns drop out more often than the random fraction
     p_drop = model.dropout + (1 - refl) * np.clip(rng_true / model.max_range, 0, 1) ** 4
     ok = np.isfinite(rng_true) & (rng.uniform(size=(B, C)) >= p_drop) & (measured >= model.min_range)
-    xyz = np.where(ok[..., None], measured[..., None] * d_lidar, np.nan)
+    xyz = np.where(ok[..., None], np.where(ok, measured, 0.0)[..., None] * d_lidar, np.nan)
     intensity = np.where(ok, 255 * refl * np.exp(-np.nan_to_num(rng_true, posinf=0) / 150)
                          * rng.lognormal(0, 0.15, (B, C)), 0).astype(np.float32)
     return LidarSweep(xyz, intensity, times, np.where(ok, hit, -2), start)

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..imu import ImuSample
 from ..lidar import LidarScan
+from ..messages import ns_seconds
 from ..odometry import OdometrySample
 from ..radar import PRESETS, RadarLayout, RadarScan
 from ..transforms import inverse, matrix_from_xyzrpy, planar, quaternion
@@ -142,7 +143,7 @@ class Simulation:
         (row-major; no return = NaN), stamped at the turn's start."""
         sweep = sweep or self.lidar_sweep(k)
         B, C = sweep.intensity.shape
-        stamp = self.stamp_ns(sweep.start) * 1e-9
+        stamp = ns_seconds(self.stamp_ns(sweep.start))
         times = np.broadcast_to(stamp + (sweep.times - sweep.start)[None, :], (B, C)).ravel()
         return LidarScan(sweep.xyz.reshape(-1, 3), sweep.intensity.ravel(), times, stamp, FRAMES["lidar"])
 
@@ -151,7 +152,7 @@ class Simulation:
         scan = radar_sweep(self.world, self.drive, self.rig.T_base("radar"), self.config.radar, self.layout,
                            self.radar_stamp(k), self._rng(2, k))
         if absolute:
-            stamp = self.stamp_ns(scan.stamp) * 1e-9
+            stamp = ns_seconds(self.stamp_ns(scan.stamp))
             scan.times = stamp + (scan.times - scan.stamp)
             scan.stamp = stamp
         scan.frame_id = FRAMES["radar"]
@@ -172,12 +173,12 @@ class Simulation:
 
     def imu_sample(self, i: int) -> ImuSample:
         tr = self.imu()
-        return ImuSample(self.stamp_ns(tr.times[i]) * 1e-9, tr.gyro[i], tr.accel[i], tr.orientation[i],
+        return ImuSample(ns_seconds(self.stamp_ns(tr.times[i])), tr.gyro[i], tr.accel[i], tr.orientation[i],
                          FRAMES["imu"])
 
     def odometry_sample(self, i: int) -> OdometrySample:
         tr = self.odometry()
-        return OdometrySample(self.stamp_ns(tr.times[i]) * 1e-9, tr.T_odom_base[i], tr.linear[i], tr.angular[i],
+        return OdometrySample(ns_seconds(self.stamp_ns(tr.times[i])), tr.T_odom_base[i], tr.linear[i], tr.angular[i],
                               FRAMES["odom"], FRAMES["base"])
 
     def events(self) -> list[tuple[int, str, int]]:
@@ -225,7 +226,7 @@ class Simulation:
         c = self.config
         params = dict(self.layout.to_params())
         params.update({
-            "lidar.scan_period": c.lidar.scan_period, "lidar.stamp": "start", "lidar.rotation": "ccw",
+            "lidar.scan_period": c.lidar.scan_period, "lidar.stamp": "start", "lidar.rotation": "cw",
             "lidar.start_azimuth": float(c.lidar.start_azimuth),
             "lidar.mount": [float(v) for v in self.rig.lidar], "imu.mount": [float(v) for v in self.rig.imu],
             "base_frame": FRAMES["base"], "lidar_frame": FRAMES["lidar"], "radar_frame": FRAMES["radar"],

@@ -90,7 +90,7 @@ def lidar_scan(scene: Scene, height: float = 1.8, beams: int = 64, columns: int 
     """An OS1-64-like scan of ``scene`` from ``height`` m above the ground, points in the LiDAR frame."""
     elev = np.radians(np.linspace(-fov_deg / 2, fov_deg / 2, beams))
     col = np.arange(columns)
-    azim = np.pi + 2 * np.pi * col / columns  # from the back, counter-clockwise: lidar.SpinModel()
+    azim = np.pi - 2 * np.pi * col / columns  # from the back, clockwise (an Ouster): lidar.SpinModel()
     wall_t, wall_idx, pole_t = ray_hits(scene, np.stack([np.cos(azim), np.sin(azim)], 1))
     tan = np.tan(elev)[:, None]
     z_wall = height + wall_t[None] * tan

@@ -187,10 +187,15 @@ class World:
         centre = np.vstack([self.box_pose(bi, np.full(len(bi), t))[0],
                             self.cylinder_centre(ci, np.full(len(ci), t)), self.sph_centre[:, :2]])
         radius = np.concatenate([np.hypot(*self.box_half.T), self.cyl_radius, self.sph_radius])
+        # fastest any point of a mover goes: off the centreline on a curve its centre is faster by
+        # (1 + kappa |offset|), and its footprint turns at speed * kappa
+        kappa = float(np.abs(self.route.curvature).max()) if len(self.route.curvature) else 0.0
         speed = np.zeros(self.n_primitives)
         for offset, movers in ((0, self.box_mover), (self.n_boxes, self.cyl_mover)):
-            moving = movers >= 0
-            speed[offset + np.nonzero(moving)[0]] = np.abs(self.mover_speed[movers[moving]])
+            moving = np.nonzero(movers >= 0)[0]
+            m = movers[moving]
+            v = np.abs(self.mover_speed[m])
+            speed[offset + moving] = v * (1 + kappa * np.abs(self.mover_offset[m])) + v * kappa * radius[offset + moving]
         return centre, radius, speed
 
     def footprint_distance(self, xy: np.ndarray, t) -> np.ndarray:
