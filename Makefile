@@ -26,6 +26,7 @@ demo: venv
 
 bench: venv
 	$(PY) bench/bench_bev.py
+	$(PY) bench/bench_deskew.py
 	$(PY) bench/bench_simulate.py
 
 clean:

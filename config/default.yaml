@@ -23,11 +23,26 @@
     radar_frame: radar           # child frame of the published extrinsic
     imu:
       mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # [x, y, z, roll, pitch, yaw] m, rad in base_frame
+      gyro_noise: 0.0002         # rad/s/sqrt(Hz), white noise density (trajectory fusion)
+      accel_noise: 0.002         # m/s^2/sqrt(Hz)
+      gyro_bias_walk: 0.00002    # rad/s^2/sqrt(Hz)
+      accel_bias_walk: 0.0002    # m/s^3/sqrt(Hz)
+      gravity: 9.80665           # m/s^2, along -z of the odometry frame
+    odometry:
+      rotation_sigma: 0.01       # rad, prior on each odometry pose
+      translation_sigma: 0.05    # m
+    deskew:
+      enabled: true              # false: use the scans as they are
+      time_resolution: 0.0001    # s, point-time bins for deskewing
+    pairing:
+      t_max: 0.05                # s, largest header-stamp difference of a radar/LiDAR pair
+      queue_size: 8              # scans per sensor waiting for a partner
+      reorder_window: 0.2        # s, wait for out-of-order arrivals
     lidar:
       mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # [x, y, z, roll, pitch, yaw] m, rad in base_frame
       scan_period: 0.1           # s (only for clouds without a time field)
       stamp: start               # start | end (only for clouds without a time field)
-      rotation: ccw              # ccw | cw (only for clouds without a time field)
+      rotation: cw               # cw (Ouster, Velodyne) | ccw (only for clouds without a time field)
       start_azimuth: 3.14159265  # rad (only for clouds without a time field)
       z_min: -1.2                # m, LiDAR frame: drop the ground
       z_max: 3.0                 # m

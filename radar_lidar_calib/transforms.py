@@ -72,3 +72,55 @@ def rotation_log(R: np.ndarray) -> np.ndarray:
     """Rotation vectors (rad) of rotation matrices ``(..., 3, 3)``."""
     R = np.asarray(R, float)
     return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(R.shape[:-2] + (3,))
+
+
+# --------------------------------------------------------------------------- SE(3) exp / log
+
+def hat(w: np.ndarray) -> np.ndarray:
+    """Skew matrices ``(..., 3, 3)`` of vectors ``(..., 3)``: ``hat(w) @ v = w x v``."""
+    w = np.asarray(w, float)
+    out = np.zeros(w.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -w[..., 2], w[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = w[..., 2], -w[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -w[..., 1], w[..., 0]
+    return out
+
+
+def _v_coefficients(theta: np.ndarray):
+    """(1 - cos t) / t^2 and (t - sin t) / t^3, with their series near 0."""
+    small = theta < 1e-4
+    t2 = np.where(small, 1.0, theta ** 2)
+    a = np.where(small, 0.5 - theta ** 2 / 24.0, (1 - np.cos(theta)) / t2)
+    b = np.where(small, 1.0 / 6.0 - theta ** 2 / 120.0, (theta - np.sin(theta)) / (t2 * np.where(small, 1.0, theta)))
+    return a, b
+
+
+def se3_exp(xi: np.ndarray) -> np.ndarray:
+    """``exp`` of twists ``xi`` ``(..., 6)`` = [rho (translation part), phi (rotation vector)] -> ``(..., 4, 4)``."""
+    xi = np.asarray(xi, float)
+    rho, phi = xi[..., :3], xi[..., 3:]
+    theta = np.linalg.norm(phi, axis=-1)
+    rot = Rotation.from_rotvec(phi.reshape(-1, 3)).as_matrix().reshape(phi.shape[:-1] + (3, 3))
+    a, b = _v_coefficients(theta)
+    W = hat(phi)
+    V = np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
+    return matrix(rot, np.einsum("...ij,...j->...i", V, rho))
+
+
+def se3_log(T: np.ndarray) -> np.ndarray:
+    """``log`` of rigid transforms ``(..., 4, 4)`` -> twists ``(..., 6)`` = [rho, phi] (inverse of :func:`se3_exp`)."""
+    T = np.asarray(T, float)
+    phi = rotation_log(T[..., :3, :3])
+    theta = np.linalg.norm(phi, axis=-1)
+    W = hat(phi)
+    small = theta < 1e-4
+    t = np.where(small, 1.0, theta)
+    c = np.where(small, 1.0 / 12.0 + theta ** 2 / 720.0,
+                 (1 - t * np.sin(t) / (2 * np.where(small, 1.0, 1 - np.cos(t)))) / t ** 2)
+    V_inv = np.eye(3) - 0.5 * W + c[..., None, None] * (W @ W)
+    return np.concatenate([np.einsum("...ij,...j->...i", V_inv, T[..., :3, 3]), phi], axis=-1)
+
+
+def matrix_from_planar(x: float, y: float, yaw: float) -> np.ndarray:
+    """The 4 x 4 of a planar transform (z, roll and pitch zero): ``p' = R(yaw) p + [x, y, 0]``."""
+    return matrix_from_xyzrpy([x, y, 0.0, 0.0, 0.0, yaw])

@@ -1,0 +1,92 @@
+"""Deskewing (eq. 1) against the simulator's ground truth, for every trajectory mode and mounting."""
+import numpy as np
+import pytest
+
+from radar_lidar_calib.bev import BevGrid
+from radar_lidar_calib.datasets.deskew_check import estimator_for, lidar_errors, radar_errors
+from radar_lidar_calib.datasets.simulator import RIGS, SimConfig, Simulation
+from radar_lidar_calib.deskew import deskew_lidar, deskew_points, deskew_radar_bev, radar_mount
+from radar_lidar_calib.radar import polar_to_bev
+from radar_lidar_calib.trajectory import BSpline, StampedPoses, Window
+from radar_lidar_calib.transforms import planar
+
+
+def _true_window(sim):
+    t = np.arange(0, sim.config.duration + 0.5, 0.01)
+    return Window(BSpline(StampedPoses(sim.start + t, sim.drive.pose(t))), "imu+odometry")
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return Simulation(SimConfig(scene="street_canyon", duration=6.0, seed=4))
+
+
+@pytest.mark.parametrize("rig", ["mulran", "sideways", "large_offset"])
+def test_deskew_with_the_true_trajectory_is_exact(rig):
+    # MulRan's LiDAR faces backwards, the others sideways: the mounting must be taken into account
+    s = Simulation(SimConfig(scene="open_campus", duration=3.0, seed=1, rig=rig))
+    w = _true_window(s)
+    lidar_all, lidar_seam = lidar_errors(s, 12, w)
+    radar_all, radar_seam = radar_errors(s, 5, w)
+    raw = lidar_errors(s, 12, Window(None, "none"))
+    # to the B-spline's smoothing of 100 Hz poses: 1e-5 rad is 1 mm at the radar's 100 m
+    assert lidar_seam < 1e-3 and radar_seam < 3e-3 and raw[1] > 0.5, (lidar_seam, radar_seam, raw)
+    # the same trajectory with the mounting ignored (sensor = body) is wrong by far more
+    wrong = deskew_lidar(s.lidar_scan(12), w, np.eye(4))
+    right = deskew_lidar(s.lidar_scan(12), w, s.rig.T_base("lidar"))
+    assert np.median(np.linalg.norm(wrong.xyz - right.xyz, axis=1)) > 0.05
+
+
+def test_fused_trajectory_brings_the_seam_to_the_noise_level(sim):
+    est = estimator_for(sim, True, True)
+    k = 40
+    t0 = sim.start + sim.lidar_start(k)
+    w = est.window(t0, t0 + 0.1)
+    assert w.mode == "imu+odometry"
+    before, after = lidar_errors(sim, k, Window(None, "none")), lidar_errors(sim, k, w)
+    assert before[1] > 0.5 and after[1] < sim.config.lidar.range_noise, (before, after)
+    rs = sim.radar_scan(16)
+    w = est.window(float(rs.times.min()), float(rs.times.max()))
+    before, after = radar_errors(sim, 16, Window(None, "none")), radar_errors(sim, 16, w)
+    # the radar's own range bins are 6 cm: its seam closes to below one bin from over a metre
+    assert before[1] > 1.0 and after[1] < sim.config.radar.range_resolution, (before, after)
+
+
+def test_each_mode_deskews_as_well_as_it_can(sim):
+    k = 40
+    t0 = sim.start + sim.lidar_start(k)
+    raw = lidar_errors(sim, k, Window(None, "none"))
+    got = {}
+    for name, imu, odom in (("odometry", False, True), ("imu", True, False), ("none", False, False)):
+        w = estimator_for(sim, imu, odom).window(t0, t0 + 0.1)
+        assert w.mode == name
+        got[name] = lidar_errors(sim, k, w)
+    assert got["odometry"][1] < 0.03
+    assert got["none"] == raw  # nothing moved, flagged none
+    assert abs(got["imu"][1] - raw[1]) < 0.1 * raw[1]  # rotation only: the drive is nearly straight
+
+
+def test_time_bins_cost_at_most_millimetres(sim):
+    scan = sim.lidar_scan(30)
+    w = _true_window(sim)
+    ok = np.isfinite(scan.xyz[:, 0])
+    coarse = deskew_points(scan.xyz[ok], scan.times[ok], w, sim.rig.T_base("lidar"), scan.stamp)
+    fine = deskew_points(scan.xyz[ok], scan.times[ok], w, sim.rig.T_base("lidar"), scan.stamp, resolution=1e-6)
+    assert np.abs(coarse - fine).max() < 2e-3
+
+
+def test_deskewed_radar_bev_matches_the_forward_bev_when_standing_still(sim):
+    scan = sim.radar_scan(3)
+    grid = BevGrid(300, 300, 0.5)
+    bev = deskew_radar_bev(scan, Window(None, "none"), sim.rig.T_base("radar"), grid)
+    ref = polar_to_bev(scan, grid, "forward")
+    assert (np.abs(bev - ref) < 1e-6).mean() > 0.99  # the range pooling keeps each cell's maximum
+    moved = deskew_radar_bev(scan, _true_window(sim), sim.rig.T_base("radar"), grid)
+    assert (np.abs(moved - ref) > 0.05).mean() > 0.01  # at ~10 m/s the sweep's cells move
+
+
+def test_radar_mount_composes_the_lidar_mount_with_the_estimate():
+    rig = RIGS["mulran"]
+    x, y, yaw = planar(rig.T_lidar_radar)
+    T = radar_mount(rig.T_base("lidar"), x, y, yaw)
+    assert np.allclose(planar(T), planar(rig.T_base("radar")), atol=1e-9)
