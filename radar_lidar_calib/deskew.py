@@ -63,7 +63,7 @@ def deskew_lidar(scan: LidarScan, window: Window, T_body_lidar: np.ndarray, t_re
                  resolution: float = TIME_RESOLUTION) -> LidarScan:
     """The scan with every point in the LiDAR frame at ``t_ref`` (default: the first point's time);
     non-finite points are dropped. The returned scan's stamp is ``t_ref``."""
-    ok = np.isfinite(scan.xyz).all(axis=1)
+    ok = np.isfinite(scan.xyz).all(axis=1) & np.isfinite(scan.times)
     xyz, times = scan.xyz[ok], scan.times[ok]
     t_ref = float(times.min()) if t_ref is None and len(times) else (scan.stamp if t_ref is None else t_ref)
     return LidarScan(deskew_points(xyz, times, window, T_body_lidar, t_ref, resolution), scan.intensity[ok],

@@ -14,8 +14,9 @@ partner is more than ``t_max`` away are dropped, and everything dropped is count
 - ``late``: a stamp older than scans already released from the reorder buffer (out of order by
   more than ``reorder_window``);
 - ``overflow``: the oldest scans pushed out of a full queue (``queue_size``);
-- ``resets``: a stamp ``jump_back`` s or more before the newest one of its sensor (a bag
-  loop, a restarted recording): both queues are cleared and matching starts again.
+- ``resets``: three stamps in a row ``jump_back`` s or more before the newest one of their
+  sensor (a bag loop, a restarted recording; a single such stamp is ``late``): both queues are
+  cleared, what they held is counted as ``discarded``, and matching starts again.
 """
 from __future__ import annotations
 
@@ -51,6 +52,9 @@ class _Entry:
 class ApproximateTimePairer:
     """Feed scans with :meth:`add` as they arrive; it returns the pairs that became final."""
 
+    #: a loop is recognised after this many consecutive stamps ``jump_back`` s or more back
+    JUMP_COUNT = 3
+
     def __init__(self, t_max: float = 0.05, queue_size: int = 8, jump_back: float = 1.0,
                  reorder_window: float = 0.2):
         if not t_max >= 0:
@@ -60,7 +64,7 @@ class ApproximateTimePairer:
         self.t_max, self.queue_size, self.jump_back = float(t_max), int(queue_size), float(jump_back)
         self.reorder_window = float(reorder_window)
         self.counts = {k: 0 for k in ("pairs", "unmatched_radar", "unmatched_lidar", "duplicates", "late",
-                                      "overflow", "resets")}
+                                      "overflow", "resets", "discarded")}
         self._seq = 0
         self.reset()
 
@@ -77,6 +81,7 @@ class ApproximateTimePairer:
         self._watermark = -float("inf")  # everything stamped before it has left the reorder buffer
         self._floor = {s: -float("inf") for s in SENSORS}  # stamp of the newest decided scan
         self._newest = {s: -float("inf") for s in SENSORS}
+        self._backward = {s: 0 for s in SENSORS}
 
     def add(self, sensor: str, stamp: float, item) -> list[Pair]:
         """Queue a scan of ``sensor`` (radar | lidar) stamped ``stamp`` s; returns the new pairs."""
@@ -84,8 +89,15 @@ class ApproximateTimePairer:
             raise ValueError(f"sensor must be one of {SENSORS}, got {sensor!r}")
         stamp = float(stamp)
         if stamp <= self._newest[sensor] - self.jump_back:
+            self._backward[sensor] += 1
+            if self._backward[sensor] < self.JUMP_COUNT:  # one straggler is late, not a loop
+                self.counts["late"] += 1
+                return []
             self.counts["resets"] += 1
+            self.counts["discarded"] += sum(len(q) for q in self.queues.values()) + len(self._pending)
             self.reset()
+        else:
+            self._backward[sensor] = 0
         queue = self.queues[sensor]
         if stamp == self._floor[sensor] or any(e.stamp == stamp for e in queue) or any(
                 p[0] == stamp and p[2] == sensor for p in self._pending):

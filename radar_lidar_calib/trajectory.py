@@ -23,7 +23,6 @@ from .imu import GRAVITY, ImuSample
 from .odometry import OdometrySample
 from .transforms import inverse, se3_exp, se3_log
 
-BLEND = 1.0
 MODES = ("imu+odometry", "imu", "odometry", "none")
 
 
@@ -141,9 +140,14 @@ class TrajectoryEstimator:
     """Odometry + IMU -> body poses at IMU rate (see the module docstring). Feed samples in time order
     per sensor (a stamp going back resets); ask :meth:`window` for the trajectory around a scan."""
 
+    #: consecutive stamps this far back (s) that mean a loop or a clock jump, not a straggler
+    JUMP_BACK, JUMP_COUNT = 1.0, 3
+
     def __init__(self, T_body_imu: np.ndarray = np.eye(4), params: TrajectoryParams = TrajectoryParams()):
         self.T_body_imu = np.asarray(T_body_imu, float)
         self.params = params
+        self.resets = 0
+        self.dropped = {"stale": 0, "duplicate": 0, "odometry_without_imu": 0}
         self.reset()
 
     def reset(self) -> None:
@@ -154,30 +158,47 @@ class TrajectoryEstimator:
         self.segments: deque[StampedPoses] = deque()  # optimised poses at IMU rate, between keys
         self._graph = None
         self._key = 0
-        self.resets = 0
+        self._pending_odom: deque[OdometrySample] = deque()  # waiting for the IMU to catch up
+        self._backward = 0
 
     # ------------------------------------------------------------------ input
 
-    def add_imu(self, sample: ImuSample) -> None:
-        if self.imu and sample.stamp <= self.imu[-1][0]:
-            if sample.stamp < self.imu[-1][0] - 1.0:
+    def _accept(self, stamp: float, newest: float | None) -> bool:
+        """Whether a sample stamped ``stamp`` goes on; resets on a run of stamps far back."""
+        if newest is None or stamp > newest:
+            self._backward = 0
+            return True
+        if stamp < newest - self.JUMP_BACK:
+            self._backward += 1
+            if self._backward >= self.JUMP_COUNT:  # a bag loop or a clock jump, not one straggler
                 self.reset()
                 self.resets += 1
-            else:
-                return  # a duplicate or a small reordering: keep the stream monotonic
+                return True
+            self.dropped["stale"] += 1
+            return False
+        self.dropped["duplicate"] += 1  # the same stamp again, or a small reordering
+        return False
+
+    def add_imu(self, sample: ImuSample) -> None:
+        if not self._accept(sample.stamp, self.imu[-1][0] if self.imu else None):
+            return
         self.imu.append((sample.stamp, np.asarray(sample.gyro, float), np.asarray(sample.accel, float)))
+        while self._pending_odom and self._pending_odom[0].stamp <= sample.stamp:
+            self._add_key(self._pending_odom.popleft())
         self._trim(sample.stamp)
 
     def add_odometry(self, sample: OdometrySample) -> None:
-        if self.odom and sample.stamp <= self.odom[-1].stamp:
-            if sample.stamp < self.odom[-1].stamp - 1.0:
-                self.reset()
-                self.resets += 1
-            else:
-                return
+        if not self._accept(sample.stamp, self.odom[-1].stamp if self.odom else None):
+            return
         self.odom.append(sample)
-        if self.imu:
+        if self.imu and self.imu[-1][0] >= sample.stamp:
             self._add_key(sample)
+        elif self.imu:  # the IMU is behind: the key waits until its interval is covered (as LIO-SAM)
+            self._pending_odom.append(sample)
+            while self._pending_odom and self._pending_odom[0].stamp < self.imu[-1][0] - self.params.odometry_timeout \
+                    or len(self._pending_odom) > 50:
+                self._pending_odom.popleft()
+                self.dropped["odometry_without_imu"] += 1
         self._trim(sample.stamp)
 
     def _trim(self, now: float) -> None:
@@ -197,6 +218,12 @@ class TrajectoryEstimator:
         sel = list(self.imu)[lo:hi]
         return (np.array([e[0] for e in sel]), np.array([e[1] for e in sel]).reshape(-1, 3),
                 np.array([e[2] for e in sel]).reshape(-1, 3))
+
+    def _covered(self, times: np.ndarray, a: float, b: float) -> bool:
+        """Whether IMU samples ``times`` cover [a, b] with no gap over ``imu_gap`` (edges included)."""
+        gap = self.params.imu_gap
+        sel = times[(times >= a - gap) & (times <= b + gap)]
+        return bool(len(sel) >= 2 and sel[0] <= a and sel[-1] >= b - gap and np.diff(sel).max() <= gap)
 
     def _preintegration_params(self):
         import gtsam
@@ -219,7 +246,7 @@ class TrajectoryEstimator:
         if len(times) == 0:
             return pim, partial, False
         edges = np.concatenate([[t0], times[(times > t0) & (times < t1)], [t1]])
-        ok = bool(np.diff(edges).max() <= self.params.imu_gap) if len(edges) > 1 else False
+        ok = self._covered(times, t0, t1)
         mid = 0.5 * (edges[:-1] + edges[1:])  # each interval's rates and force at its midpoint
         g = np.column_stack([np.interp(mid, times, gyro[:, i]) for i in range(3)])
         a = np.column_stack([np.interp(mid, times, accel[:, i]) for i in range(3)])
@@ -330,7 +357,7 @@ class TrajectoryEstimator:
             if seg is not None and len(seg) > 1:  # spread the end mismatch over the segment
                 err = se3_log(inverse(seg.T[-1]) @ T)
                 alpha = (seg.times - seg.times[0]) / max(seg.times[-1] - seg.times[0], 1e-9)
-                seg.T = seg.T @ se3_exp(BLEND * alpha[:, None] * err)
+                seg.T = seg.T @ se3_exp(alpha[:, None] * err)
                 self.segments.append(seg)
         self.keys.append((t, T, v, bias))
 
@@ -353,8 +380,7 @@ class TrajectoryEstimator:
         """The trajectory around [t0, t1] s (a scan), as a B-spline, with the mode that made it."""
         lo, hi = t0 - margin, t1 + margin
         imu_t = np.array([e[0] for e in self.imu]) if self.imu else np.zeros(0)
-        imu_covers = len(imu_t) > 1 and imu_t[0] <= t0 and imu_t[-1] >= t1 - self.params.imu_gap and \
-            np.diff(imu_t[(imu_t >= lo) & (imu_t <= hi)]).max(initial=0) <= self.params.imu_gap
+        imu_covers = self._covered(imu_t, t0, t1)
         keys_t = np.array([k[0] for k in self.keys]) if self.keys else np.zeros(0)
         if imu_covers and len(keys_t) and keys_t[0] <= t0 and hi - keys_t[keys_t <= hi].max(initial=-np.inf) \
                 <= self.params.odometry_timeout + (t1 - t0) + margin:
@@ -383,6 +409,12 @@ class TrajectoryEstimator:
                 times.append(seg.times[keep])
                 T.append(seg.T[keep])
         last_t, last_T, last_v, last_b = self.keys[-1]
+        if last_t > hi + 0.5:  # a window in the past: its own segments are the trajectory
+            if not times:
+                return None
+            times, T = np.concatenate(times), np.concatenate(T)
+            keep = (times >= lo - 0.05) & (times <= hi + 0.05)
+            return StampedPoses(times[keep], T[keep]) if keep.sum() > 1 else None
         if hi > last_t:
             imu_end = self.imu[-1][0]
             seg = self._propagate(last_t, last_T, last_v, last_b, t_end=max(min(hi, imu_end), last_t + 1e-3))

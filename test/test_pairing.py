@@ -42,6 +42,17 @@ def test_the_t_max_boundary_is_inclusive():
     assert pairs == [] and p.counts["unmatched_radar"] >= 1
 
 
+def test_a_scan_whose_partner_prefers_another_is_dropped():
+    # l1 (0.98) is nearest to r (1.0), but r's successor-free partner choice: l2 (1.01) is nearer
+    # still, so l1 goes unmatched and r pairs with l2
+    p, pairs = _run([("lidar", 0.98), ("radar", 1.0), ("lidar", 1.01), ("radar", 1.25), ("lidar", 1.3)])
+    assert _stamps(pairs)[0] == (1.0, 1.01) and p.counts["unmatched_lidar"] >= 1
+    # and the other way round: a radar scan whose LiDAR partner prefers the next radar scan
+    p, pairs = _run([("radar", 1.0), ("radar", 1.03), ("lidar", 1.04), ("radar", 1.25), ("lidar", 1.3)],
+                    t_max=0.05)
+    assert _stamps(pairs)[0] == (1.03, 1.04) and p.counts["unmatched_radar"] >= 1
+
+
 def test_waits_for_a_possibly_nearer_scan():
     p = ApproximateTimePairer(t_max=0.05, reorder_window=0.0)
     assert p.add("radar", 1.0, "r") == []
@@ -95,11 +106,16 @@ def test_a_stamp_jump_backwards_resets_cleanly():
     assert sum(queued.values()) > 0
     # the bag loops: stamps start again at 0
     more = []
-    for sensor, stamp in _stream(t_end=1.0):
+    loop = _stream(t_end=1.0)
+    for sensor, stamp in loop:
         more += p.add(sensor, stamp, None)
-    assert p.counts["resets"] == 1 and p.counts["late"] == 0
-    assert _stamps(more) == _stamps(_run(_stream(t_end=1.0))[1])
+    # the loop is recognised at its third stamp (two stragglers would only be late); what the
+    # queues held is discarded and counted
+    assert p.counts["resets"] == 1 and p.counts["late"] == 2
+    assert p.counts["discarded"] == sum(queued.values())
+    assert _stamps(more) == _stamps(_run(loop[2:])[1])
     assert p.counts["pairs"] == n + len(more)
+    assert p.add("radar", 0.0, None) == [] and p.counts["resets"] == 1  # one late straggler: no reset
 
 
 def test_queue_overflow_drops_the_oldest():
@@ -148,3 +164,17 @@ def test_motion_compensation_brings_a_pair_50_ms_apart_within_2_cm():
     own = deskew_lidar(scan, window, T_lidar)
     err_own = np.linalg.norm(apply(T_c, own.xyz) - truth, axis=1)
     assert np.percentile(err, 95) < 0.02 and np.median(err_own) > 0.4, (np.percentile(err, 95), np.median(err_own))
+    # the radar sweep of the pair, compensated to the same time, sits where its samples truly are
+    from radar_lidar_calib.deskew import deskewed_radar_points
+    from radar_lidar_calib.radar import radar_points
+
+    radar = sim.radar_scan(4)
+    T_radar = sim.rig.T_base("radar")
+    w = est.window(float(radar.times.min()), float(radar.times.max()))
+    pts = deskewed_radar_points(radar, w, T_radar, t_ref=t_c)
+    raw = radar_points(radar)
+    T_az = sim.drive.pose(radar.times - sim.start) @ T_radar
+    az = np.searchsorted(radar.times, raw.times)
+    truth = np.einsum("nij,nj->ni", T_az[az, :2, :2], raw.xy) + T_az[az, :2, 3]
+    placed = apply(sim.drive.pose(t_c - sim.start) @ T_radar, np.column_stack([pts.xy, np.zeros(len(pts.xy))]))
+    assert np.median(np.linalg.norm(placed[:, :2] - truth, axis=1)) < 0.02

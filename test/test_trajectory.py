@@ -129,6 +129,18 @@ def test_degraded_modes_say_so(drive_sim):
     assert errs["odometry"] < 0.03
     # IMU alone and never an odometry: rotation only, the translation (about 1 m) is not known
     assert errs["imu"] > 0.3
+    # ... but the rotation is: in a curve it is right, where standing still would be wrong by it
+    sim_turn = Simulation(SimConfig(scene="parking_lot", duration=40.0, seed=1))
+    yaw_rate = np.abs(sim_turn.drive._rpy(np.arange(1, 39, 0.1), 1)[:, 2])
+    a = 1 + 0.1 * int(np.argmax(yaw_rate))
+    est = TrajectoryEstimator(sim_turn.rig.T_base("imu"))
+    _feed(sim_turn, est, odom=False)
+    w = est.window(sim_turn.start + a, sim_turn.start + a + 0.25)
+    R = w.spline.pose(sim_turn.start + np.array([a, a + 0.25]))
+    truth = sim_turn.drive.pose(np.array([a, a + 0.25]))
+    turned = rotation_log((inverse(truth[0]) @ truth[1])[:3, :3])
+    got = rotation_log((inverse(R[0]) @ R[1])[:3, :3])
+    assert np.linalg.norm(turned) > 0.05 and np.linalg.norm(got - turned) < 0.05 * np.linalg.norm(turned)
     # odometry that stops: the IMU carries on with the last known velocity
     est = TrajectoryEstimator(sim.rig.T_base("imu"))
     for log_ns, sensor, k in sim.events():
@@ -147,10 +159,57 @@ def test_a_stamp_jump_backwards_resets_the_estimator(drive_sim):
     est = TrajectoryEstimator(sim.rig.T_base("imu"))
     _feed(sim, est, until=5.0)
     assert len(est.keys) > 40
-    est.add_imu(ImuSample(sim.start + 1.0, np.zeros(3), np.array([0, 0, 9.8])))  # the bag loops
-    assert est.resets == 1 and len(est.imu) == 1 and not est.keys
+    n_imu = len(est.imu)
+    est.add_imu(ImuSample(sim.start + 1.0, np.zeros(3), np.array([0, 0, 9.8])))  # one straggler
+    assert est.resets == 0 and len(est.imu) == n_imu and est.dropped["stale"] == 1
+    for k in range(3):  # the bag loops: stamps keep coming from the start again
+        est.add_imu(ImuSample(sim.start + 1.0 + 0.01 * k, np.zeros(3), np.array([0, 0, 9.8])))
+    assert est.resets == 1 and len(est.imu) == 2 and not est.keys
     est.add_odometry(OdometrySample(sim.start + 1.005, np.eye(4)))
     assert len(est.keys) == 1  # starts again from the new data
+    for k in range(3):
+        est.add_imu(ImuSample(sim.start + 0.001 * k, np.zeros(3), np.array([0, 0, 9.8])))
+    assert est.resets == 2  # and counts every loop
+
+
+@pytest.mark.parametrize("rig", ["large_offset", "sideways"])
+def test_fusion_uses_the_imu_mounting(rig):
+    # these rigs turn the IMU by 180 and 90 deg and move it off the base origin
+    sim = Simulation(SimConfig(scene="open_campus", duration=8.0, seed=2, rig=rig))
+    right, wrong = TrajectoryEstimator(sim.rig.T_base("imu")), TrajectoryEstimator(np.eye(4))
+    for est in (right, wrong):
+        _feed(sim, est)
+    errs = {name: np.median([_window_error(sim, est.window(sim.start + a, sim.start + a + 0.25), a, a + 0.25)
+                             for a in np.arange(2.0, 7.5, 0.5)]) for name, est in (("right", right), ("wrong", wrong))}
+    assert errs["right"] < 0.015 and errs["wrong"] > 5 * errs["right"], errs
+
+
+def test_an_imu_gap_is_not_bridged(drive_sim):
+    sim = drive_sim
+    est = TrajectoryEstimator(sim.rig.T_base("imu"))
+    for _, sensor, k in sim.events():
+        if sensor == "imu" and not 8.0 <= sim.imu().times[k] < 8.6:  # the IMU drops out for 0.6 s
+            est.add_imu(sim.imu_sample(k))
+        elif sensor == "odom":
+            est.add_odometry(sim.odometry_sample(k))
+    inside = est.window(sim.start + 8.2, sim.start + 8.3)
+    assert inside.mode == "odometry"  # not imu+odometry on a stale sample
+    after = est.window(sim.start + 9.5, sim.start + 9.6)
+    assert after.mode == "imu+odometry" and _window_error(sim, after, 9.5, 9.6) < 0.01
+
+
+def test_odometry_ahead_of_the_imu_waits_for_it(drive_sim):
+    sim = drive_sim
+    est = TrajectoryEstimator(sim.rig.T_base("imu"))
+    events = [(t + (150_000_000 if s == "imu" else 0), s, k) for t, s, k in sim.events()]  # IMU 0.15 s late
+    for _, sensor, k in sorted(events):
+        if sensor == "imu":
+            est.add_imu(sim.imu_sample(k))
+        elif sensor == "odom":
+            est.add_odometry(sim.odometry_sample(k))
+    errs = [_window_error(sim, est.window(sim.start + a, sim.start + a + 0.25), a, a + 0.25)
+            for a in np.arange(2.0, 20.0, 0.7)]
+    assert np.median(errs) < 0.012 and max(errs) < 0.03 and len(est.keys) > 150
 
 
 def test_parameters_reach_the_fusion_and_the_pairing():
