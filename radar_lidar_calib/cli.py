@@ -121,6 +121,75 @@ def cmd_mulran_to_bag(args) -> int:
     return 0
 
 
+def _params(args) -> dict:
+    return {**defaults(), **(file_params(args.config) if getattr(args, "config", None) else {})}
+
+
+def cmd_train(args) -> int:
+    from .gan.data import load_inputs
+    from .gan.train import TrainConfig, train
+
+    params = _params(args)
+    dataset = load_inputs(args.inputs, params, progress=not args.quiet)
+    if args.save_dataset:
+        print(f"dataset: {dataset.save(args.save_dataset)} ({len(dataset)} pairs)")
+    config = TrainConfig(preset=args.preset, epochs=args.epochs, batch_size=args.batch_size, crop=args.crop,
+                         gan_mode=args.gan_mode, cycle_weight=args.cycle_weight,
+                         identity_weight=args.identity_weight, seed=args.seed,
+                         iterations_per_epoch=args.iterations_per_epoch)
+    try:
+        result = train(dataset, args.out, config, resume=args.resume, progress=not args.quiet,
+                       device=args.device)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+    if result["rank"] == 0:
+        print(f"checkpoints: {Path(args.out)}/checkpoint_epoch_N.pt, latest.pt "
+              f"({len(dataset)} pairs, {result['world']} process(es))")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from .gan.export import export_checkpoint
+
+    path = Path(args.checkpoint)
+    if not path.is_file():
+        raise ConfigError(f"checkpoint {path}: not found")
+    print(f"model: {export_checkpoint(path, args.out)}")
+    return 0
+
+
+def cmd_evaluate_translation(args) -> int:
+    from .gan.data import load_inputs
+    from .gan.evaluate import evaluate, figure, generator_rows, train_cnn_filter, write_table
+    from .translate import export_translator, load_translator
+
+    params = _params(args)
+    dataset = load_inputs(args.inputs, params, progress=not args.quiet)
+    if not dataset.has_aligned:
+        raise ConfigError("evaluate-translation needs recordings with a known extrinsic (a simulation, or a "
+                          "ground_truth.yaml beside the recording)")
+    models = generator_rows(args.checkpoints)
+    if args.model:
+        from .bev import BevGrid
+
+        translator = load_translator(args.model, BevGrid.from_params(params))
+        models[f"CycleGAN ({Path(args.model).name})"] = translator.batch
+    cnn_data = load_inputs(args.cnn_train, params, progress=not args.quiet) if args.cnn_train else dataset
+    cnn = train_cnn_filter(cnn_data, steps=args.cnn_steps)
+    rows = evaluate(dataset, models, cnn)
+    md, csv_path = write_table(rows, args.out)
+    out = Path(args.out)
+    g = dataset.grid
+    export_translator(cnn, out / "cnn_filter.pt", {"grid": {"rows": g[0], "cols": g[1], "resolution": g[2]},
+                                                   "network": {"kind": "DenoiserCNN"}, "data": cnn_data.summary()})
+    if models:
+        last = list(models.values())[-1]
+        print(f"figure: {figure(dataset, last, out / 'figure.png')}")
+    print(md.read_text().rstrip())
+    print(f"table: {md}, {csv_path}; CNN filter: {out / 'cnn_filter.pt'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="radar-lidar-calib",
@@ -184,6 +253,55 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", default="mcap", choices=["mcap", "sqlite3"])
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_mulran_to_bag)
+
+    inputs_help = ("recordings: ROS 1/2 bags, MulRan folders, sim:SCENE:SEED:DURATION[:RIG] (simulated on "
+                   "the fly), or .npz datasets saved by --save-dataset")
+    p = sub.add_parser("train", help="train the CycleGAN radar-to-LiDAR translator",
+                       description="Train the CycleGAN (paper §3.3) on unpaired radar and LiDAR BEVs of the "
+                                   "INPUTs (deskewed, time-matched). Writes OUT/checkpoint_epoch_N.pt and "
+                                   "OUT/latest.pt. Runs data-parallel under torchrun (gloo on CPU, nccl on CUDA).")
+    p.add_argument("inputs", nargs="+", metavar="INPUT", help=inputs_help)
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--config", metavar="PARAMS.yaml", help="parameter file (bev.*, radar.*, lidar.*, pairing.*)")
+    from .gan.networks import PRESETS as NET_PRESETS
+
+    p.add_argument("--preset", default="tiny", choices=list(NET_PRESETS),
+                   help="network size: paper (Tables 1-2), small, tiny (the shipped default)")
+    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--iterations-per-epoch", type=int, default=0, help="0: one pass over the radar images")
+    p.add_argument("--batch-size", type=int, default=1)
+    p.add_argument("--crop", type=int, default=128, help="random square crops (px) for training")
+    p.add_argument("--gan-mode", default="lsgan", choices=["lsgan", "log"], help="lsgan (reference) or log (eq. 2-3)")
+    p.add_argument("--cycle-weight", type=float, default=10.0)
+    p.add_argument("--identity-weight", type=float, default=2.0, help="weight of eq. (5) in the loss (the paper's 2)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resume", metavar="CHECKPOINT")
+    p.add_argument("--device", help="cpu or cuda (default: cuda when available)")
+    p.add_argument("--save-dataset", metavar="DATA.npz", help="also save the BEV pairs for later runs")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("export", help="export a checkpoint's generator as a TorchScript model file",
+                       description="Export the radar-to-LiDAR generator of a training checkpoint as TorchScript "
+                                   "with its metadata (grid, normalisation, network, training data).")
+    p.add_argument("checkpoint", metavar="CHECKPOINT")
+    p.add_argument("--out", required=True, metavar="MODEL.pt")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("evaluate-translation", help="PSNR / SSIM table of translators (the paper's Table 3)",
+                       description="Compare the original, median-, Gaussian-, CNN- and CFAR-filtered radar and "
+                                   "the CycleGAN checkpoints against the time-matched LiDAR BEV (PSNR, SSIM) on "
+                                   "INPUTs with a known extrinsic. Writes OUT/table.md, table.csv, figure.png.")
+    p.add_argument("inputs", nargs="+", metavar="INPUT", help=inputs_help)
+    p.add_argument("--checkpoints", nargs="*", default=[], metavar="CHECKPOINT")
+    p.add_argument("--model", metavar="MODEL.pt", help="an exported translator to add as a row")
+    p.add_argument("--cnn-train", nargs="*", metavar="INPUT", help="training data of the CNN baseline "
+                                                                    "(default: the INPUTs)")
+    p.add_argument("--cnn-steps", type=int, default=300)
+    p.add_argument("--config", metavar="PARAMS.yaml")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_evaluate_translation)
 
     p = sub.add_parser("params", help="list every parameter with its default and meaning")
     p.set_defaults(func=lambda a: print("\n".join(

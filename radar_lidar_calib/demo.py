@@ -1,7 +1,8 @@
 """``make demo``: what the package can do so far, on an embedded default and the real samples.
 
 Writes the embedded synthetic scene as a MulRan radar PNG and an OS1-64-like ``.bin``, decodes
-them through the same readers users' files go through, and draws their BEV images; the real
+them through the same readers users' files go through, draws their BEV images and translates the
+radar BEV with the shipped CycleGAN generator; the real
 Oxford, Boreas-RT and KITTI samples too when ``../shared/data`` is present. An overview figure
 puts them side by side.
 """
@@ -47,6 +48,13 @@ def run_demo(out: Path):
         yield f"real samples from {samples.shared_data_dir()}: {len(real)} files"
     else:
         yield "no ../shared/data beside the checkout: real samples skipped"
+    from .bev import BevGrid
+    from .translate import default_model_path, make_translator
+
+    translator = make_translator("cyclegan", BevGrid.from_params(params))
+    images += [(path, f"{kind}_translated", translator(image)) for path, kind, image in list(images)
+               if kind == "radar_forward" and Path(path).parent.name == "input"]
+    yield f"radar BEV translated to LiDAR style with {default_model_path().name} (trained on simulated drives)"
     for path in write_bev_pngs(images, out / "bev"):
         yield f"BEV: {path}"
     yield f"overview: {write_overview(images, out / 'overview.png')}"

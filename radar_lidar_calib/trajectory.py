@@ -125,6 +125,7 @@ class TrajectoryParams:
     reset_every: int = 100            # keys per iSAM2 graph
     odometry_timeout: float = 1.0     # s without odometry before IMU propagation gives way to gyro + velocity
     imu_gap: float = 0.1              # s between IMU samples that breaks preintegration
+    key_interval: float = 0.05        # s: odometry poses closer than this to the last key make no key
     history: float = 30.0             # s of poses and samples kept
 
     @classmethod
@@ -191,7 +192,10 @@ class TrajectoryEstimator:
         if not self._accept(sample.stamp, self.odom[-1].stamp if self.odom else None):
             return
         self.odom.append(sample)
-        if self.imu and self.imu[-1][0] >= sample.stamp:
+        last_key = self._pending_odom[-1].stamp if self._pending_odom else (self.keys[-1][0] if self.keys else -np.inf)
+        if sample.stamp - last_key < self.params.key_interval:
+            pass  # a fast odometry (100 Hz poses): every key_interval is enough for the graph
+        elif self.imu and self.imu[-1][0] >= sample.stamp:
             self._add_key(sample)
         elif self.imu:  # the IMU is behind: the key waits until its interval is covered (as LIO-SAM)
             self._pending_odom.append(sample)
@@ -296,8 +300,14 @@ class TrajectoryEstimator:
         values.insert(X(k), gtsam.Pose3(T))
         values.insert(V(k), guess.velocity())
         values.insert(B(k), prev.atConstantBias(B(k - 1)))
-        self._isam.update(graph, values)
-        self._isam.update()
+        try:
+            self._isam.update(graph, values)
+            self._isam.update()
+        except RuntimeError:  # gtsam: an ill-posed system (bad data); start again here, keep going
+            self.dropped["graph_restarts"] = self.dropped.get("graph_restarts", 0) + 1
+            self._graph = None
+            self._start_graph(sample, pose_noise)
+            return
         self._key = k
         self._store_key(t, k, t_prev)
 

@@ -50,6 +50,9 @@ def test_pip_install_into_a_fresh_venv(tmp_path):
     found = _run([str(py), "-c", "from radar_lidar_calib.config import share_dir; print(share_dir())"],
                  env=env, cwd=tmp_path).strip()
     assert Path(found) == env_dir / "share" / "radar_lidar_calib"
+    model = _run([str(py), "-c", "from radar_lidar_calib.translate import default_model_path as p; "
+                                 "print(p(), p().stat().st_size)"], env=env, cwd=tmp_path).split()
+    assert Path(model[0]).is_relative_to(env_dir) and int(model[1]) > 100_000  # the shipped generator
 
 
 @pytest.mark.parametrize("symlink", [False, True], ids=["install", "symlink-install"])

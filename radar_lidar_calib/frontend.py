@@ -1,0 +1,134 @@
+"""The motion front end: decoded scans, IMU and odometry in; deskewed, time-matched BEV pairs out.
+
+It composes the trajectory (gtsam fusion), the pairing under ``t_max`` and the deskewing of both
+scans of a pair to one common time (the radar's stamp), then draws both BEVs: the radar's in the
+radar frame (forward propagation of the deskewed samples), the LiDAR's in the LiDAR frame. The
+calibration pipeline, the GAN's dataset builder and the nodes all use it. A pair is drawn once
+the trajectory covers it (IMU or odometry newer than its scans), or at once when the recording
+has neither (then nothing is deskewed, and the pair says ``none``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bev import BevGrid
+from .deskew import deskew_lidar, deskew_radar_bev, radar_mount
+from .imu import ImuSample
+from .lidar import LidarBevStyle, LidarScan, scan_bev
+from .odometry import OdometrySample
+from .pairing import ApproximateTimePairer, Pair
+from .radar import RadarScan, polar_to_bev
+from .trajectory import TrajectoryEstimator, TrajectoryParams, Window
+from .transforms import matrix_from_xyzrpy
+
+#: s: how long a pair waits for the trajectory to cover it before it is drawn with what there is
+COVER_TIMEOUT = 1.0
+
+
+@dataclass
+class BevPair:
+    """One time-matched pair: BEVs (H, W) float32 in [0, 1], both at the common time ``stamp`` (s)."""
+
+    stamp: float
+    radar_bev: np.ndarray
+    lidar_bev: np.ndarray
+    radar_stamp: float
+    lidar_stamp: float
+    mode: str
+    radar_scan: RadarScan | None = None
+    lidar_scan: LidarScan | None = None
+
+
+class MotionFrontEnd:
+    """Feed it with :meth:`add_imu`, :meth:`add_odometry`, :meth:`add_radar`, :meth:`add_lidar`
+    (each returns the pairs that became ready) and :meth:`flush` at the end."""
+
+    def __init__(self, params: dict, estimate: tuple[float, float, float] = (0.0, 0.0, 0.0), keep_scans: bool = False):
+        self.params = params
+        self.grid = BevGrid.from_params(params)
+        self.style = LidarBevStyle.from_params(params)
+        self.T_body_lidar = matrix_from_xyzrpy(params.get("lidar.mount", [0.0] * 6))
+        self.trajectory = TrajectoryEstimator(matrix_from_xyzrpy(params.get("imu.mount", [0.0] * 6)),
+                                              TrajectoryParams.from_params(params))
+        self.pairer = ApproximateTimePairer.from_params(params)
+        self.deskew = bool(params.get("deskew.enabled", True))
+        self.resolution = float(params.get("deskew.time_resolution", 1e-4))
+        self.estimate = tuple(float(v) for v in estimate)
+        self.keep_scans = keep_scans
+        self._waiting: list[Pair] = []
+        self._newest_motion = -np.inf
+        self._newest_scan = -np.inf
+        self.has_motion = False
+
+    # ------------------------------------------------------------------ input
+
+    def add_imu(self, sample: ImuSample) -> list[BevPair]:
+        self.trajectory.add_imu(sample)
+        return self._motion(sample.stamp)
+
+    def add_odometry(self, sample: OdometrySample) -> list[BevPair]:
+        self.trajectory.add_odometry(sample)
+        return self._motion(sample.stamp)
+
+    def _motion(self, stamp: float) -> list[BevPair]:
+        self.has_motion = True
+        if stamp < self._newest_motion - 1.0:  # a bag loop: the estimator has reset itself
+            self._waiting.clear()
+        self._newest_motion = stamp
+        return self._ready()
+
+    def add_radar(self, scan: RadarScan) -> list[BevPair]:
+        return self._scan("radar", scan, scan.stamp, float(scan.times.max()))
+
+    def add_lidar(self, scan: LidarScan) -> list[BevPair]:
+        times = scan.times[np.isfinite(scan.times)]
+        return self._scan("lidar", scan, scan.stamp, float(times.max()) if len(times) else scan.stamp)
+
+    def _scan(self, sensor: str, scan, stamp: float, end: float) -> list[BevPair]:
+        self._newest_scan = max(self._newest_scan, end) if end >= self._newest_scan - 1.0 else end
+        self._waiting += self.pairer.add(sensor, stamp, scan)
+        return self._ready()
+
+    def flush(self) -> list[BevPair]:
+        self._waiting += self.pairer.flush()
+        return self._ready(final=True)
+
+    # ------------------------------------------------------------------ pairs
+
+    def _end(self, pair: Pair) -> float:
+        r, lid = pair.radar, pair.lidar
+        lt = lid.times[np.isfinite(lid.times)]
+        return max(float(r.times.max()), float(lt.max()) if len(lt) else lid.stamp)
+
+    def _ready(self, final: bool = False) -> list[BevPair]:
+        out, keep = [], []
+        for pair in self._waiting:
+            end = self._end(pair)
+            covered = self._newest_motion >= end + 0.02
+            if final or not self.has_motion or covered or self._newest_scan > end + COVER_TIMEOUT:
+                out.append(self.draw(pair))
+            else:
+                keep.append(pair)
+        self._waiting = keep
+        return out
+
+    def draw(self, pair: Pair) -> BevPair:
+        """Deskew both scans of ``pair`` to the radar's stamp and draw their BEVs."""
+        radar, lidar = pair.radar, pair.lidar
+        t_c = pair.radar_stamp
+        lt = lidar.times[np.isfinite(lidar.times)]
+        t0 = min(float(radar.times.min()), float(lt.min()) if len(lt) else lidar.stamp, t_c)
+        t1 = max(self._end(pair), t_c)
+        window = self.trajectory.window(t0, t1) if self.deskew else Window(None, "none")
+        T_body_radar = radar_mount(self.T_body_lidar, *self.estimate)
+        if window.spline is None:
+            radar_bev = polar_to_bev(radar, self.grid, "forward")
+            lidar_bev = scan_bev(lidar, self.grid, self.style)
+        else:
+            radar_bev = deskew_radar_bev(radar, window, T_body_radar, self.grid, t_ref=t_c)
+            lidar_bev = scan_bev(deskew_lidar(lidar, window, self.T_body_lidar, t_ref=t_c, resolution=self.resolution),
+                                 self.grid, self.style)
+        return BevPair(t_c, radar_bev, lidar_bev, pair.radar_stamp, pair.lidar_stamp, window.mode,
+                       radar if self.keep_scans else None, lidar if self.keep_scans else None)

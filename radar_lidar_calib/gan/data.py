@@ -1,0 +1,168 @@
+"""BEV datasets for the CycleGAN: unpaired radar (X) and LiDAR (Y) images, and aligned pairs for evaluation.
+
+Built from recordings (bags, MulRan folders) or simulations through the same motion front end as
+the calibration (deskewed, time-matched under ``t_max``). Every pair keeps the radar BEV in the
+radar frame (what the calibration translates), the LiDAR BEV in the LiDAR frame, and, where the
+extrinsic is known (a simulation's ground truth, a ``ground_truth.yaml`` beside the recording,
+or the one given), the radar BEV warped into the LiDAR frame: the time-matched, aligned pair
+that Table 3's PSNR and SSIM compare. Images are stored as uint8 (``np.savez_compressed``, no
+pickles).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..bev import BevGrid, to_uint8
+
+
+def align_radar(bev: np.ndarray, grid: BevGrid, x: float, y: float, yaw: float) -> np.ndarray:
+    """The radar BEV redrawn in the LiDAR frame: ``p_lidar = R(yaw) p_radar + [x, y]`` (bilinear)."""
+    A = np.vstack([grid.pixel_from_metric(), [0, 0, 1]])
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.array([[c, -s, x], [s, c, y], [0, 0, 1.0]])
+    M = A @ T @ np.linalg.inv(A)
+    return cv2.warpAffine(bev, M[:2], (grid.cols, grid.rows), flags=cv2.INTER_LINEAR, borderValue=0)
+
+
+@dataclass
+class BevDataset:
+    """radar, lidar (N, H, W) uint8; aligned (N, H, W) uint8 or empty (0, H, W); stamps (N,) s;
+    source (N,) int index into ``sources``; grid (rows, cols, resolution)."""
+
+    radar: np.ndarray
+    lidar: np.ndarray
+    aligned: np.ndarray
+    stamps: np.ndarray
+    source: np.ndarray
+    sources: list = field(default_factory=list)
+    grid: tuple = (300, 300, 0.5)
+
+    def __len__(self) -> int:
+        return len(self.radar)
+
+    @property
+    def has_aligned(self) -> bool:
+        return len(self.aligned) == len(self.radar) and len(self.radar) > 0
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        np.savez_compressed(path, radar=self.radar, lidar=self.lidar, aligned=self.aligned, stamps=self.stamps,
+                            source=self.source, sources=np.array(self.sources, dtype=str),
+                            grid=np.array(self.grid, dtype=float))
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "BevDataset":
+        with np.load(path, allow_pickle=False) as z:
+            g = z["grid"]
+            return cls(z["radar"], z["lidar"], z["aligned"], z["stamps"], z["source"], [str(s) for s in z["sources"]],
+                       (int(g[0]), int(g[1]), float(g[2])))
+
+    @classmethod
+    def concatenate(cls, parts: list["BevDataset"]) -> "BevDataset":
+        grids = {p.grid for p in parts}
+        if len(grids) != 1:
+            raise ValueError(f"datasets on different BEV grids cannot be joined: {sorted(grids)}")
+        sources, offset, src = [], 0, []
+        for p in parts:
+            src.append(p.source + offset)
+            sources += p.sources
+            offset += len(p.sources)
+        aligned = [p.aligned for p in parts]
+        has = all(p.has_aligned for p in parts)
+        shape = parts[0].radar.shape[1:]
+        return cls(np.concatenate([p.radar for p in parts]), np.concatenate([p.lidar for p in parts]),
+                   np.concatenate(aligned) if has else np.zeros((0, *shape), np.uint8),
+                   np.concatenate([p.stamps for p in parts]), np.concatenate(src), sources, parts[0].grid)
+
+    def summary(self) -> dict:
+        """What a model was trained on (goes into the exported file's metadata)."""
+        return {"pairs": len(self), "sources": list(self.sources), "grid": list(self.grid),
+                "radar_mean": float(self.radar.mean() / 255) if len(self) else 0.0,
+                "lidar_mean": float(self.lidar.mean() / 255) if len(self) else 0.0}
+
+
+def dataset_from_pairs(pairs, grid: BevGrid, name: str, extrinsic=None) -> BevDataset:
+    """A dataset of :class:`~..frontend.BevPair` s; ``extrinsic`` (x, y, yaw) aligns the radar."""
+    pairs = list(pairs)
+    shape = (grid.rows, grid.cols)
+    radar = np.array([to_uint8(p.radar_bev, 1.0) for p in pairs], np.uint8).reshape(-1, *shape)
+    lidar = np.array([to_uint8(p.lidar_bev, 1.0) for p in pairs], np.uint8).reshape(-1, *shape)
+    if extrinsic is not None:
+        aligned = np.array([align_radar(r, grid, *extrinsic) for r in radar], np.uint8).reshape(-1, *shape)
+    else:
+        aligned = np.zeros((0, *shape), np.uint8)
+    return BevDataset(radar, lidar, aligned, np.array([p.stamp for p in pairs], float),
+                      np.zeros(len(pairs), np.int64), [name], (grid.rows, grid.cols, grid.resolution))
+
+
+def simulation_dataset(scene: str, seed: int, duration: float, params: dict | None = None, rig: str = "mulran",
+                       progress: bool = False) -> BevDataset:
+    """BEV pairs of a simulated drive (extrinsic: the ground truth)."""
+    from ..config import defaults
+    from ..frontend import MotionFrontEnd
+    from ..transforms import planar
+    from ..datasets.simulator import SimConfig, Simulation
+    from ..datasets.sources import feed, simulation_samples
+
+    sim = Simulation(SimConfig(scene=scene, duration=duration, seed=seed, rig=rig))
+    params = {**defaults(), **(params or {}), **sim.parameters()}
+    truth = tuple(float(v) for v in planar(sim.rig.T_lidar_radar))
+    fe = MotionFrontEnd(params, truth)
+    samples = simulation_samples(sim, pairable_only=params["pairing.t_max"])
+    if progress:
+        from tqdm import tqdm
+
+        samples = tqdm(samples, desc=f"{scene} seed {seed}", unit="msg", leave=False)
+    return dataset_from_pairs(feed(fe, samples), fe.grid, f"sim:{scene}:{seed}:{duration:g}:{rig}", truth)
+
+
+def recording_dataset(path: str | Path, params: dict, topics: dict | None = None, extrinsic=None,
+                      progress: bool = False) -> BevDataset:
+    """BEV pairs of a bag or MulRan folder; the extrinsic comes from ``extrinsic`` or a
+    ``ground_truth.yaml`` beside the recording (else no aligned images)."""
+    from ..frontend import MotionFrontEnd
+    from ..datasets.sources import feed, recording_samples
+
+    path = Path(path)
+    if extrinsic is None:
+        for gt in (path / "ground_truth.yaml", path.parent / "ground_truth.yaml"):
+            if gt.is_file():
+                from ..datasets.recording import read_ground_truth
+
+                extrinsic = read_ground_truth(gt).planar
+                break
+    fe = MotionFrontEnd(params, tuple(extrinsic) if extrinsic is not None else (0.0, 0.0, 0.0))
+    samples = recording_samples(path, params, topics)
+    if progress:
+        from tqdm import tqdm
+
+        samples = tqdm(samples, desc=path.name, unit="msg", leave=False)
+    return dataset_from_pairs(feed(fe, samples), fe.grid, str(path), extrinsic)
+
+
+def parse_simulation_spec(spec: str) -> tuple[str, int, float, str]:
+    """``sim:SCENE:SEED:DURATION[:RIG]`` -> (scene, seed, duration, rig)."""
+    parts = spec.split(":")
+    if parts[0] != "sim" or len(parts) not in (4, 5):
+        raise ValueError(f"{spec!r} is not sim:SCENE:SEED:DURATION[:RIG]")
+    return parts[1], int(parts[2]), float(parts[3]), parts[4] if len(parts) == 5 else "mulran"
+
+
+def load_inputs(inputs, params: dict, progress: bool = False) -> BevDataset:
+    """One dataset from ``.npz`` datasets, ``sim:...`` specs, bags and MulRan folders."""
+    parts = []
+    for item in inputs:
+        item = str(item)
+        if item.startswith("sim:"):
+            scene, seed, duration, rig = parse_simulation_spec(item)
+            parts.append(simulation_dataset(scene, seed, duration, params, rig, progress))
+        elif item.endswith(".npz"):
+            parts.append(BevDataset.load(item))
+        else:
+            parts.append(recording_dataset(item, params, progress=progress))
+    return BevDataset.concatenate(parts)

@@ -1,0 +1,161 @@
+"""Table 3: image quality of translated radar against the time-matched LiDAR BEV (PSNR, SSIM).
+
+Rows: the original radar, median- and Gaussian-filtered radar, a CNN-filtered radar (a small
+supervised denoising CNN trained on aligned pairs, the paper's "CNN" row), a CFAR-filtered radar
+(not in the paper), and the CycleGAN at each checkpoint given. Every image is compared in the
+LiDAR frame (the radar BEV warped by the known extrinsic) with scikit-image's
+``peak_signal_noise_ratio`` and ``structural_similarity`` at ``data_range=1``.
+"""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..translate import cfar_filter, gaussian_filter, median_filter
+from .data import BevDataset
+
+
+def quality(pred: np.ndarray, target: np.ndarray) -> tuple[float, float]:
+    """(PSNR dB, SSIM) of images in [0, 1]."""
+    from skimage.metrics import peak_signal_noise_ratio, structural_similarity
+
+    pred, target = np.clip(pred.astype(np.float64), 0, 1), target.astype(np.float64)
+    return (float(peak_signal_noise_ratio(target, pred, data_range=1.0)),
+            float(structural_similarity(target, pred, data_range=1.0)))
+
+
+class DenoiserCNN(nn.Module):
+    """The CNN baseline: a few 3 x 3 convolutions, image in [0, 1] -> image in [0, 1]."""
+
+    def __init__(self, width: int = 16, layers: int = 4):
+        super().__init__()
+        mods, ch = [], 1
+        for _ in range(layers - 1):
+            mods += [nn.Conv2d(ch, width, 3, padding=1), nn.ReLU(True)]
+            ch = width
+        mods += [nn.Conv2d(ch, 1, 3, padding=1), nn.Sigmoid()]
+        self.net = nn.Sequential(*mods)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+def train_cnn_filter(dataset: BevDataset, steps: int = 300, seed: int = 0, crop: int = 128) -> DenoiserCNN:
+    """Supervised on aligned pairs: radar (in the LiDAR frame) -> LiDAR, L1 loss, Adam 1e-3."""
+    if not dataset.has_aligned:
+        raise ValueError("the CNN baseline needs aligned pairs (a known extrinsic)")
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    model = DenoiserCNN()
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    h, w = dataset.radar.shape[1:]
+    c = min(crop, h, w)
+    for _ in range(steps):
+        idx = rng.integers(0, len(dataset), 4)
+        r0, c0 = rng.integers(0, h - c + 1), rng.integers(0, w - c + 1)
+        x = torch.from_numpy(dataset.aligned[idx, r0:r0 + c, c0:c0 + c].astype(np.float32) / 255)[:, None]
+        y = torch.from_numpy(dataset.lidar[idx, r0:r0 + c, c0:c0 + c].astype(np.float32) / 255)[:, None]
+        loss = nn.functional.l1_loss(model(x), y)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return model.eval()
+
+
+def _apply(model: nn.Module, images: np.ndarray) -> np.ndarray:
+    with torch.inference_mode():
+        out = [model(torch.from_numpy(img.astype(np.float32))[None, None])[0, 0].numpy() for img in images]
+    return np.array(out)
+
+
+def evaluate(dataset: BevDataset, models: dict, cnn: nn.Module | None = None) -> list[dict]:
+    """Table 3 rows on ``dataset``'s aligned pairs: {"method", "psnr", "ssim", "n"} each.
+
+    ``models``: {row name: callable (N, H, W) -> (N, H, W)} for translated rows (e.g. CycleGAN epochs).
+    """
+    if not dataset.has_aligned:
+        raise ValueError("evaluation needs aligned pairs (radar warped by a known extrinsic)")
+    radar = dataset.aligned.astype(np.float32) / 255
+    lidar = dataset.lidar.astype(np.float32) / 255
+    rows = {"original radar": radar,
+            "median-filtered radar": np.array([median_filter(r) for r in radar]),
+            "Gaussian-filtered radar": np.array([gaussian_filter(r) for r in radar]),
+            "CFAR-filtered radar": np.array([cfar_filter(r) for r in radar])}
+    if cnn is not None:
+        rows["CNN-filtered radar"] = _apply(cnn, radar)
+    for name, fn in models.items():
+        rows[name] = fn(radar)
+    table = []
+    for name, images in rows.items():
+        scores = np.array([quality(p, t) for p, t in zip(images, lidar)])
+        table.append({"method": name, "psnr": float(scores[:, 0].mean()), "ssim": float(scores[:, 1].mean()),
+                      "n": len(images)})
+    return table
+
+
+def write_table(rows: list[dict], out_dir: str | Path) -> tuple[Path, Path]:
+    """``table.md`` (markdown, best in bold) and ``table.csv``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    best_p, best_s = max(r["psnr"] for r in rows), max(r["ssim"] for r in rows)
+    lines = ["| | PSNR (dB) | SSIM |", "|---|---|---|"]
+    for r in rows:
+        p = f"**{r['psnr']:.2f}**" if r["psnr"] == best_p else f"{r['psnr']:.2f}"
+        s = f"**{r['ssim']:.4f}**" if r["ssim"] == best_s else f"{r['ssim']:.4f}"
+        lines.append(f"| {r['method']} | {p} | {s} |")
+    md = out_dir / "table.md"
+    md.write_text("\n".join(lines) + "\n")
+    csv_path = out_dir / "table.csv"
+    with csv_path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["method", "psnr", "ssim", "n"])
+        w.writeheader()
+        w.writerows(rows)
+    return md, csv_path
+
+
+def figure(dataset: BevDataset, translate, target: str | Path, index: int | None = None) -> Path:
+    """Like Fig. 6: radar, LiDAR and translated radar of one aligned pair, side by side."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    i = len(dataset) // 2 if index is None else index
+    radar = dataset.aligned[i].astype(np.float32) / 255
+    panels = [("radar BEV (in the LiDAR frame)", radar), ("LiDAR BEV", dataset.lidar[i] / 255.0),
+              ("translated radar (CycleGAN)", translate(radar[None])[0])]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.6))
+    for ax, (title, img) in zip(axes, panels):
+        ax.imshow(img, cmap="gray", vmin=0, vmax=1)
+        ax.set_title(title, fontsize=10)
+        ax.axis("off")
+    fig.tight_layout()
+    Path(target).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(target, dpi=70)
+    plt.close(fig)
+    return Path(target)
+
+
+def generator_rows(checkpoints, device: str = "cpu") -> dict:
+    """{"CycleGAN (epoch N)": callable} of each checkpoint's radar-to-LiDAR generator."""
+    from .networks import Generator, NetworkConfig, Translator
+    from .train import load_checkpoint
+
+    rows = {}
+    for path in checkpoints:
+        state = load_checkpoint(path)
+        gen = Generator(NetworkConfig(**json.loads(state["network"])))
+        gen.load_state_dict({k[2:]: v for k, v in state["generators"].items() if k.startswith("G.")})
+        model = Translator(gen).eval()
+
+        def run(images, model=model):
+            with torch.inference_mode():
+                return model(torch.from_numpy(images.astype(np.float32))[:, None])[:, 0].numpy()
+
+        rows[f"CycleGAN (epoch {int(state['epoch'])})"] = run
+    return rows

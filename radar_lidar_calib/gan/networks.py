@@ -1,0 +1,139 @@
+"""The CycleGAN networks of Tables 1-2: a ResNet generator and a 70 x 70 PatchGAN, one channel in and out.
+
+Generator (Table 1): c7s1-k, d2k, d4k, n x R4k, u2k, uk, c7s1-1 with instance norm (no affine, as
+the CycleGAN reference), reflection padding and a tanh output; ``k`` = ``width`` (the paper: 64)
+and ``n`` = ``blocks`` (9). Discriminator (Table 2): C64-C128-C256-C512 (4 x 4 convolutions,
+LeakyReLU 0.2, instance norm from C128 on), stride 2 except C512, then a 4 x 4 convolution to one
+channel: each output cell sees a 70 x 70 patch. Where the tables contradict themselves (see
+README): the parameter counts are the truth, and these networks reproduce them exactly.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Sizes: generator ``width`` (filters of c7s1) and residual ``blocks``, discriminator ``d_width``."""
+
+    width: int = 64
+    blocks: int = 9
+    d_width: int = 64
+    d_layers: int = 3
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+#: the paper's size, and smaller ones a CPU can train and run
+PRESETS = {
+    "paper": NetworkConfig(64, 9, 64, 3),
+    "small": NetworkConfig(16, 6, 32, 3),
+    "tiny": NetworkConfig(8, 4, 16, 3),
+}
+
+
+class ResidualBlock(nn.Module):
+    """Rk: two 3 x 3 convolutions with instance norm, ReLU between, added to the input."""
+
+    def __init__(self, channels: int):
+        super().__init__()
+        self.body = nn.Sequential(
+            nn.ReflectionPad2d(1), nn.Conv2d(channels, channels, 3), nn.InstanceNorm2d(channels), nn.ReLU(True),
+            nn.ReflectionPad2d(1), nn.Conv2d(channels, channels, 3), nn.InstanceNorm2d(channels))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.body(x)
+
+
+class Generator(nn.Module):
+    """The ResNet generator: (N, 1, H, W) in [-1, 1] -> (N, 1, H, W) in [-1, 1]; H, W multiples of 4."""
+
+    def __init__(self, config: NetworkConfig = PRESETS["paper"], in_channels: int = 1, out_channels: int = 1):
+        super().__init__()
+        k = config.width
+        layers = [nn.ReflectionPad2d(3), nn.Conv2d(in_channels, k, 7), nn.InstanceNorm2d(k), nn.ReLU(True)]
+        for mult in (1, 2):  # d2k, d4k
+            layers += [nn.Conv2d(k * mult, k * mult * 2, 3, stride=2, padding=1), nn.InstanceNorm2d(k * mult * 2),
+                       nn.ReLU(True)]
+        layers += [ResidualBlock(4 * k) for _ in range(config.blocks)]
+        for mult in (4, 2):  # u2k, uk
+            layers += [nn.ConvTranspose2d(k * mult, k * mult // 2, 3, stride=2, padding=1, output_padding=1),
+                       nn.InstanceNorm2d(k * mult // 2), nn.ReLU(True)]
+        layers += [nn.ReflectionPad2d(3), nn.Conv2d(k, out_channels, 7), nn.Tanh()]
+        self.model = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.model(x)
+
+
+class Discriminator(nn.Module):
+    """The 70 x 70 PatchGAN: (N, 1, H, W) -> (N, 1, H', W') real/fake scores per patch (logits)."""
+
+    def __init__(self, config: NetworkConfig = PRESETS["paper"], in_channels: int = 1):
+        super().__init__()
+        k = config.d_width
+        layers = [nn.Conv2d(in_channels, k, 4, stride=2, padding=1), nn.LeakyReLU(0.2, True)]
+        mult = 1
+        for n in range(1, config.d_layers + 1):
+            prev, mult = mult, min(2 ** n, 8)
+            stride = 2 if n < config.d_layers else 1
+            layers += [nn.Conv2d(k * prev, k * mult, 4, stride=stride, padding=1), nn.InstanceNorm2d(k * mult),
+                       nn.LeakyReLU(0.2, True)]
+        layers += [nn.Conv2d(k * mult, 1, 4, stride=1, padding=1)]
+        self.model = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.model(x)
+
+
+def init_weights(module: nn.Module, std: float = 0.02) -> None:
+    """N(0, 0.02) for every convolution's weights, zero biases (the CycleGAN reference's ``normal`` init)."""
+    for m in module.modules():
+        if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d)):
+            nn.init.normal_(m.weight, 0.0, std)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+
+
+class Translator(nn.Module):
+    """What the calibration runs: a BEV image in [0, 1] of any size -> a LiDAR-style BEV in [0, 1].
+
+    Normalises to [-1, 1], pads (reflect) to a multiple of 4, runs the generator, crops back.
+    TorchScript-able.
+    """
+
+    def __init__(self, generator: Generator):
+        super().__init__()
+        self.generator = generator
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h, w = x.shape[-2], x.shape[-1]
+        ph, pw = (4 - h % 4) % 4, (4 - w % 4) % 4
+        y = x * 2.0 - 1.0
+        if ph > 0 or pw > 0:
+            y = torch.nn.functional.pad(y, [0, pw, 0, ph], mode="reflect")
+        y = self.generator(y)
+        return (y[..., :h, :w] + 1.0) * 0.5
+
+
+def parameter_count(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+def layer_table(module: nn.Module, size: int = 256) -> list[tuple[str, tuple, int]]:
+    """(layer, output shape, parameters) of every convolution of ``module`` for a ``size`` x ``size`` input."""
+    rows = []
+    hooks = []
+    for name, m in module.named_modules():
+        if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d, ResidualBlock)):
+            hooks.append(m.register_forward_hook(
+                lambda mod, inp, out, name=name: rows.append((name, tuple(out.shape), parameter_count(mod)))))
+    with torch.no_grad():
+        module(torch.zeros(1, 1, size, size))
+    for h in hooks:
+        h.remove()
+    return rows

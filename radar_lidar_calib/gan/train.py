@@ -1,0 +1,285 @@
+"""CycleGAN training (paper §3.3, §4.1): G: radar (X) -> LiDAR (Y), F: Y -> X, with PatchGAN D_X, D_Y.
+
+Loss of the generators, per iteration::
+
+    L = L_GAN(G, D_Y) + L_GAN(F, D_X) + cycle_weight * L_cyc + identity_weight * L_identity
+
+- ``L_GAN``: the paper's log form (eq. 2-3, ``gan_mode: log``, binary cross-entropy on logits) or
+  the CycleGAN reference's least squares (``lsgan``, the default);
+- ``L_cyc`` (eq. 4): ||F(G(x)) - x||_1 + ||G(F(y)) - y||_1, weight 10 as the paper;
+- ``L_identity`` (eq. 5): ||G(y) - y||_1 + ||F(x) - x||_1. The paper says "identity loss is set
+  as 2"; we read that as the weight of eq. (5) in L (``identity_weight`` = 2). In the reference
+  code's terms (identity weight = lambda_identity x lambda_A) that is lambda_identity = 0.2, not
+  its default 0.5.
+
+Discriminators: 0.5 (L(D(real), 1) + L(D(fake), 0)) with fakes drawn from a 50-image pool. Adam
+(2e-4, betas 0.5 / 0.999), constant for the first half of the epochs, then linearly to zero.
+N(0, 0.02) init, seeded. Random crops with random 90-degree turns and flips. Checkpoints are
+plain tensors and numbers (``torch.load(weights_only=True)``); ``resume`` continues one.
+Data-parallel with torch.distributed when launched by ``torchrun`` (gloo on CPU, nccl on CUDA):
+each rank trains on its share of the radar images and gradients are averaged (DDP).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from .data import BevDataset
+from .networks import PRESETS, Discriminator, Generator, NetworkConfig, init_weights
+
+
+@dataclass
+class TrainConfig:
+    preset: str = "tiny"
+    epochs: int = 10
+    batch_size: int = 1
+    crop: int = 128
+    lr: float = 2e-4
+    beta1: float = 0.5
+    gan_mode: str = "lsgan"
+    cycle_weight: float = 10.0
+    identity_weight: float = 2.0
+    pool_size: int = 50
+    seed: int = 0
+    iterations_per_epoch: int = 0      # 0: one pass over the radar images
+    min_structure: float = 0.02        # LiDAR crops with fewer non-empty pixels are drawn again (up to 10 times)
+    network: dict = field(default_factory=dict)  # overrides of the preset's NetworkConfig
+
+    def network_config(self) -> NetworkConfig:
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset {self.preset!r} is not one of {tuple(PRESETS)}")
+        return NetworkConfig(**{**PRESETS[self.preset].to_dict(), **self.network})
+
+
+class ImagePool:
+    """The reference's history of generated images: half the time a stored one is returned instead."""
+
+    def __init__(self, size: int, rng: random.Random):
+        self.size, self.images, self.rng = size, [], rng
+
+    def query(self, images: torch.Tensor) -> torch.Tensor:
+        if self.size == 0:
+            return images
+        out = []
+        for img in images.detach():
+            img = img[None]
+            if len(self.images) < self.size:
+                self.images.append(img)
+                out.append(img)
+            elif self.rng.random() > 0.5:
+                k = self.rng.randrange(self.size)
+                out.append(self.images[k].clone())
+                self.images[k] = img
+            else:
+                out.append(img)
+        return torch.cat(out)
+
+
+class Generators(nn.Module):
+    """G and F in one module, so one data-parallel wrapper runs a whole generator step."""
+
+    def __init__(self, config: NetworkConfig):
+        super().__init__()
+        self.G, self.F = Generator(config), Generator(config)
+
+    def forward(self, x, y):
+        fake_y, fake_x = self.G(x), self.F(y)
+        return fake_y, fake_x, self.F(fake_y), self.G(fake_x), self.G(y), self.F(x)
+
+
+class Discriminators(nn.Module):
+    def __init__(self, config: NetworkConfig):
+        super().__init__()
+        self.D_X, self.D_Y = Discriminator(config), Discriminator(config)
+
+    def forward(self, x, y):
+        return self.D_X(x), self.D_Y(y)
+
+
+def gan_loss(mode: str):
+    """The adversarial loss on logits: ``log`` (eq. 2-3) or ``lsgan``."""
+    if mode == "log":
+        bce = nn.BCEWithLogitsLoss()
+        return lambda pred, real: bce(pred, torch.full_like(pred, 1.0 if real else 0.0))
+    if mode == "lsgan":
+        mse = nn.MSELoss()
+        return lambda pred, real: mse(pred, torch.full_like(pred, 1.0 if real else 0.0))
+    raise ValueError(f"gan_mode {mode!r} is not 'log' or 'lsgan'")
+
+
+def _augment(img: np.ndarray, crop: int, rng: np.random.Generator) -> np.ndarray:
+    h, w = img.shape
+    c = min(crop, h, w) // 4 * 4
+    r0, c0 = rng.integers(0, h - c + 1), rng.integers(0, w - c + 1)
+    out = np.rot90(img[r0:r0 + c, c0:c0 + c], rng.integers(4))
+    return out[:, ::-1] if rng.random() < 0.5 else out
+
+
+def _batch(images: np.ndarray, idx, crop: int, rng, min_structure: float = 0.0) -> torch.Tensor:
+    """Augmented crops; with ``min_structure``, crops that are nearly empty (a LiDAR BEV's open
+    ground) are drawn again, so that the discriminator sees what LiDAR structure looks like and
+    an all-black output cannot pass for a LiDAR image."""
+    crops = []
+    for i in idx:
+        for _ in range(10):
+            c = _augment(images[i], crop, rng)
+            if min_structure <= 0 or (c > 0).mean() >= min_structure:
+                break
+        crops.append(c)
+    arr = np.stack(crops).astype(np.float32) / 255.0
+    return torch.from_numpy(np.ascontiguousarray(arr))[:, None] * 2 - 1
+
+
+def _distributed():
+    """(rank, world size) from torchrun's environment, initialising the process group."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 0, 1
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return dist.get_rank(), world
+
+
+def lr_factor(epoch: int, epochs: int) -> float:
+    """Learning-rate factor of ``epoch`` (0-based): 1 for the first half, then linearly toward 0."""
+    half = epochs // 2
+    return min(1.0, (epochs - epoch) / (epochs - half + 1))
+
+
+def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainConfig(), resume: str | None = None,
+          progress: bool = True, device: str | None = None, log=print) -> dict:
+    """Train on ``dataset``; writes ``out_dir/checkpoint_epoch_N.pt`` and ``latest.pt``; returns the history."""
+    rank, world = _distributed()
+    device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    if device.type == "cuda" and world > 1:
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+        torch.cuda.set_device(device)
+    torch.manual_seed(config.seed)
+    net_cfg = config.network_config()
+    gens, discs = Generators(net_cfg), Discriminators(net_cfg)
+    init_weights(gens)
+    init_weights(discs)
+    opt_g = torch.optim.Adam(gens.parameters(), lr=config.lr, betas=(config.beta1, 0.999))
+    opt_d = torch.optim.Adam(discs.parameters(), lr=config.lr, betas=(config.beta1, 0.999))
+    start_epoch, history = 0, []
+    if resume:
+        state = torch.load(resume, map_location="cpu", weights_only=True)
+        gens.load_state_dict(state["generators"])
+        discs.load_state_dict(state["discriminators"])
+        opt_g.load_state_dict(state["opt_g"])
+        opt_d.load_state_dict(state["opt_d"])
+        start_epoch, history = int(state["epoch"]), json.loads(state["history"])
+    gens.to(device)
+    discs.to(device)
+    g_step, d_step = gens, discs
+    if world > 1:
+        from torch.nn.parallel import DistributedDataParallel as DDP
+
+        ids = [device.index] if device.type == "cuda" else None
+        g_step, d_step = DDP(gens, device_ids=ids), DDP(discs, device_ids=ids)
+    use_amp = device.type == "cuda"
+    scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
+    criterion = gan_loss(config.gan_mode)
+    l1 = nn.L1Loss()
+    out_dir = Path(out_dir)
+    if rank == 0:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    n = len(dataset)
+    if n == 0:
+        raise ValueError("the training dataset holds no BEV pairs")
+    per_epoch = config.iterations_per_epoch or math.ceil(n / (config.batch_size * world))
+    for epoch in range(start_epoch, config.epochs):
+        factor = lr_factor(epoch, config.epochs)
+        for opt in (opt_g, opt_d):
+            for group in opt.param_groups:
+                group["lr"] = config.lr * factor
+        rng = np.random.default_rng([config.seed, epoch, rank])
+        pool_x = ImagePool(config.pool_size, random.Random(config.seed * 1000 + epoch * 10 + rank))
+        pool_y = ImagePool(config.pool_size, random.Random(config.seed * 1000 + epoch * 10 + rank + 5))
+        order = np.random.default_rng([config.seed, epoch]).permutation(n)[rank::world]  # each rank its share
+        sums = {k: 0.0 for k in ("G", "D", "cycle", "identity")}
+        bar = range(per_epoch)
+        if progress and rank == 0:
+            from tqdm import tqdm
+
+            bar = tqdm(bar, desc=f"epoch {epoch + 1}/{config.epochs}", unit="it", leave=False)
+        for it in bar:
+            pick = order[(it * config.batch_size + np.arange(config.batch_size)) % len(order)]
+            x = _batch(dataset.radar, pick, config.crop, rng).to(device)
+            y = _batch(dataset.lidar, rng.integers(0, n, config.batch_size), config.crop, rng,
+                       config.min_structure).to(device)  # unpaired
+            with torch.autocast(device.type, enabled=use_amp):
+                fake_y, fake_x, rec_x, rec_y, idt_y, idt_x = g_step(x, y)
+                score_x, score_y = d_step(fake_x, fake_y)
+                loss_gan = criterion(score_y, True) + criterion(score_x, True)
+                loss_cycle = l1(rec_x, x) + l1(rec_y, y)
+                loss_idt = l1(idt_y, y) + l1(idt_x, x)
+                loss_g = loss_gan + config.cycle_weight * loss_cycle + config.identity_weight * loss_idt
+            opt_g.zero_grad(set_to_none=True)
+            scaler.scale(loss_g).backward()
+            scaler.step(opt_g)
+            opt_d.zero_grad(set_to_none=True)  # the generator step's gradients on D are dropped
+            with torch.autocast(device.type, enabled=use_amp):
+                px, py = pool_x.query(fake_x), pool_y.query(fake_y)
+                real_x, real_y = d_step(torch.cat([x, px.detach()]), torch.cat([y, py.detach()]))
+                b = x.shape[0]
+                loss_d = 0.5 * (criterion(real_x[:b], True) + criterion(real_x[b:], False)
+                                + criterion(real_y[:b], True) + criterion(real_y[b:], False))
+            scaler.scale(loss_d).backward()
+            scaler.step(opt_d)
+            scaler.update()
+            for key, v in (("G", loss_gan), ("D", loss_d), ("cycle", loss_cycle), ("identity", loss_idt)):
+                sums[key] += float(v.detach())
+            if progress and rank == 0 and hasattr(bar, "set_postfix"):
+                bar.set_postfix({k: f"{v / (it + 1):.3f}" for k, v in sums.items()})
+        record = {"epoch": epoch + 1, "lr": config.lr * factor, **{k: v / per_epoch for k, v in sums.items()}}
+        history.append(record)
+        if rank == 0:
+            state = {"generators": gens.state_dict(), "discriminators": discs.state_dict(),
+                     "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(), "epoch": epoch + 1,
+                     "history": json.dumps(history), "config": json.dumps(asdict(config)),
+                     "network": json.dumps(net_cfg.to_dict()), "data": json.dumps(dataset.summary())}
+            path = out_dir / f"checkpoint_epoch_{epoch + 1}.pt"
+            torch.save({k: _cpu(v) for k, v in state.items()}, path)
+            torch.save({k: _cpu(v) for k, v in state.items()}, out_dir / "latest.pt")
+            if log:
+                log(f"epoch {epoch + 1}/{config.epochs}: " + ", ".join(f"{k} {v:.4f}" for k, v in record.items()
+                                                                       if k not in ("epoch",)))
+    if world > 1:
+        _check_in_sync(gens)
+    return {"history": history, "rank": rank, "world": world}
+
+
+def _check_in_sync(module: nn.Module) -> None:
+    """Data-parallel ranks must hold the same weights; raise if they drifted apart."""
+    import torch.distributed as dist
+
+    total = torch.stack([p.detach().double().sum() for p in module.parameters()]).sum().reshape(1)
+    lo, hi = total.clone(), total.clone()
+    dist.all_reduce(lo, op=dist.ReduceOp.MIN)
+    dist.all_reduce(hi, op=dist.ReduceOp.MAX)
+    if not torch.allclose(lo, hi, rtol=1e-9, atol=1e-9):
+        raise RuntimeError(f"data-parallel ranks diverged: parameter sums {float(lo)} .. {float(hi)}")
+
+
+def _cpu(v):
+    if isinstance(v, dict):
+        return {k: _cpu(x) for k, x in v.items()}
+    if isinstance(v, torch.Tensor):
+        return v.detach().cpu()
+    return v
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    """A checkpoint with plain types only (``weights_only=True``: nothing arbitrary is unpickled)."""
+    return torch.load(path, map_location="cpu", weights_only=True)

@@ -1,0 +1,161 @@
+"""CycleGAN: the networks of Tables 1-2, training, data parallel, export and the loader's refusals."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from radar_lidar_calib.bev import BevGrid
+from radar_lidar_calib.errors import ConfigError
+from radar_lidar_calib.gan.data import BevDataset, align_radar
+from radar_lidar_calib.gan.export import export_checkpoint
+from radar_lidar_calib.gan.networks import (PRESETS, Discriminator, Generator, Translator, layer_table,
+                                            parameter_count)
+from radar_lidar_calib.gan.train import ImagePool, TrainConfig, gan_loss, load_checkpoint, lr_factor, train
+from radar_lidar_calib.translate import load_translator
+
+# Table 1 (generator) and Table 2 (discriminator) of the paper: parameters per layer
+TABLE1 = [3200, 73856, 295168] + [1_180_160] * 9 + [295_040, 73_792, 3137]
+TABLE2 = [1088, 131_200, 524_544, 2_097_664]
+
+
+def test_the_paper_preset_has_the_parameters_of_tables_1_and_2():
+    g, d = Generator(PRESETS["paper"]), Discriminator(PRESETS["paper"])
+    rows = layer_table(g, 256)
+    convs = [r for r in rows if "body" not in r[0]]  # residual blocks counted whole, as the table does
+    blocks = [r for r in convs if r[0].count(".") == 1 and "model." in r[0] and r[2] == 1_180_160]
+    counts = [r[2] for r in convs if r not in blocks or True]
+    table_rows = [r for r in convs if r[2] in TABLE1]
+    assert [r[2] for r in table_rows] == TABLE1 and parameter_count(g) == sum(TABLE1) == 11_365_633
+    shapes = [r[1][1:] for r in table_rows]
+    # the real shapes (Table 1 prints some wrongly, see README)
+    assert shapes[:3] == [(64, 256, 256), (128, 128, 128), (256, 64, 64)]
+    assert all(s == (256, 64, 64) for s in shapes[3:12])
+    assert shapes[12:] == [(128, 128, 128), (64, 256, 256), (1, 256, 256)]
+    drows = layer_table(d, 256)
+    assert [r[2] for r in drows[:4]] == TABLE2 and drows[4][2] == 4 * 4 * 512 + 1  # + the 1-channel output
+    assert [r[1][1:] for r in drows] == [(64, 128, 128), (128, 64, 64), (256, 32, 32), (512, 31, 31), (1, 30, 30)]
+    assert parameter_count(d) == sum(TABLE2) + 8193
+    del counts, blocks
+
+
+def test_any_input_size_comes_back_the_same_size():
+    t = Translator(Generator(PRESETS["tiny"])).eval()
+    for h, w in ((300, 300), (301, 299), (97, 130)):
+        with torch.no_grad():
+            y = t(torch.rand(2, 1, h, w))
+        assert y.shape == (2, 1, h, w) and float(y.min()) >= 0 and float(y.max()) <= 1
+
+
+def _toy_dataset(n=12, size=48, seed=0):
+    """Speckled radar-like images and clean LiDAR-like lines (the CycleGAN's X and Y)."""
+    rng = np.random.default_rng(seed)
+    radar = np.zeros((n, size, size), np.uint8)
+    lidar = np.zeros((n, size, size), np.uint8)
+    for i in range(n):
+        r = rng.integers(5, size - 5, 2)
+        lidar[i, r[0], :] = 255
+        lidar[i, :, r[1]] = 200
+        radar[i] = np.clip(rng.exponential(20, (size, size)), 0, 255)
+        radar[i, r[0] - 1:r[0] + 2, :] = 180
+    return BevDataset(radar, lidar, radar.copy(), np.arange(n, dtype=float), np.zeros(n, np.int64), ["toy"],
+                      (size, size, 0.5))
+
+
+def test_a_short_training_run_lowers_the_cycle_loss_and_resumes(tmp_path):
+    ds = _toy_dataset()
+    cfg = TrainConfig(preset="tiny", epochs=4, crop=32, iterations_per_epoch=25, seed=1)
+    result = train(ds, tmp_path, cfg, progress=False, log=None)
+    cycle = [h["cycle"] for h in result["history"]]
+    assert cycle[-1] < 0.6 * cycle[0], cycle
+    assert [h["lr"] for h in result["history"]] == pytest.approx([2e-4, 2e-4, 2e-4 * 2 / 3, 2e-4 / 3])
+    # checkpoints are plain tensors: they load with weights_only=True, and resume carries on
+    state = load_checkpoint(tmp_path / "checkpoint_epoch_2.pt")
+    assert int(state["epoch"]) == 2
+    more = train(ds, tmp_path / "b", TrainConfig(**{**cfg.__dict__, "epochs": 5}), resume=str(tmp_path / "latest.pt"),
+                 progress=False, log=None)
+    assert [h["epoch"] for h in more["history"]] == [1, 2, 3, 4, 5] and more["history"][:4] == result["history"]
+    # the same seed gives the same weights
+    again = train(ds, tmp_path / "c", cfg, progress=False, log=None)
+    assert again["history"] == result["history"]
+
+
+def test_checkpoints_never_unpickle_objects(tmp_path):
+    class Evil:
+        def __reduce__(self):
+            return (os.system, ("echo pwned",))
+
+    torch.save({"generators": Evil()}, tmp_path / "evil.pt")
+    with pytest.raises(Exception, match="(?i)weights_only|unsupported|global"):
+        load_checkpoint(tmp_path / "evil.pt")
+
+
+def test_losses_pool_and_schedule():
+    pred = torch.zeros(2, 1, 4, 4)
+    assert float(gan_loss("lsgan")(pred, True)) == pytest.approx(1.0)
+    assert float(gan_loss("log")(pred, True)) == pytest.approx(np.log(2))
+    with pytest.raises(ValueError):
+        gan_loss("wgan")
+    assert [lr_factor(e, 10) for e in range(10)] == pytest.approx([1] * 5 + [5 / 6, 4 / 6, 3 / 6, 2 / 6, 1 / 6])
+    import random
+
+    pool = ImagePool(2, random.Random(0))
+    first = pool.query(torch.ones(2, 1, 2, 2))
+    assert torch.equal(first, torch.ones(2, 1, 2, 2)) and len(pool.images) == 2
+    mixed = pool.query(torch.zeros(8, 1, 2, 2))
+    assert 0 < float(mixed.sum()) < 8 * 4  # some images from the history, some new
+
+
+def test_export_load_and_eager_agree_and_the_loader_refuses_what_it_must(tmp_path):
+    ds = _toy_dataset(size=40)
+    train(ds, tmp_path, TrainConfig(preset="tiny", epochs=1, crop=32, iterations_per_epoch=3), progress=False, log=None)
+    model = export_checkpoint(tmp_path / "latest.pt", tmp_path / "model.pt")
+    tr = load_translator(model, BevGrid(40, 40, 0.5))
+    assert tr.metadata["grid"] == {"rows": 40, "cols": 40, "resolution": 0.5}
+    assert tr.metadata["network"]["width"] == PRESETS["tiny"].width and tr.metadata["data"]["pairs"] == len(ds)
+    state = load_checkpoint(tmp_path / "latest.pt")
+    gen = Generator(PRESETS["tiny"])
+    gen.load_state_dict({k[2:]: v for k, v in state["generators"].items() if k.startswith("G.")})
+    x = ds.radar[0].astype(np.float32) / 255
+    with torch.no_grad():
+        eager = Translator(gen).eval()(torch.from_numpy(x)[None, None])[0, 0].numpy()
+    assert np.abs(tr(x) - eager).max() < 1e-5
+    with pytest.raises(ConfigError, match="trained for a 40 x 40 BEV at 0.5 m/px.*300 x 300"):
+        load_translator(model, BevGrid(300, 300, 0.5))
+    with pytest.raises(ConfigError, match="not found"):
+        load_translator(tmp_path / "missing.pt", BevGrid(40, 40, 0.5))
+    (tmp_path / "corrupt.pt").write_bytes(model.read_bytes()[:5000])
+    with pytest.raises(ConfigError, match="not a TorchScript model"):
+        load_translator(tmp_path / "corrupt.pt", BevGrid(40, 40, 0.5))
+    torch.jit.save(torch.jit.script(Translator(Generator(PRESETS["tiny"]))), str(tmp_path / "bare.pt"))
+    with pytest.raises(ConfigError, match="no radar_lidar_calib metadata"):
+        load_translator(tmp_path / "bare.pt", BevGrid(40, 40, 0.5))
+
+
+def test_data_parallel_training_with_two_cpu_processes(tmp_path):
+    data = _toy_dataset(n=8, size=40).save(tmp_path / "toy.npz")
+    torchrun = Path(sys.executable).with_name("torchrun")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([str(torchrun), "--nproc_per_node", "2", "--master_port", "29517", "-m", "radar_lidar_calib.cli",
+                           "train", str(data), "--out", str(tmp_path / "ddp"), "--preset", "tiny", "--epochs", "2",
+                           "--iterations-per-epoch", "3", "--crop", "32", "--quiet", "--device", "cpu"],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "2 process(es)" in proc.stdout  # rank 0 reports; the ranks checked that their weights agree
+    state = load_checkpoint(tmp_path / "ddp" / "latest.pt")
+    assert int(state["epoch"]) == 2
+
+
+def test_radar_alignment_into_the_lidar_frame():
+    grid = BevGrid(100, 100, 0.5)
+    img = np.zeros((100, 100), np.float32)
+    r0, c0 = 30, 50
+    img[r0, c0] = 1
+    centre = grid.cell_centres()[r0, c0]  # (9.75, -0.25) in the radar frame
+    out = align_radar(img, grid, 2.0, 1.0, np.pi / 2)  # p_lidar = R(90 deg) p_radar + (2, 1)
+    want = np.array([-centre[1] + 2.0, centre[0] + 1.0])
+    idx = int(grid.flat_index(want[None])[0])
+    assert np.unravel_index(np.argmax(out), out.shape) == divmod(idx, 100) and out.max() > 0.9

@@ -1,0 +1,118 @@
+"""Filter baselines, the translator factory, image-quality metrics, and the motion front end."""
+import numpy as np
+import pytest
+
+from radar_lidar_calib.bev import BevGrid
+from radar_lidar_calib.config import defaults
+from radar_lidar_calib.errors import ConfigError
+from radar_lidar_calib.gan.evaluate import DenoiserCNN, evaluate, quality, write_table
+from radar_lidar_calib.translate import (TRANSLATORS, cfar_filter, gaussian_filter, make_translator,
+                                         median_filter)
+
+
+def test_cfar_keeps_targets_and_drops_the_floor():
+    rng = np.random.default_rng(0)
+    img = (rng.exponential(0.05, (100, 100))).astype(np.float32)
+    img[50, 50] = 0.9
+    img[20, 10:40] = 0.8  # a wall
+    out = cfar_filter(img)
+    assert out[50, 50] == pytest.approx(0.9) and (out[20, 15:35] > 0).all()
+    assert (out > 0).mean() < 0.02  # about e^-4.5 of an exponential floor is left
+
+
+def test_median_and_gaussian_filters_smooth_speckle():
+    rng = np.random.default_rng(1)
+    img = rng.exponential(0.1, (64, 64)).clip(0, 1).astype(np.float32)
+    for f in (median_filter, gaussian_filter):
+        out = f(img)
+        assert out.shape == img.shape and out.dtype == np.float32 and out.std() < img.std()
+
+
+def test_translator_factory(tmp_path):
+    grid = BevGrid(300, 300, 0.5)
+    img = np.random.default_rng(0).uniform(0, 1, (300, 300)).astype(np.float32)
+    for name in ("none", "median", "gaussian", "cfar"):
+        assert make_translator(name, grid)(img).shape == img.shape
+    with pytest.raises(ConfigError, match="not one of"):
+        make_translator("sharpen", grid)
+    with pytest.raises(ConfigError, match="needs --model"):
+        make_translator("cnn", grid)
+    assert set(TRANSLATORS) == {"cyclegan", "none", "median", "gaussian", "cnn", "cfar"}
+
+
+def test_the_shipped_generator_loads_for_the_default_grid_and_translates():
+    grid = BevGrid.from_params(defaults())
+    tr = make_translator("cyclegan", grid)
+    img = np.zeros((300, 300), np.float32)
+    out = tr(img)
+    assert out.shape == (300, 300) and 0 <= out.min() <= out.max() <= 1
+    assert tr.metadata["grid"] == {"rows": 300, "cols": 300, "resolution": 0.5}
+    assert "sim:" in " ".join(tr.metadata["data"]["sources"])  # trained on simulated drives, and says so
+
+
+def test_quality_metrics_and_table(tmp_path):
+    a = np.zeros((32, 32), np.float32)
+    a[10, :] = 1
+    psnr, ssim = quality(a, a)
+    assert np.isinf(psnr) and ssim == pytest.approx(1.0)
+    b = a.copy()
+    b[20, :] = 0.5
+    psnr2, ssim2 = quality(b, a)
+    assert psnr2 == pytest.approx(10 * np.log10(1 / (32 * 0.25 / 1024)), rel=1e-6) and ssim2 < 1
+    md, csv_path = write_table([{"method": "x", "psnr": 1.0, "ssim": 0.5, "n": 1},
+                                {"method": "y", "psnr": 2.0, "ssim": 0.4, "n": 1}], tmp_path)
+    text = md.read_text()
+    assert "| y | **2.00** | 0.4000 |" in text and "| x | 1.00 | **0.5000** |" in text
+    assert csv_path.read_text().splitlines()[0] == "method,psnr,ssim,n"
+
+
+def test_evaluation_rows_on_aligned_pairs():
+    from radar_lidar_calib.gan.data import BevDataset
+
+    rng = np.random.default_rng(0)
+    lidar = np.zeros((3, 40, 40), np.uint8)
+    lidar[:, 20, :] = 255
+    radar = np.clip(lidar * 0.6 + rng.exponential(30, lidar.shape), 0, 255).astype(np.uint8)
+    ds = BevDataset(radar, lidar, radar, np.zeros(3), np.zeros(3, np.int64), ["t"], (40, 40, 0.5))
+    rows = evaluate(ds, {"perfect": lambda imgs: lidar.astype(np.float32) / 255}, DenoiserCNN())
+    names = [r["method"] for r in rows]
+    assert names == ["original radar", "median-filtered radar", "Gaussian-filtered radar", "CFAR-filtered radar",
+                     "CNN-filtered radar", "perfect"]
+    best = max(rows, key=lambda r: r["ssim"])
+    assert best["method"] == "perfect" and best["ssim"] == pytest.approx(1.0)
+
+
+def test_the_front_end_pairs_deskews_and_draws(tmp_path):
+    from radar_lidar_calib.datasets.recording import write_recording
+    from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
+    from radar_lidar_calib.datasets.sources import bag_samples, feed, mulran_samples, simulation_samples
+    from radar_lidar_calib.frontend import MotionFrontEnd
+    from radar_lidar_calib.transforms import planar
+
+    sim = Simulation(SimConfig(duration=2.0, seed=6))
+    params = {**defaults(), **sim.parameters()}
+    truth = tuple(planar(sim.rig.T_lidar_radar))
+    direct = list(feed(MotionFrontEnd(params, truth), simulation_samples(sim)))
+    assert len(direct) == sim.radar_count - 1 or len(direct) == sim.radar_count
+    assert {p.mode for p in direct} == {"imu+odometry"}
+    assert all(abs(p.lidar_stamp - p.radar_stamp) <= 0.05 + 1e-9 for p in direct)
+    assert all(p.radar_bev.shape == (300, 300) and p.lidar_bev.max() > 0 for p in direct)
+    # the same recording through a bag gives the same pairs
+    write_recording(sim, tmp_path / "b", "mcap", progress=False)
+    from_bag = list(feed(MotionFrontEnd(params, truth), bag_samples(tmp_path / "b" / "bag", params)))
+    assert [p.stamp for p in from_bag] == pytest.approx([p.stamp for p in direct])
+    assert np.allclose(from_bag[0].lidar_bev, direct[0].lidar_bev, atol=1e-6)
+    # no IMU, no odometry: drawn at once, flagged none
+    no_motion = [(s, x) for s, x in simulation_samples(sim) if s in ("radar", "lidar")]
+    flat = list(feed(MotionFrontEnd(params, truth), no_motion))
+    assert flat and {p.mode for p in flat} == {"none"}
+    # a MulRan folder: global_pose as the odometry
+    write_recording(sim, tmp_path / "m", "mulran", progress=False)
+    mparams = {**params, "lidar_frame": "ouster"}
+    mul = list(feed(MotionFrontEnd(mparams, truth), mulran_samples(tmp_path / "m")))
+    assert mul and {p.mode for p in mul} == {"imu+odometry"}
+    # wrong topic names: the error lists what the bag has
+    from radar_lidar_calib.errors import DecodeError
+
+    with pytest.raises(DecodeError, match="/lidar/points .*sensor_msgs/msg/PointCloud2"):
+        list(bag_samples(tmp_path / "b" / "bag", params, {"radar": "/nope"}))
