@@ -1,0 +1,182 @@
+"""Registration of a (translated) radar BEV onto the LiDAR BEV for T_lidar_radar = (x, y, yaw).
+
+Both images are on the same :class:`~.bev.BevGrid`, each sensor at the centre. The estimate maps
+the radar image onto the LiDAR one: ``p_lidar = R(yaw) p_radar + [x, y]`` (ARCHITECTURE.md), so
+``warp(radar, x, y, yaw)`` is the radar image redrawn in the LiDAR frame.
+
+- :func:`phase_register`: a rotation search (every ``yaw_step`` over the window, then finer),
+  each candidate rotation followed by OpenCV phase correlation for the translation; the score is
+  the normalised cross-correlation of the aligned images (-1..1), near 0 when the images share
+  no structure.
+- :func:`mi_register`: mutual information (joint histogram; normalised MI as an option) maximised
+  over (x, y, yaw) from a start (phase correlation's result or the running estimate) inside a
+  bounded window, coarse to fine (a smoothed pass, then the sharp images), to sub-pixel accuracy.
+
+Each returns a :class:`Registration` with a score and an uncertainty (standard deviations from
+the curvature of the cost at the optimum).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from .bev import BevGrid
+
+
+@dataclass
+class Registration:
+    """T_lidar_radar: x, y (m), yaw (rad, in (-pi, pi]); score (method's own scale, higher is
+    better); std (3,) m, m, rad (nan when the cost is flat); method."""
+
+    x: float
+    y: float
+    yaw: float
+    score: float
+    std: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    method: str = ""
+
+
+def wrap_angle(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def warp_matrix(grid: BevGrid, x: float, y: float, yaw: float) -> np.ndarray:
+    """2 x 3 OpenCV affine (pixels) that redraws a radar-frame image in the LiDAR frame."""
+    A = np.vstack([grid.pixel_from_metric(), [0, 0, 1]])
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.array([[c, -s, x], [s, c, y], [0, 0, 1.0]])
+    return (A @ T @ np.linalg.inv(A))[:2]
+
+
+def warp(image: np.ndarray, grid: BevGrid, x: float, y: float, yaw: float,
+         interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
+    """``image`` (radar frame) redrawn in the LiDAR frame under T_lidar_radar = (x, y, yaw)."""
+    return cv2.warpAffine(np.asarray(image, np.float32), warp_matrix(grid, x, y, yaw), (grid.cols, grid.rows),
+                          flags=interpolation, borderValue=0)
+
+
+# --------------------------------------------------------------------------- phase correlation
+
+
+def ncc(a: np.ndarray, b: np.ndarray) -> float:
+    """Zero-mean normalised cross-correlation of two images (-1 .. 1)."""
+    a = np.asarray(a, np.float64) - float(np.mean(a))
+    b = np.asarray(b, np.float64) - float(np.mean(b))
+    den = np.sqrt(float(np.sum(a * a)) * float(np.sum(b * b)))
+    return float(np.sum(a * b) / den) if den > 0 else 0.0
+
+
+def _phase(a: np.ndarray, b: np.ndarray, window: np.ndarray, grid: BevGrid, yaw: float):
+    """Phase correlation's shift of ``b`` against ``a`` (px) and the NCC of the two once aligned:
+    OpenCV's response sums a neighbourhood of the peak and can exceed 1 for a smeared peak, so it
+    cannot rank rotations; the NCC of the aligned images can."""
+    (du, dv), _ = cv2.phaseCorrelate(a, b, window)
+    aligned = cv2.warpAffine(a, np.array([[1.0, 0.0, du], [0.0, 1.0, dv]]), (grid.cols, grid.rows),
+                             flags=cv2.INTER_LINEAR, borderValue=0)
+    return du, dv, ncc(aligned, b)
+
+
+def phase_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, yaw_center: float = 0.0,
+                   yaw_window: float = np.pi, yaw_step: float = np.radians(2.0)) -> Registration:
+    """Rotation search with phase correlation for the translation (see the module docstring).
+
+    ``yaw_window`` (rad): search ``yaw_center +- yaw_window`` (pi: any yaw, e.g. MulRan's
+    backwards LiDAR); the best coarse candidate is refined at a tenth of ``yaw_step``.
+    """
+    a = np.asarray(radar, np.float32)
+    b = np.asarray(lidar, np.float32)
+    window = cv2.createHanningWindow((grid.cols, grid.rows), cv2.CV_32F)
+    best = (-1.0, 0.0, 0.0, 0.0)
+
+    def scan(yaws):
+        nonlocal best
+        for yaw in yaws:
+            rotated = warp(a, grid, 0.0, 0.0, yaw)
+            du, dv, response = _phase(rotated, b, window, grid, yaw)
+            if response > best[0]:
+                best = (response, yaw, du, dv)
+
+    n = max(1, int(np.ceil(2 * yaw_window / yaw_step)))
+    scan(yaw_center + np.linspace(-yaw_window, yaw_window, n, endpoint=yaw_window < np.pi))
+    coarse = best[1]
+    scan(coarse + np.linspace(-yaw_step, yaw_step, 21))
+    response, yaw, du, dv = best
+    # the LiDAR image is the rotated radar image shifted by (du, dv) px: back to metres (REP 103 BEV)
+    x, y = -dv * grid.resolution, -du * grid.resolution
+    # the rotation in warp() is about the sensor (the image centre), so the shift is the translation
+    return Registration(float(x), float(y), float(wrap_angle(yaw)), float(response),
+                        np.array([grid.resolution / 4, grid.resolution / 4, yaw_step / 20]), "phase")
+
+
+# --------------------------------------------------------------------------- mutual information
+
+
+def mutual_information(a: np.ndarray, b: np.ndarray, bins: int = 32, normalized: bool = False,
+                       mask: np.ndarray | None = None) -> float:
+    """MI (nats) of two images in [0, 1] from their joint histogram; ``normalized``:
+    (H(a) + H(b)) / H(a, b) (1 for independent images, 2 for identical ones)."""
+    a, b = np.asarray(a, np.float32).ravel(), np.asarray(b, np.float32).ravel()
+    if mask is not None:
+        a, b = a[mask.ravel()], b[mask.ravel()]
+    ia = np.clip((a * bins).astype(np.int64), 0, bins - 1)
+    ib = np.clip((b * bins).astype(np.int64), 0, bins - 1)
+    joint = np.bincount(ia * bins + ib, minlength=bins * bins).reshape(bins, bins).astype(np.float64)
+    p = joint / max(joint.sum(), 1.0)
+    pa, pb = p.sum(1), p.sum(0)
+    nz = p > 0
+    h_ab = -np.sum(p[nz] * np.log(p[nz]))
+    h_a = -np.sum(pa[pa > 0] * np.log(pa[pa > 0]))
+    h_b = -np.sum(pb[pb > 0] * np.log(pb[pb > 0]))
+    if normalized:
+        return float((h_a + h_b) / h_ab) if h_ab > 0 else 1.0
+    return float(h_a + h_b - h_ab)
+
+
+def _mi_cost(params, a, b, grid, bins, normalized):
+    x, y, yaw = params
+    return -mutual_information(warp(a, grid, x, y, yaw), b, bins, normalized)
+
+
+def mi_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, start=(0.0, 0.0, 0.0),
+                window=(2.0, 2.0, np.radians(5.0)), bins: int = 32, normalized: bool = False) -> Registration:
+    """Maximise the mutual information of warp(radar) and lidar over (x, y, yaw) within
+    ``start +- window`` (m, m, rad): a pass on Gaussian-smoothed images (a wide basin), then one
+    on the images as they are (sub-pixel), each by bounded Powell. ``std`` from the cost's
+    curvature (finite differences) at the optimum, scaled by the MI's own spread."""
+    from scipy.optimize import minimize
+
+    a = np.clip(np.asarray(radar, np.float32), 0, 1)
+    b = np.clip(np.asarray(lidar, np.float32), 0, 1)
+    start = np.asarray(start, float)
+    window = np.asarray(window, float)
+    bounds = list(zip(start - window, start + window))
+    x0 = start
+    for sigma in (1.5, 0.0):
+        aa = cv2.GaussianBlur(a, (0, 0), sigma) if sigma else a
+        bb = cv2.GaussianBlur(b, (0, 0), sigma) if sigma else b
+        res = minimize(_mi_cost, x0, args=(aa, bb, grid, bins, normalized), method="Powell", bounds=bounds,
+                       options={"xtol": 1e-3, "ftol": 1e-6, "maxfev": 400})
+        x0 = res.x
+    best = -float(res.fun)
+    std = _curvature_std(lambda p: _mi_cost(p, a, b, grid, bins, normalized), x0,
+                         np.array([grid.resolution / 2, grid.resolution / 2, np.radians(0.5)]))
+    return Registration(float(x0[0]), float(x0[1]), float(wrap_angle(x0[2])), best, std,
+                        "nmi" if normalized else "mi")
+
+
+def _curvature_std(cost, x0: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """Standard deviations from the diagonal curvature of ``cost`` at its minimum ``x0``:
+    sigma_i = sqrt(2 * dcost / d2cost_i), dcost = the cost's rise over one step (its noise)."""
+    f0 = cost(x0)
+    out = np.full(3, np.nan)
+    for i in range(3):
+        e = np.zeros(3)
+        e[i] = step[i]
+        fp, fm = cost(x0 + e), cost(x0 - e)
+        curv = (fp + fm - 2 * f0) / step[i] ** 2
+        if curv > 0:
+            rise = max(abs(min(fp, fm) - f0), 1e-6)
+            out[i] = float(np.sqrt(2 * rise / curv))
+    return out

@@ -1,0 +1,69 @@
+"""Registration onto the LiDAR BEV: known transforms, conventions, and pairs with nothing in common."""
+import numpy as np
+import pytest
+
+from radar_lidar_calib.bev import BevGrid
+from radar_lidar_calib.register import mi_register, mutual_information, phase_register, warp
+
+GRID = BevGrid(300, 300, 0.5)
+
+
+def _scene(seed):
+    """Walls and poles as points in the LiDAR frame (m)."""
+    rng = np.random.default_rng(seed)
+    pts = []
+    for _ in range(12):
+        a, b = rng.uniform(-60, 60, 2), rng.uniform(-60, 60, 2)
+        pts.append(a + np.linspace(0, 1, 400)[:, None] * (b - a))
+    pts.append(rng.uniform(-60, 60, (40, 2)))
+    return np.vstack(pts)
+
+
+def _pair(x, y, yaw, seed=0):
+    """LiDAR and radar images of one scene, the radar frame being T_lidar_radar = (x, y, yaw)."""
+    p_lidar = _scene(seed)
+    c, s = np.cos(yaw), np.sin(yaw)
+    p_radar = (p_lidar - [x, y]) @ np.array([[c, -s], [s, c]])  # R^T (p - t)
+    draw = lambda p: np.minimum(GRID.image_from_points(p, reduce="count"), 1.0)  # noqa: E731
+    return draw(p_radar), draw(p_lidar)
+
+
+def test_a_point_moves_as_the_convention_says():
+    img = GRID.image_from_points(np.array([[10.25, 0.25]]), reduce="count")
+    out = warp(img, GRID, 0.0, 0.0, np.pi / 2)  # p_lidar = R(90 deg) p_radar: (10, 0) -> (0, 10)
+    r, c = np.unravel_index(np.argmax(out), out.shape)
+    assert GRID.flat_index(np.array([[-0.25, 10.25]]))[0] == r * GRID.cols + c
+    out = warp(img, GRID, 2.0, -3.0, 0.0)
+    r, c = np.unravel_index(np.argmax(out), out.shape)
+    assert GRID.flat_index(np.array([[12.25, -2.75]]))[0] == r * GRID.cols + c
+
+
+@pytest.mark.parametrize("truth", [(1.23, -0.77, np.radians(17.3)), (0.204, 0.020, np.radians(-178.77)),
+                                   (-2.6, 1.9, np.radians(95.0))])
+def test_phase_then_mi_recover_a_known_transform_to_sub_pixel(truth):
+    radar, lidar = _pair(*truth)
+    coarse = phase_register(radar, lidar, GRID)  # any yaw: no initial guess
+    assert abs(np.degrees(coarse.yaw - truth[2] + np.pi) % 360 - 180) < 0.5
+    assert np.hypot(coarse.x - truth[0], coarse.y - truth[1]) < 0.5
+    fine = mi_register(radar, lidar, GRID, start=(coarse.x, coarse.y, coarse.yaw))
+    assert np.hypot(fine.x - truth[0], fine.y - truth[1]) < 0.1 * GRID.resolution * 2  # a fifth of a pixel
+    assert abs(np.degrees(fine.yaw - truth[2] + np.pi) % 360 - 180) < 0.1
+    assert np.all(np.isfinite(fine.std)) and np.all(fine.std < [0.5, 0.5, np.radians(2)])
+
+
+def test_images_without_common_structure_score_low():
+    radar, _ = _pair(1.0, 0.5, 0.3, seed=1)
+    _, lidar = _pair(1.0, 0.5, 0.3, seed=2)  # another scene
+    radar_same, lidar_same = _pair(1.0, 0.5, 0.3, seed=1)
+    wrong = phase_register(radar, lidar, GRID)
+    right = phase_register(radar_same, lidar_same, GRID)
+    assert right.score > 0.5 and wrong.score < 0.25 and wrong.score < right.score / 3
+    assert mutual_information(radar, lidar) < 0.5 * mutual_information(warp(radar_same, GRID, 1.0, 0.5, 0.3),
+                                                                       lidar_same)
+
+
+def test_mutual_information_basics():
+    rng = np.random.default_rng(0)
+    a = rng.uniform(0, 1, (64, 64)).astype(np.float32)
+    assert mutual_information(a, a, normalized=True) == pytest.approx(2.0)
+    assert mutual_information(a, rng.uniform(0, 1, (64, 64)), normalized=True) < 1.2
