@@ -1,0 +1,142 @@
+"""Running statistics of the per-pair estimates (Table 4, plus what an online user needs).
+
+Each registered pair gives a measurement of T_lidar_radar = (x, y, yaw) with a score. A
+measurement is **accepted** when its score reaches ``min_score`` and, once ``gate_after`` pairs
+are in, when it lies within ``gate`` (m, m, rad) of the running robust estimate (yaw compared on
+the circle). Over the accepted ones:
+
+- the robust estimate: the median of x and y, and the circular median of yaw (the angle that
+  minimises the summed absolute angular distance), so a few wrong pairs do not move it;
+- mean and std of x, y and yaw (yaw: circular mean, and the std of the deviations from it), as
+  Table 4; standard errors (std / sqrt(n)); the 3 x 3 covariance of (x, y, yaw deviations) /
+  n, i.e. of the mean;
+- **converged** (documented rule): at least ``min_pairs`` accepted and the standard errors
+  below ``converge_se`` (default 2 cm, 2 cm, 0.1 deg), and the robust estimate moved less than
+  those over the last ``stable_pairs`` accepted pairs.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def wrap(a):
+    return (np.asarray(a, float) + np.pi) % (2 * np.pi) - np.pi
+
+
+def circular_mean(angles: np.ndarray) -> float:
+    angles = np.asarray(angles, float)
+    return float(np.arctan2(np.sin(angles).mean(), np.cos(angles).mean())) if len(angles) else float("nan")
+
+
+def circular_median(angles: np.ndarray) -> float:
+    """The sample angle with the least summed angular distance to the others."""
+    angles = np.asarray(angles, float)
+    if not len(angles):
+        return float("nan")
+    d = np.abs(wrap(angles[:, None] - angles[None, :])).sum(axis=1)
+    return float(angles[np.argmin(d)])
+
+
+@dataclass
+class Measurement:
+    """One pair's estimate of T_lidar_radar: stamp (s), x, y (m), yaw (rad), score; whether it
+    was accepted, and why not."""
+
+    stamp: float
+    x: float
+    y: float
+    yaw: float
+    score: float
+    accepted: bool = False
+    reason: str = ""
+
+    def to_dict(self) -> dict:
+        return {"stamp": self.stamp, "x": self.x, "y": self.y, "yaw": self.yaw, "score": self.score,
+                "accepted": self.accepted, **({"reason": self.reason} if self.reason else {})}
+
+
+@dataclass
+class StatisticsConfig:
+    min_score: float = 0.0
+    gate: tuple = (1.0, 1.0, np.radians(5.0))
+    gate_after: int = 5
+    min_pairs: int = 20
+    converge_se: tuple = (0.02, 0.02, np.radians(0.1))
+    stable_pairs: int = 10
+
+
+@dataclass
+class RunningStatistics:
+    config: StatisticsConfig = field(default_factory=StatisticsConfig)
+    measurements: list = field(default_factory=list)
+    _history: list = field(default_factory=list)  # robust estimate after each accepted pair
+
+    def add(self, m: Measurement) -> Measurement:
+        """Gate ``m`` and take it in; returns it with ``accepted`` / ``reason`` set."""
+        c = self.config
+        values = np.array([m.x, m.y, m.yaw, m.score], float)
+        if not np.all(np.isfinite(values)):
+            m.accepted, m.reason = False, "not finite"
+        elif m.score < c.min_score:
+            m.accepted, m.reason = False, f"score {m.score:.3g} < {c.min_score:.3g}"
+        elif self.used >= c.gate_after:
+            est = self.estimate
+            off = np.abs([m.x - est[0], m.y - est[1], wrap(m.yaw - est[2])])
+            if np.any(off > np.asarray(c.gate)):
+                m.accepted, m.reason = False, "outside the gate around the running estimate"
+            else:
+                m.accepted = True
+        else:
+            m.accepted = True
+        m.yaw = float(wrap(m.yaw))
+        self.measurements.append(m)
+        if m.accepted:
+            self._history.append(self.estimate)
+        return m
+
+    def _accepted(self) -> np.ndarray:
+        return np.array([[m.x, m.y, m.yaw] for m in self.measurements if m.accepted], float).reshape(-1, 3)
+
+    @property
+    def used(self) -> int:
+        return sum(m.accepted for m in self.measurements)
+
+    @property
+    def rejected(self) -> int:
+        return len(self.measurements) - self.used
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """The robust estimate (x, y, yaw): medians, circular for yaw; nan before any pair."""
+        a = self._accepted()
+        if not len(a):
+            return np.full(3, np.nan)
+        return np.array([np.median(a[:, 0]), np.median(a[:, 1]), circular_median(a[:, 2])])
+
+    def summary(self) -> dict:
+        """Mean, std, standard errors, covariance, counts and the convergence flag."""
+        a = self._accepted()
+        n = len(a)
+        c = self.config
+        out = {"pairs_used": n, "pairs_rejected": self.rejected, "pairs_total": len(self.measurements)}
+        if n == 0:
+            return {**out, "estimate": [np.nan] * 3, "mean": [np.nan] * 3, "std": [np.nan] * 3,
+                    "standard_error": [np.nan] * 3, "covariance": np.full((3, 3), np.nan).tolist(), "converged": False}
+        yaw_mean = circular_mean(a[:, 2])
+        dev = np.column_stack([a[:, 0], a[:, 1], wrap(a[:, 2] - yaw_mean)])
+        mean = np.array([a[:, 0].mean(), a[:, 1].mean(), yaw_mean])
+        std = dev.std(axis=0, ddof=1) if n > 1 else np.full(3, np.nan)
+        se = std / np.sqrt(n)
+        cov = np.cov(dev.T) / n if n > 2 else np.full((3, 3), np.nan)
+        est = self.estimate
+        converged = bool(n >= c.min_pairs and np.all(se < np.asarray(c.converge_se)))
+        if converged and len(self._history) >= c.stable_pairs:
+            recent = np.array(self._history[-c.stable_pairs:])
+            drift = np.abs([np.ptp(recent[:, 0]), np.ptp(recent[:, 1]), np.ptp(wrap(recent[:, 2] - est[2]))])
+            converged = bool(np.all(drift < np.asarray(c.converge_se)))
+        elif converged:
+            converged = False
+        return {**out, "estimate": est.tolist(), "mean": mean.tolist(), "std": std.tolist(),
+                "standard_error": se.tolist(), "covariance": cov.tolist(), "converged": converged}

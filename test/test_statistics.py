@@ -1,0 +1,70 @@
+"""Running statistics of per-pair estimates: robust, circular, gated, converging by the documented rule."""
+import numpy as np
+import pytest
+
+from radar_lidar_calib.statistics import (Measurement, RunningStatistics, StatisticsConfig, circular_mean,
+                                          circular_median)
+
+
+def _feed(stats, xs, ys, yaws, scores=None):
+    scores = np.ones(len(xs)) if scores is None else scores
+    return [stats.add(Measurement(float(i), x, y, t, s)) for i, (x, y, t, s) in enumerate(zip(xs, ys, yaws, scores))]
+
+
+def test_yaw_statistics_are_circular_around_the_backwards_lidar():
+    yaws = np.radians([179.0, -179.0, 178.5, -178.5, 180.0])  # MulRan: about 180 deg
+    assert abs(np.degrees(circular_mean(yaws)) % 360 - 180) < 0.5
+    assert abs(np.degrees(circular_median(yaws)) % 360 - 180) < 1.0
+    stats = RunningStatistics()
+    _feed(stats, np.zeros(5), np.zeros(5), yaws)
+    s = stats.summary()
+    assert s["std"][2] < np.radians(1.5)  # not ~ 180 deg, as a linear std of these angles would be
+
+
+def test_robust_estimate_gating_and_counts():
+    rng = np.random.default_rng(0)
+    n = 60
+    truth = np.array([0.2, 0.02, np.radians(-178.77)])
+    xs, ys = truth[0] + rng.normal(0, 0.1, n), truth[1] + rng.normal(0, 0.1, n)
+    yaws = truth[2] + rng.normal(0, np.radians(0.3), n)
+    xs[::10] += 5.0  # wrong registrations
+    scores = np.full(n, 0.5)
+    scores[5] = 0.01  # a pair that found nothing
+    stats = RunningStatistics(StatisticsConfig(min_score=0.1))
+    ms = _feed(stats, xs, ys, yaws, scores)
+    s = stats.summary()
+    assert not ms[5].accepted and "score" in ms[5].reason
+    assert sum(not m.accepted and "gate" in m.reason for m in ms) == 5  # the outliers after the first
+    assert s["pairs_total"] == n and s["pairs_used"] + s["pairs_rejected"] == n
+    est = np.array(s["estimate"])
+    assert abs(est[0] - truth[0]) < 0.06 and abs(est[1] - truth[1]) < 0.06
+    assert abs(np.degrees(est[2] - truth[2])) < 0.2
+    assert np.allclose(s["standard_error"], np.array(s["std"]) / np.sqrt(s["pairs_used"]))
+    cov = np.array(s["covariance"])
+    assert np.allclose(cov, cov.T) and np.allclose(np.sqrt(np.diag(cov)), s["standard_error"], rtol=0.05)
+
+
+def test_convergence_rule():
+    rng = np.random.default_rng(1)
+    stats = RunningStatistics()
+    xs = 0.5 + rng.normal(0, 0.05, 200)
+    ys = -0.3 + rng.normal(0, 0.05, 200)
+    yaws = 0.1 + rng.normal(0, np.radians(0.2), 200)
+    flags = []
+    for i in range(200):
+        stats.add(Measurement(float(i), xs[i], ys[i], yaws[i], 1.0))
+        flags.append(stats.summary()["converged"])
+    assert not any(flags[:19])  # fewer than min_pairs
+    assert flags[-1]  # se 0.05 / sqrt(200) = 3.5 mm, well inside 2 cm; stable over the last 10
+    noisy = RunningStatistics()
+    _feed(noisy, rng.normal(0, 1.0, 30), rng.normal(0, 1.0, 30), np.zeros(30))
+    assert not noisy.summary()["converged"]  # se 0.18 m > 2 cm
+
+
+def test_nothing_yet_and_bad_values():
+    stats = RunningStatistics()
+    s = stats.summary()
+    assert s["pairs_used"] == 0 and not s["converged"] and np.isnan(s["estimate"]).all()
+    m = stats.add(Measurement(0.0, float("nan"), 0.0, 0.0, 1.0))
+    assert not m.accepted and m.reason == "not finite"
+    assert m.to_dict()["accepted"] is False
