@@ -77,7 +77,7 @@ def test_evaluation_rows_on_aligned_pairs():
     rows = evaluate(ds, {"perfect": lambda imgs: lidar.astype(np.float32) / 255}, DenoiserCNN())
     names = [r["method"] for r in rows]
     assert names == ["original radar", "median-filtered radar", "Gaussian-filtered radar", "CFAR-filtered radar",
-                     "CNN-filtered radar", "perfect"]
+                     "CNN-filtered radar", "empty image (all zeros)", "perfect"]
     best = max(rows, key=lambda r: r["ssim"])
     assert best["method"] == "perfect" and best["ssim"] == pytest.approx(1.0)
 

@@ -13,19 +13,18 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ..bev import BevGrid, to_uint8
 
 
 def align_radar(bev: np.ndarray, grid: BevGrid, x: float, y: float, yaw: float) -> np.ndarray:
-    """The radar BEV redrawn in the LiDAR frame: ``p_lidar = R(yaw) p_radar + [x, y]`` (bilinear)."""
-    A = np.vstack([grid.pixel_from_metric(), [0, 0, 1]])
-    c, s = np.cos(yaw), np.sin(yaw)
-    T = np.array([[c, -s, x], [s, c, y], [0, 0, 1.0]])
-    M = A @ T @ np.linalg.inv(A)
-    return cv2.warpAffine(bev, M[:2], (grid.cols, grid.rows), flags=cv2.INTER_LINEAR, borderValue=0)
+    """The radar BEV redrawn in the LiDAR frame: ``p_lidar = R(yaw) p_radar + [x, y]`` (bilinear),
+    in the image's own dtype."""
+    from ..register import warp
+
+    out = warp(bev, grid, x, y, yaw)
+    return np.clip(np.round(out), 0, 255).astype(bev.dtype) if bev.dtype == np.uint8 else out.astype(bev.dtype)
 
 
 @dataclass

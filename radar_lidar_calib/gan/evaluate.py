@@ -2,7 +2,8 @@
 
 Rows: the original radar, median- and Gaussian-filtered radar, a CNN-filtered radar (a small
 supervised denoising CNN trained on aligned pairs, the paper's "CNN" row), a CFAR-filtered radar
-(not in the paper), and the CycleGAN at each checkpoint given. Every image is compared in the
+(not in the paper), an empty image (the score of predicting nothing, since LiDAR BEVs are mostly
+empty), and the CycleGAN at each checkpoint given. Every image is compared in the
 LiDAR frame (the radar BEV warped by the known extrinsic) with scikit-image's
 ``peak_signal_noise_ratio`` and ``structural_similarity`` at ``data_range=1``.
 """
@@ -46,7 +47,9 @@ class DenoiserCNN(nn.Module):
 
 
 def train_cnn_filter(dataset: BevDataset, steps: int = 300, seed: int = 0, crop: int = 128) -> DenoiserCNN:
-    """Supervised on aligned pairs: radar (in the LiDAR frame) -> LiDAR, L1 loss, Adam 1e-3."""
+    """Supervised on aligned pairs: radar (in the LiDAR frame) -> LiDAR, mean squared error (what
+    PSNR measures, so the strongest baseline for it; an L1 loss collapses to an empty image on
+    LiDAR BEVs, which are 99 % empty), Adam 1e-3."""
     if not dataset.has_aligned:
         raise ValueError("the CNN baseline needs aligned pairs (a known extrinsic)")
     torch.manual_seed(seed)
@@ -60,7 +63,7 @@ def train_cnn_filter(dataset: BevDataset, steps: int = 300, seed: int = 0, crop:
         r0, c0 = rng.integers(0, h - c + 1), rng.integers(0, w - c + 1)
         x = torch.from_numpy(dataset.aligned[idx, r0:r0 + c, c0:c0 + c].astype(np.float32) / 255)[:, None]
         y = torch.from_numpy(dataset.lidar[idx, r0:r0 + c, c0:c0 + c].astype(np.float32) / 255)[:, None]
-        loss = nn.functional.l1_loss(model(x), y)
+        loss = nn.functional.mse_loss(model(x), y)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -88,6 +91,8 @@ def evaluate(dataset: BevDataset, models: dict, cnn: nn.Module | None = None) ->
             "CFAR-filtered radar": np.array([cfar_filter(r) for r in radar])}
     if cnn is not None:
         rows["CNN-filtered radar"] = _apply(cnn, radar)
+    # the floor any translator must clear: LiDAR BEVs are mostly empty, and PSNR and SSIM reward that
+    rows["empty image (all zeros)"] = np.zeros_like(radar)
     for name, fn in models.items():
         rows[name] = fn(radar)
     table = []

@@ -5,7 +5,7 @@ import json
 from pathlib import Path
 
 from ..translate import export_translator
-from .networks import Generator, NetworkConfig, Translator, parameter_count
+from .networks import SCALE, Generator, NetworkConfig, Translator, parameter_count
 from .train import load_checkpoint
 
 
@@ -19,8 +19,9 @@ def export_checkpoint(checkpoint: str | Path, out: str | Path) -> Path:
     data = json.loads(state["data"])
     rows, cols, res = data["grid"]
     meta = {"grid": {"rows": int(rows), "cols": int(cols), "resolution": float(res)},
-            "normalisation": "input x in [0, 1] is mapped to 2 x - 1 for the generator; its tanh output y to "
-                             "(y + 1) / 2; sizes not a multiple of 4 are reflect-padded and cropped back",
+            "normalisation": f"input x in [0, 1] is mapped to {SCALE} (2 x - 1) for the generator; its tanh "
+                             f"output y to (y / {SCALE} + 1) / 2, clamped to [0, 1]; sizes not a multiple of 4 "
+                             "are reflect-padded and cropped back",
             "network": {**net.to_dict(), "parameters": parameter_count(gen)},
             "training": {**json.loads(state["config"]), "epoch": int(state["epoch"])},
             "data": data, "checkpoint": str(checkpoint)}

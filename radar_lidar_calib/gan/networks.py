@@ -99,25 +99,32 @@ def init_weights(module: nn.Module, std: float = 0.02) -> None:
                 nn.init.zeros_(m.bias)
 
 
+#: images in [0, 1] are trained as [-SCALE, SCALE]
+SCALE = 0.9
+
+
 class Translator(nn.Module):
     """What the calibration runs: a BEV image in [0, 1] of any size -> a LiDAR-style BEV in [0, 1].
 
-    Normalises to [-1, 1], pads (reflect) to a multiple of 4, runs the generator, crops back.
+    Maps [0, 1] to [-SCALE, SCALE] (:data:`SCALE` = 0.9: an empty cell, which is most of a LiDAR
+    BEV, then sits where the tanh still has a gradient, not in its saturation at -1), pads
+    (reflect) to a multiple of 4, runs the generator, crops back and maps back to [0, 1].
     TorchScript-able.
     """
 
-    def __init__(self, generator: Generator):
+    def __init__(self, generator: Generator, scale: float = SCALE):
         super().__init__()
         self.generator = generator
+        self.scale = float(scale)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         h, w = x.shape[-2], x.shape[-1]
         ph, pw = (4 - h % 4) % 4, (4 - w % 4) % 4
-        y = x * 2.0 - 1.0
+        y = (x * 2.0 - 1.0) * self.scale
         if ph > 0 or pw > 0:
             y = torch.nn.functional.pad(y, [0, pw, 0, ph], mode="reflect")
         y = self.generator(y)
-        return (y[..., :h, :w] + 1.0) * 0.5
+        return torch.clamp((y[..., :h, :w] / self.scale + 1.0) * 0.5, 0.0, 1.0)
 
 
 def parameter_count(module: nn.Module) -> int:

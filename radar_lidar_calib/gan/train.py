@@ -33,7 +33,7 @@ import torch
 from torch import nn
 
 from .data import BevDataset
-from .networks import PRESETS, Discriminator, Generator, NetworkConfig, init_weights
+from .networks import PRESETS, SCALE, Discriminator, Generator, NetworkConfig, init_weights
 
 
 @dataclass
@@ -135,7 +135,7 @@ def _batch(images: np.ndarray, idx, crop: int, rng, min_structure: float = 0.0) 
                 break
         crops.append(c)
     arr = np.stack(crops).astype(np.float32) / 255.0
-    return torch.from_numpy(np.ascontiguousarray(arr))[:, None] * 2 - 1
+    return (torch.from_numpy(np.ascontiguousarray(arr))[:, None] * 2 - 1) * SCALE
 
 
 def _distributed():
