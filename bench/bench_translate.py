@@ -59,12 +59,16 @@ def main(argv=None) -> int:
         model = Translator(Generator(cfg)).eval()
         for device in devices:
             ms = infer_ms(model.to(device), device, n=3 if name == "paper" and device.type == "cpu" else 10)
-            with tempfile.TemporaryDirectory() as tmp:
-                its = args.train_iterations if not (name == "paper" and device.type == "cpu") else 2
-                t = time.perf_counter()
-                train(data, tmp, TrainConfig(preset=name, epochs=1, crop=128, iterations_per_epoch=its), progress=False,
-                      device=device.type, log=None)
-                rate = its / (time.perf_counter() - t)
+            # iterations only: the difference of two runs, so model building and checkpoints cancel
+            extra = args.train_iterations if not (name == "paper" and device.type == "cpu") else 2
+            spent = []
+            for its in (1, 1 + extra):
+                with tempfile.TemporaryDirectory() as tmp:
+                    t = time.perf_counter()
+                    train(data, tmp, TrainConfig(preset=name, epochs=1, crop=128, iterations_per_epoch=its),
+                          progress=False, device=device.type, log=None)
+                    spent.append(time.perf_counter() - t)
+            rate = extra / max(spent[1] - spent[0], 1e-9)
             print(f"| {name} | {parameter_count(model.generator):,} | {device.type} | {ms:.1f} | {rate:.2f} |")
     return 0
 

@@ -130,7 +130,7 @@ def cmd_train(args) -> int:
     from .gan.train import TrainConfig, train
 
     params = _params(args)
-    dataset = load_inputs(args.inputs, params, progress=not args.quiet)
+    dataset = _load_dataset(args.inputs, params, not args.quiet)
     if args.save_dataset:
         print(f"dataset: {dataset.save(args.save_dataset)} ({len(dataset)} pairs)")
     config = TrainConfig(preset=args.preset, epochs=args.epochs, batch_size=args.batch_size, crop=args.crop,
@@ -148,13 +148,30 @@ def cmd_train(args) -> int:
     return 0
 
 
+def _load_dataset(inputs, params, progress):
+    from .gan.data import load_inputs
+
+    try:
+        return load_inputs(inputs, params, progress=progress)
+    except Exception as exc:  # numpy, zip and rosbags errors of unreadable inputs
+        if isinstance(exc, (DecodeError, ConfigError)):
+            raise
+        raise ConfigError(f"cannot build the BEV dataset from {' '.join(map(str, inputs))}: "
+                          f"{type(exc).__name__}: {exc}") from exc
+
+
 def cmd_export(args) -> int:
     from .gan.export import export_checkpoint
 
     path = Path(args.checkpoint)
     if not path.is_file():
         raise ConfigError(f"checkpoint {path}: not found")
-    print(f"model: {export_checkpoint(path, args.out)}")
+    try:
+        target = export_checkpoint(path, args.out)
+    except Exception as exc:  # torch raises pickle, zip and runtime errors for files of other kinds
+        raise ConfigError(f"checkpoint {path}: not a radar_lidar_calib training checkpoint "
+                          f"({type(exc).__name__}: {str(exc).splitlines()[0][:160]})") from exc
+    print(f"model: {target}")
     return 0
 
 
@@ -164,17 +181,25 @@ def cmd_evaluate_translation(args) -> int:
     from .translate import export_translator, load_translator
 
     params = _params(args)
-    dataset = load_inputs(args.inputs, params, progress=not args.quiet)
+    dataset = _load_dataset(args.inputs, params, not args.quiet)
+    if len(dataset) == 0:
+        raise ConfigError(f"evaluate-translation: no time-matched pairs in {' '.join(args.inputs)}")
     if not dataset.has_aligned:
         raise ConfigError("evaluate-translation needs recordings with a known extrinsic (a simulation, or a "
                           "ground_truth.yaml beside the recording)")
-    models = generator_rows(args.checkpoints)
-    if args.model:
-        from .bev import BevGrid
+    from .bev import BevGrid
 
-        translator = load_translator(args.model, BevGrid.from_params(params))
+    grid = BevGrid(*dataset.grid[:2], dataset.grid[2])
+    try:
+        models = generator_rows(args.checkpoints, grid=dataset.grid)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+    if args.model:
+        translator = load_translator(args.model, grid)
         models[f"CycleGAN ({Path(args.model).name})"] = translator.batch
-    cnn_data = load_inputs(args.cnn_train, params, progress=not args.quiet) if args.cnn_train else dataset
+    cnn_data = _load_dataset(args.cnn_train, params, not args.quiet)
+    if not cnn_data.has_aligned:
+        raise ConfigError("--cnn-train needs recordings with a known extrinsic (aligned pairs)")
     cnn = train_cnn_filter(cnn_data, steps=args.cnn_steps)
     rows = evaluate(dataset, models, cnn)
     md, csv_path = write_table(rows, args.out)
@@ -295,8 +320,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("inputs", nargs="+", metavar="INPUT", help=inputs_help)
     p.add_argument("--checkpoints", nargs="*", default=[], metavar="CHECKPOINT")
     p.add_argument("--model", metavar="MODEL.pt", help="an exported translator to add as a row")
-    p.add_argument("--cnn-train", nargs="*", metavar="INPUT", help="training data of the CNN baseline "
-                                                                    "(default: the INPUTs)")
+    p.add_argument("--cnn-train", nargs="+", required=True, metavar="INPUT",
+                   help="training data of the CNN baseline (other drives than the INPUTs it is scored on)")
     p.add_argument("--cnn-steps", type=int, default=300)
     p.add_argument("--config", metavar="PARAMS.yaml")
     p.add_argument("--out", required=True, metavar="DIR")

@@ -45,7 +45,8 @@ class MotionFrontEnd:
     """Feed it with :meth:`add_imu`, :meth:`add_odometry`, :meth:`add_radar`, :meth:`add_lidar`
     (each returns the pairs that became ready) and :meth:`flush` at the end."""
 
-    def __init__(self, params: dict, estimate: tuple[float, float, float] = (0.0, 0.0, 0.0), keep_scans: bool = False):
+    def __init__(self, params: dict, estimate: tuple[float, float, float] | None = (0.0, 0.0, 0.0),
+                 keep_scans: bool = False):
         self.params = params
         self.grid = BevGrid.from_params(params)
         self.style = LidarBevStyle.from_params(params)
@@ -55,7 +56,9 @@ class MotionFrontEnd:
         self.pairer = ApproximateTimePairer.from_params(params)
         self.deskew = bool(params.get("deskew.enabled", True))
         self.resolution = float(params.get("deskew.time_resolution", 1e-4))
-        self.estimate = tuple(float(v) for v in estimate)
+        # T_lidar_radar for the radar's mounting; None: unknown, so the radar is not deskewed (a
+        # wrong yaw would turn the correction the wrong way: worse than none)
+        self.estimate = None if estimate is None else tuple(float(v) for v in estimate)
         self.keep_scans = keep_scans
         self._waiting: list[Pair] = []
         self._newest_motion = -np.inf
@@ -122,12 +125,14 @@ class MotionFrontEnd:
         t0 = min(float(radar.times.min()), float(lt.min()) if len(lt) else lidar.stamp, t_c)
         t1 = max(self._end(pair), t_c)
         window = self.trajectory.window(t0, t1) if self.deskew else Window(None, "none")
-        T_body_radar = radar_mount(self.T_body_lidar, *self.estimate)
-        if window.spline is None:
+        if window.spline is None or self.estimate is None:
             radar_bev = polar_to_bev(radar, self.grid, "forward")
+        else:
+            T_body_radar = radar_mount(self.T_body_lidar, *self.estimate)
+            radar_bev = deskew_radar_bev(radar, window, T_body_radar, self.grid, t_ref=t_c)
+        if window.spline is None:
             lidar_bev = scan_bev(lidar, self.grid, self.style)
         else:
-            radar_bev = deskew_radar_bev(radar, window, T_body_radar, self.grid, t_ref=t_c)
             lidar_bev = scan_bev(deskew_lidar(lidar, window, self.T_body_lidar, t_ref=t_c, resolution=self.resolution),
                                  self.grid, self.style)
         return BevPair(t_c, radar_bev, lidar_bev, pair.radar_stamp, pair.lidar_stamp, window.mode,

@@ -25,10 +25,7 @@ TABLE2 = [1088, 131_200, 524_544, 2_097_664]
 def test_the_paper_preset_has_the_parameters_of_tables_1_and_2():
     g, d = Generator(PRESETS["paper"]), Discriminator(PRESETS["paper"])
     rows = layer_table(g, 256)
-    convs = [r for r in rows if "body" not in r[0]]  # residual blocks counted whole, as the table does
-    blocks = [r for r in convs if r[0].count(".") == 1 and "model." in r[0] and r[2] == 1_180_160]
-    counts = [r[2] for r in convs if r not in blocks or True]
-    table_rows = [r for r in convs if r[2] in TABLE1]
+    table_rows = [r for r in rows if r[0].count(".") == 1]  # the generator's own layers, blocks whole
     assert [r[2] for r in table_rows] == TABLE1 and parameter_count(g) == sum(TABLE1) == 11_365_633
     shapes = [r[1][1:] for r in table_rows]
     # the real shapes (Table 1 prints some wrongly, see README)
@@ -39,7 +36,6 @@ def test_the_paper_preset_has_the_parameters_of_tables_1_and_2():
     assert [r[2] for r in drows[:4]] == TABLE2 and drows[4][2] == 4 * 4 * 512 + 1  # + the 1-channel output
     assert [r[1][1:] for r in drows] == [(64, 128, 128), (128, 64, 64), (256, 32, 32), (512, 31, 31), (1, 30, 30)]
     assert parameter_count(d) == sum(TABLE2) + 8193
-    del counts, blocks
 
 
 def test_any_input_size_comes_back_the_same_size():
@@ -75,9 +71,11 @@ def test_a_short_training_run_lowers_the_cycle_loss_and_resumes(tmp_path):
     # checkpoints are plain tensors: they load with weights_only=True, and resume carries on
     state = load_checkpoint(tmp_path / "checkpoint_epoch_2.pt")
     assert int(state["epoch"]) == 2
-    more = train(ds, tmp_path / "b", TrainConfig(**{**cfg.__dict__, "epochs": 5}), resume=str(tmp_path / "latest.pt"),
-                 progress=False, log=None)
-    assert [h["epoch"] for h in more["history"]] == [1, 2, 3, 4, 5] and more["history"][:4] == result["history"]
+    # resuming epoch 3 of 4 gives the weights of the uninterrupted run: optimisers, pools, schedule
+    train(ds, tmp_path / "b", cfg, resume=str(tmp_path / "checkpoint_epoch_3.pt"), progress=False, log=None)
+    straight = load_checkpoint(tmp_path / "latest.pt")["generators"]
+    resumed = load_checkpoint(tmp_path / "b" / "latest.pt")["generators"]
+    assert all(torch.equal(straight[k], resumed[k]) for k in straight)
     # the same seed gives the same weights
     again = train(ds, tmp_path / "c", cfg, progress=False, log=None)
     assert again["history"] == result["history"]
@@ -139,7 +137,13 @@ def test_data_parallel_training_with_two_cpu_processes(tmp_path):
     data = _toy_dataset(n=8, size=40).save(tmp_path / "toy.npz")
     torchrun = Path(sys.executable).with_name("torchrun")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run([str(torchrun), "--nproc_per_node", "2", "--master_port", "29517", "-m", "radar_lidar_calib.cli",
+    import socket
+
+    with socket.socket() as s:  # a free port, so that parallel runs do not collide
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.run([str(torchrun), "--nproc_per_node", "2", "--master_port", str(port), "-m",
+                           "radar_lidar_calib.cli",
                            "train", str(data), "--out", str(tmp_path / "ddp"), "--preset", "tiny", "--epochs", "2",
                            "--iterations-per-epoch", "3", "--crop", "32", "--quiet", "--device", "cpu"],
                           capture_output=True, text=True, env=env, timeout=300)
@@ -159,3 +163,28 @@ def test_radar_alignment_into_the_lidar_frame():
     want = np.array([-centre[1] + 2.0, centre[0] + 1.0])
     idx = int(grid.flat_index(want[None])[0])
     assert np.unravel_index(np.argmax(out), out.shape) == divmod(idx, 100) and out.max() > 0.9
+
+
+def test_commands_refuse_bad_inputs_with_one_line(tmp_path, capsys):
+    from radar_lidar_calib.cli import main
+
+    ds = _toy_dataset(size=40)
+    data = ds.save(tmp_path / "toy.npz")
+    train(ds, tmp_path / "t", TrainConfig(preset="tiny", epochs=1, crop=32, iterations_per_epoch=2), progress=False,
+          log=None)
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    assert main(["export", str(tmp_path / "junk.pt"), "--out", str(tmp_path / "m.pt")]) == 1
+    assert "not a radar_lidar_calib training checkpoint" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="not the .* of --preset small"):
+        train(ds, tmp_path / "t2", TrainConfig(preset="small", epochs=2, crop=32, iterations_per_epoch=2),
+              resume=str(tmp_path / "t" / "latest.pt"), progress=False, log=None)
+    (tmp_path / "bad.npz").write_bytes(b"garbage")
+    assert main(["train", str(tmp_path / "bad.npz"), "--out", str(tmp_path / "o"), "--quiet"]) == 1
+    assert "cannot build the BEV dataset" in capsys.readouterr().err
+    other = BevDataset(ds.radar[:, :32, :32].copy(), ds.lidar[:, :32, :32].copy(), ds.aligned[:, :32, :32].copy(),
+                       ds.stamps, ds.source, ds.sources, (32, 32, 0.5)).save(tmp_path / "other.npz")
+    assert main(["evaluate-translation", str(other), "--checkpoints", str(tmp_path / "t" / "latest.pt"),
+                 "--cnn-train", str(data), "--out", str(tmp_path / "e"), "--quiet"]) == 1
+    assert "trained for a 40 x 40 BEV" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # the CNN baseline must not train on the pairs it is scored on
+        main(["evaluate-translation", str(data), "--out", str(tmp_path / "e")])

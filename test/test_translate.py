@@ -116,3 +116,18 @@ def test_the_front_end_pairs_deskews_and_draws(tmp_path):
 
     with pytest.raises(DecodeError, match="/lidar/points .*sensor_msgs/msg/PointCloud2"):
         list(bag_samples(tmp_path / "b" / "bag", params, {"radar": "/nope"}))
+
+
+def test_an_unknown_extrinsic_leaves_the_radar_as_it_is():
+    from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
+    from radar_lidar_calib.datasets.sources import feed, simulation_samples
+    from radar_lidar_calib.frontend import MotionFrontEnd
+    from radar_lidar_calib.radar import polar_to_bev
+
+    sim = Simulation(SimConfig(duration=1.5, seed=7))
+    params = {**defaults(), **sim.parameters()}
+    fe = MotionFrontEnd(params, None, keep_scans=True)
+    pairs = list(feed(fe, simulation_samples(sim)))
+    assert pairs and all(p.mode == "imu+odometry" for p in pairs)
+    for p in pairs:  # the LiDAR is deskewed, the radar (mount unknown) is not
+        assert np.array_equal(p.radar_bev, polar_to_bev(p.radar_scan, fe.grid, "forward"))

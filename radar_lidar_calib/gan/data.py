@@ -135,7 +135,12 @@ def recording_dataset(path: str | Path, params: dict, topics: dict | None = None
 
                 extrinsic = read_ground_truth(gt).planar
                 break
-    fe = MotionFrontEnd(params, tuple(extrinsic) if extrinsic is not None else (0.0, 0.0, 0.0))
+    if extrinsic is None:
+        import warnings
+
+        warnings.warn(f"{path}: no extrinsic known (no ground_truth.yaml): the radar scans are not deskewed "
+                      "and no aligned pairs are kept for evaluation", stacklevel=2)
+    fe = MotionFrontEnd(params, tuple(extrinsic) if extrinsic is not None else None)
     samples = recording_samples(path, params, topics)
     if progress:
         from tqdm import tqdm

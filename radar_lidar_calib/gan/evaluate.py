@@ -146,14 +146,20 @@ def figure(dataset: BevDataset, translate, target: str | Path, index: int | None
     return Path(target)
 
 
-def generator_rows(checkpoints, device: str = "cpu") -> dict:
-    """{"CycleGAN (epoch N)": callable} of each checkpoint's radar-to-LiDAR generator."""
+def generator_rows(checkpoints, device: str = "cpu", grid=None) -> dict:
+    """{"CycleGAN (epoch N)": callable} of each checkpoint's radar-to-LiDAR generator; with
+    ``grid`` (rows, cols, resolution), checkpoints trained for another BEV grid are refused."""
     from .networks import Generator, NetworkConfig, Translator
     from .train import load_checkpoint
 
     rows = {}
     for path in checkpoints:
         state = load_checkpoint(path)
+        trained = json.loads(state["data"])["grid"]
+        if grid is not None and (int(trained[0]), int(trained[1])) != (int(grid[0]), int(grid[1])) or \
+                grid is not None and not np.isclose(float(trained[2]), float(grid[2])):
+            raise ValueError(f"checkpoint {path}: trained for a {trained[0]:g} x {trained[1]:g} BEV at "
+                             f"{trained[2]:g} m/px, the data is {grid[0]} x {grid[1]} at {grid[2]} m/px")
         gen = Generator(NetworkConfig(**json.loads(state["network"])))
         gen.load_state_dict({k[2:]: v for k, v in state["generators"].items() if k.startswith("G.")})
         model = Translator(gen).eval()

@@ -4,7 +4,8 @@ Loss of the generators, per iteration::
 
     L = L_GAN(G, D_Y) + L_GAN(F, D_X) + cycle_weight * L_cyc + identity_weight * L_identity
 
-- ``L_GAN``: the paper's log form (eq. 2-3, ``gan_mode: log``, binary cross-entropy on logits) or
+- ``L_GAN``: the paper's log form (eq. 2-3, ``gan_mode: log``, binary cross-entropy on logits;
+  the generators minimise -log D(G(x)), the usual non-saturating form of eq. 2's min-max) or
   the CycleGAN reference's least squares (``lsgan``, the default);
 - ``L_cyc`` (eq. 4): ||F(G(x)) - x||_1 + ||G(F(y)) - y||_1, weight 10 as the paper;
 - ``L_identity`` (eq. 5): ||G(y) - y||_1 + ||F(x) - x||_1. The paper says "identity loss is set
@@ -152,8 +153,8 @@ def _distributed():
 
 def lr_factor(epoch: int, epochs: int) -> float:
     """Learning-rate factor of ``epoch`` (0-based): 1 for the first half, then linearly toward 0."""
-    half = epochs // 2
-    return min(1.0, (epochs - epoch) / (epochs - half + 1))
+    half = max(1, epochs // 2)
+    return 1.0 if epoch < half else (epochs - epoch) / (epochs - half + 1)
 
 
 def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainConfig(), resume: str | None = None,
@@ -173,7 +174,10 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
     opt_d = torch.optim.Adam(discs.parameters(), lr=config.lr, betas=(config.beta1, 0.999))
     start_epoch, history = 0, []
     if resume:
-        state = torch.load(resume, map_location="cpu", weights_only=True)
+        state = load_checkpoint(resume)
+        if json.loads(state["network"]) != net_cfg.to_dict():
+            raise ValueError(f"--resume {resume}: trained with network {json.loads(state['network'])}, "
+                             f"not the {net_cfg.to_dict()} of --preset {config.preset}")
         gens.load_state_dict(state["generators"])
         discs.load_state_dict(state["discriminators"])
         opt_g.load_state_dict(state["opt_g"])
@@ -190,13 +194,22 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
     use_amp = device.type == "cuda"
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
     criterion = gan_loss(config.gan_mode)
+    # one history of generated images for the whole run, as the reference keeps (saved with the checkpoints)
+    pool_x, pool_y = ImagePool(config.pool_size, random.Random()), ImagePool(config.pool_size, random.Random())
+    if resume:
+        pool_x.images = list(state.get("pool_x", torch.zeros(0, 1, 1, 1)).to(device)[:, None].unbind(0)) \
+            if len(state.get("pool_x", [])) else []
+        pool_y.images = list(state.get("pool_y", torch.zeros(0, 1, 1, 1)).to(device)[:, None].unbind(0)) \
+            if len(state.get("pool_y", [])) else []
+        if "scaler" in state and use_amp:
+            scaler.load_state_dict(state["scaler"])
     l1 = nn.L1Loss()
     out_dir = Path(out_dir)
     if rank == 0:
         out_dir.mkdir(parents=True, exist_ok=True)
     n = len(dataset)
-    if n == 0:
-        raise ValueError("the training dataset holds no BEV pairs")
+    if n < world:
+        raise ValueError(f"the training dataset holds {n} BEV pairs: fewer than the {world} processes")
     per_epoch = config.iterations_per_epoch or math.ceil(n / (config.batch_size * world))
     for epoch in range(start_epoch, config.epochs):
         factor = lr_factor(epoch, config.epochs)
@@ -204,8 +217,8 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
             for group in opt.param_groups:
                 group["lr"] = config.lr * factor
         rng = np.random.default_rng([config.seed, epoch, rank])
-        pool_x = ImagePool(config.pool_size, random.Random(config.seed * 1000 + epoch * 10 + rank))
-        pool_y = ImagePool(config.pool_size, random.Random(config.seed * 1000 + epoch * 10 + rank + 5))
+        pool_x.rng = random.Random(config.seed * 1000 + epoch * 10 + rank)
+        pool_y.rng = random.Random(config.seed * 1000 + epoch * 10 + rank + 5)
         order = np.random.default_rng([config.seed, epoch]).permutation(n)[rank::world]  # each rank its share
         sums = {k: 0.0 for k in ("G", "D", "cycle", "identity")}
         bar = range(per_epoch)
@@ -228,7 +241,9 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
             opt_g.zero_grad(set_to_none=True)
             scaler.scale(loss_g).backward()
             scaler.step(opt_g)
-            opt_d.zero_grad(set_to_none=True)  # the generator step's gradients on D are dropped
+            # the generator step's gradients on D are dropped here (D's requires_grad stays on: DDP
+            # needs the same parameters in every backward)
+            opt_d.zero_grad(set_to_none=True)
             with torch.autocast(device.type, enabled=use_amp):
                 px, py = pool_x.query(fake_x), pool_y.query(fake_y)
                 real_x, real_y = d_step(torch.cat([x, px.detach()]), torch.cat([y, py.detach()]))
@@ -248,7 +263,8 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
             state = {"generators": gens.state_dict(), "discriminators": discs.state_dict(),
                      "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(), "epoch": epoch + 1,
                      "history": json.dumps(history), "config": json.dumps(asdict(config)),
-                     "network": json.dumps(net_cfg.to_dict()), "data": json.dumps(dataset.summary())}
+                     "network": json.dumps(net_cfg.to_dict()), "data": json.dumps(dataset.summary()),
+                     "pool_x": _stack(pool_x.images), "pool_y": _stack(pool_y.images), "scaler": scaler.state_dict()}
             path = out_dir / f"checkpoint_epoch_{epoch + 1}.pt"
             torch.save({k: _cpu(v) for k, v in state.items()}, path)
             torch.save({k: _cpu(v) for k, v in state.items()}, out_dir / "latest.pt")
@@ -272,6 +288,10 @@ def _check_in_sync(module: nn.Module) -> None:
         raise RuntimeError(f"data-parallel ranks diverged: parameter sums {float(lo)} .. {float(hi)}")
 
 
+def _stack(images) -> torch.Tensor:
+    return torch.cat(images).detach().cpu() if images else torch.zeros(0)
+
+
 def _cpu(v):
     if isinstance(v, dict):
         return {k: _cpu(x) for k, x in v.items()}
@@ -282,4 +302,7 @@ def _cpu(v):
 
 def load_checkpoint(path: str | Path) -> dict:
     """A checkpoint with plain types only (``weights_only=True``: nothing arbitrary is unpickled)."""
-    return torch.load(path, map_location="cpu", weights_only=True)
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(state, dict) or not {"generators", "network", "epoch"} <= set(state):
+        raise ValueError(f"{path}: not a radar_lidar_calib training checkpoint")
+    return state
