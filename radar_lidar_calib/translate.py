@@ -130,8 +130,8 @@ def cfar_filter(bev: np.ndarray, guard: int = 2, train: int = 6, scale: float = 
     Standard radar practice the paper did not compare against; the mean is over cells with any
     return, so the empty cells of forward propagation do not lower the threshold. For an
     exponential (speckle) floor ``scale`` 4.5 would let e^-4.5 (1 %) of it through; on forward-
-    propagated BEVs, whose floor is a max over many samples, far less passes (about 0.003 % of the
-    cells on the simulated drives: this CFAR keeps only isolated strong targets).
+    propagated BEVs, whose floor is a max over many samples, far less passes: it keeps isolated
+    strong targets (the ``lit`` column of ``evaluate-translation`` shows how few).
     """
     img = bev.astype(np.float32)
     occupied = (img > 0).astype(np.float32)

@@ -59,11 +59,11 @@ def test_quality_metrics_and_table(tmp_path):
     b[20, :] = 0.5
     psnr2, ssim2 = quality(b, a)
     assert psnr2 == pytest.approx(10 * np.log10(1 / (32 * 0.25 / 1024)), rel=1e-6) and ssim2 < 1
-    md, csv_path = write_table([{"method": "x", "psnr": 1.0, "ssim": 0.5, "n": 1},
-                                {"method": "y", "psnr": 2.0, "ssim": 0.4, "n": 1}], tmp_path)
+    md, csv_path = write_table([{"method": "x", "psnr": 1.0, "ssim": 0.5, "lit": 0.01, "n": 1},
+                                {"method": "y", "psnr": 2.0, "ssim": 0.4, "lit": 0.02, "n": 1}], tmp_path)
     text = md.read_text()
-    assert "| y | **2.00** | 0.4000 |" in text and "| x | 1.00 | **0.5000** |" in text
-    assert csv_path.read_text().splitlines()[0] == "method,psnr,ssim,n"
+    assert "| y | **2.00** | 0.4000 | 2.00 |" in text and "| x | 1.00 | **0.5000** | 1.00 |" in text
+    assert csv_path.read_text().splitlines()[0] == "method,psnr,ssim,lit,n"
 
 
 def test_evaluation_rows_on_aligned_pairs():
@@ -77,9 +77,10 @@ def test_evaluation_rows_on_aligned_pairs():
     rows = evaluate(ds, {"perfect": lambda imgs: lidar.astype(np.float32) / 255}, DenoiserCNN())
     names = [r["method"] for r in rows]
     assert names == ["original radar", "median-filtered radar", "Gaussian-filtered radar", "CFAR-filtered radar",
-                     "CNN-filtered radar", "empty image (all zeros)", "perfect"]
-    best = max(rows, key=lambda r: r["ssim"])
+                     "CNN-filtered radar", "empty image (all zeros)", "perfect", "LiDAR BEV (the target)"]
+    best = max(rows[:-1], key=lambda r: r["ssim"])
     assert best["method"] == "perfect" and best["ssim"] == pytest.approx(1.0)
+    assert rows[-1]["lit"] == pytest.approx((lidar > 25).mean()) and rows[-3]["lit"] == 0
 
 
 def test_the_front_end_pairs_deskews_and_draws(tmp_path):

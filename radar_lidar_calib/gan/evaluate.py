@@ -99,7 +99,9 @@ def evaluate(dataset: BevDataset, models: dict, cnn: nn.Module | None = None) ->
     for name, images in rows.items():
         scores = np.array([quality(p, t) for p, t in zip(images, lidar)])
         table.append({"method": name, "psnr": float(scores[:, 0].mean()), "ssim": float(scores[:, 1].mean()),
-                      "n": len(images)})
+                      "lit": float((np.asarray(images) > 0.1).mean()), "n": len(images)})
+    table.append({"method": "LiDAR BEV (the target)", "psnr": float("inf"), "ssim": 1.0,
+                  "lit": float((lidar > 0.1).mean()), "n": len(lidar)})
     return table
 
 
@@ -107,17 +109,21 @@ def write_table(rows: list[dict], out_dir: str | Path) -> tuple[Path, Path]:
     """``table.md`` (markdown, best in bold) and ``table.csv``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    best_p, best_s = max(r["psnr"] for r in rows), max(r["ssim"] for r in rows)
-    lines = ["| | PSNR (dB) | SSIM |", "|---|---|---|"]
+    scored = [r for r in rows if np.isfinite(r["psnr"])]
+    best_p, best_s = max(r["psnr"] for r in scored), max(r["ssim"] for r in scored)
+    lines = ["| | PSNR (dB) | SSIM | lit (% of pixels > 0.1) |", "|---|---|---|---|"]
     for r in rows:
+        if not np.isfinite(r["psnr"]):
+            lines.append(f"| {r['method']} | | | {100 * r['lit']:.2f} |")
+            continue
         p = f"**{r['psnr']:.2f}**" if r["psnr"] == best_p else f"{r['psnr']:.2f}"
         s = f"**{r['ssim']:.4f}**" if r["ssim"] == best_s else f"{r['ssim']:.4f}"
-        lines.append(f"| {r['method']} | {p} | {s} |")
+        lines.append(f"| {r['method']} | {p} | {s} | {100 * r['lit']:.2f} |")
     md = out_dir / "table.md"
     md.write_text("\n".join(lines) + "\n")
     csv_path = out_dir / "table.csv"
     with csv_path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["method", "psnr", "ssim", "n"])
+        w = csv.DictWriter(f, fieldnames=["method", "psnr", "ssim", "lit", "n"])
         w.writeheader()
         w.writerows(rows)
     return md, csv_path
