@@ -18,6 +18,11 @@
       min_range: 0.0             # m
       max_range: 0.0             # m, 0 = all bins
       encoder_size: 5600
+    calibration:
+      initial_guess: []          # [x, y, yaw] (m, rad) of T_lidar_radar from CAD; [] searches every yaw
+      yaw_window: 3.14159265     # rad, yaw search half-width around the initial guess
+      search_window: 1.5         # m, (x, y) search half-width around each pair's start
+      min_score: 0.05            # pairs with a lower registration score (NCC) are rejected
     base_frame: base_link        # the body frame the odometry describes
     lidar_frame: lidar           # parent frame of the published extrinsic
     radar_frame: radar           # child frame of the published extrinsic

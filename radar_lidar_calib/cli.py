@@ -215,6 +215,50 @@ def cmd_evaluate_translation(args) -> int:
     return 0
 
 
+def cmd_calibrate(args) -> int:
+    import json
+    import math
+
+    from .datasets.sources import recording_samples
+    from .pipeline import Calibrator
+    from .translate import make_translator
+
+    params = _params(args)
+    if args.t_max is not None:
+        params["pairing.t_max"] = float(args.t_max)
+    if args.no_deskew:
+        params["deskew.enabled"] = False
+    topics = {k: v for k, v in (("radar", args.radar_topic), ("lidar", args.lidar_topic), ("imu", args.imu_topic),
+                                ("odom", args.odom_topic)) if v}
+    from .bev import BevGrid
+
+    translator = make_translator(args.translator, BevGrid.from_params(params), args.model)
+    cal = Calibrator(params, translator, args.method)
+    samples = recording_samples(args.input, params, topics)
+    if not args.quiet:
+        from tqdm import tqdm
+
+        samples = tqdm(samples, desc="calibrate", unit="msg")
+    for sensor, sample in samples:
+        cal.add(sensor, sample)
+    cal.flush()
+    result = cal.result()
+    if not result["deskew_modes"] or set(result["deskew_modes"]) == {"none"}:
+        print("no IMU or odometry (or --no-deskew): the scans were used without deskewing", file=sys.stderr)
+    clean = json.loads(json.dumps(result, default=float).replace("NaN", "null"))
+    text = json.dumps(clean, indent=1)
+    if args.output:
+        from .config import write_text_atomic
+
+        write_text_atomic(args.output, text + "\n")
+    deg = math.degrees(result["yaw"]) if result["yaw"] == result["yaw"] else float("nan")
+    print(f"T_lidar_radar: x = {result['x']:.4f} m, y = {result['y']:.4f} m, yaw = {deg:.4f} deg "
+          f"({result['pairs_used']} of {result['pairs_total']} pairs, converged: {result['converged']})")
+    if args.output:
+        print(f"result: {args.output}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="radar-lidar-calib",
@@ -327,6 +371,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_evaluate_translation)
+
+    p = sub.add_parser("calibrate", help="estimate T_lidar_radar (x, y, yaw) from a recording",
+                       description="Calibrate a ROS 1/2 bag or a MulRan folder: pairs under t_max, deskew, "
+                                   "translation, registration and running statistics. Prints the estimate; "
+                                   "--output writes the result JSON (x, y, yaw, std, covariance, pairs, ...).")
+    p.add_argument("input", metavar="INPUT", help="a bag (mcap, sqlite3, ROS 1) or a MulRan folder")
+    p.add_argument("--config", metavar="PARAMS.yaml")
+    p.add_argument("--radar-topic")
+    p.add_argument("--lidar-topic")
+    p.add_argument("--imu-topic")
+    p.add_argument("--odom-topic")
+    p.add_argument("--translator", default="none", choices=["cyclegan", "none", "median", "gaussian", "cnn", "cfar"],
+                   help="radar BEV translation before registration (default none: see README)")
+    p.add_argument("--model", metavar="MODEL.pt", help="translator model (cyclegan: default the shipped one; cnn)")
+    p.add_argument("--method", default="mi", choices=["mi", "phase"])
+    p.add_argument("--t-max", type=float, metavar="S")
+    p.add_argument("--no-deskew", action="store_true")
+    p.add_argument("--output", metavar="result.json")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("params", help="list every parameter with its default and meaning")
     p.set_defaults(func=lambda a: print("\n".join(

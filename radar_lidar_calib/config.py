@@ -74,6 +74,10 @@ PARAMETERS = {p.name: p for p in [
     _p("pairing.t_max", 0.05, "s, largest header-stamp difference of a radar/LiDAR pair"),
     _p("pairing.queue_size", 8, "scans queued per sensor while waiting for a partner"),
     _p("pairing.reorder_window", 0.2, "s, scans wait this long for out-of-order arrivals before pairing"),
+    _p("calibration.initial_guess", [], "[x, y, yaw] (m, rad) of T_lidar_radar from CAD, or [] to search every yaw"),
+    _p("calibration.yaw_window", math.pi, "rad, yaw search half-width around the initial guess (pi: any yaw)"),
+    _p("calibration.search_window", 1.5, "m, half-width of the (x, y) search around the start of each pair"),
+    _p("calibration.min_score", 0.05, "pairs whose registration score (NCC) is lower are rejected"),
     _p("base_frame", "base_link", "the body frame the odometry describes"),
     _p("lidar_frame", "lidar", "frame of the LiDAR clouds: parent of the published extrinsic"),
     _p("radar_frame", "radar", "frame of the radar images: child of the published extrinsic"),
@@ -146,6 +150,8 @@ def validate(params: dict, source: str = "parameters") -> dict:
 
 
 def _number_list(value, length: int, name: str, source: str) -> list:
+    if name == "calibration.initial_guess":
+        length = 0 if len(value) == 0 else 3
     if len(value) != length or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
         raise ConfigError(f"{source}: parameter {name!r} = {list(value)!r}; expected {length} numbers")
     return [float(v) for v in value]

@@ -1,0 +1,117 @@
+"""The Calibrator: scans, IMU and odometry in; T_lidar_radar with its statistics out.
+
+It composes the motion front end (trajectory, pairs under ``t_max``, deskew, BEVs), the
+translation of the radar BEV, the registration onto the LiDAR BEV and the running statistics.
+
+**Bootstrap.** The radar's mounting is the unknown, and without it the radar cannot be
+compensated to the pair's time: a raw sweep sits at its mean pose, about v T / 2 behind its stamp
+(1.25 m at 10 m/s), which biases x and y. So the first ``bootstrap_pairs`` pairs (without an
+``calibration.initial_guess``) are registered with the radar as it is, searching every yaw; their
+robust estimate becomes the radar's mounting for deskewing (a mounting error of e m moves a point
+by only about e x yaw rate x sweep time), the statistics start again, and from then on every
+pair is deskewed with the running estimate. Each pair: phase correlation (a yaw search, the full
+circle at first, then +- 10 deg around the estimate) for a start, mutual information from there
+inside ``calibration.search_window``. The CLI, the bag replay and the nodes drive the same object.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .frontend import BevPair, MotionFrontEnd
+from .register import mi_register, phase_register
+from .statistics import Measurement, RunningStatistics, StatisticsConfig
+
+METHODS = ("mi", "phase")
+
+
+class Calibrator:
+    def __init__(self, params: dict, translator=None, method: str = "mi", keep_pairs: int = 0,
+                 bootstrap_pairs: int = 8):
+        if method not in METHODS:
+            raise ValueError(f"method {method!r} is not one of {METHODS}")
+        guess = list(params.get("calibration.initial_guess", []) or [])
+        self.initial = np.array(guess, float) if len(guess) == 3 else None
+        self.frontend = MotionFrontEnd(params, tuple(self.initial) if self.initial is not None else None)
+        self.bootstrap_pairs = 0 if self.initial is not None else int(bootstrap_pairs)
+        self.bootstrap = RunningStatistics(StatisticsConfig(min_score=float(params.get("calibration.min_score", 0.05)))) \
+            if self.bootstrap_pairs else None
+        self.grid = self.frontend.grid
+        self.translator = translator or (lambda bev: bev)
+        self.method = method
+        self.yaw_window = float(params.get("calibration.yaw_window", np.pi))
+        self.window = (float(params.get("calibration.search_window", 1.5)),) * 2 + (np.radians(3.0),)
+        self.stats = RunningStatistics(StatisticsConfig(min_score=float(params.get("calibration.min_score", 0.05))))
+        self.params = params
+        self.modes: dict[str, int] = {}
+        self.keep_pairs = keep_pairs
+        self.last_pairs: list[tuple[BevPair, np.ndarray]] = []
+        self.skipped: list[Measurement] = []  # the bootstrap pairs
+        self.boot_estimate = None
+
+    # ------------------------------------------------------------------ input
+
+    def add(self, sensor: str, sample) -> list[Measurement]:
+        fe = self.frontend
+        pairs = {"radar": fe.add_radar, "lidar": fe.add_lidar, "imu": fe.add_imu, "odom": fe.add_odometry}[sensor](sample)
+        return [self.process(p) for p in pairs]
+
+    def flush(self) -> list[Measurement]:
+        return [self.process(p) for p in self.frontend.flush()]
+
+    # ------------------------------------------------------------------ one pair
+
+    def process(self, pair: BevPair) -> Measurement:
+        """Translate, register and take in one pair."""
+        self.modes[pair.mode] = self.modes.get(pair.mode, 0) + 1
+        radar = np.asarray(self.translator(pair.radar_bev), np.float32)
+        lidar = pair.lidar_bev
+        est = self.stats.estimate if self.stats.used >= 3 else (
+            self.boot_estimate if self.boot_estimate is not None else self.initial)
+        if est is None or not np.all(np.isfinite(est)):
+            coarse = phase_register(radar, lidar, self.grid)
+        else:
+            coarse = phase_register(radar, lidar, self.grid, yaw_center=float(est[2]),
+                                    yaw_window=min(self.yaw_window, np.radians(10.0)))
+        reg = coarse
+        if self.method == "mi":
+            fine = mi_register(radar, lidar, self.grid, start=(coarse.x, coarse.y, coarse.yaw), window=self.window)
+            reg = fine
+        m = Measurement(pair.stamp, reg.x, reg.y, reg.yaw, coarse.score)
+        if self.bootstrap is not None:  # the radar not yet deskewed: these pairs only find the mounting
+            self.bootstrap.add(dataclasses.replace(m))
+            m.accepted, m.reason = False, "bootstrap (radar not deskewed yet)"
+            if self.bootstrap.used >= self.bootstrap_pairs:
+                self.frontend.estimate = tuple(float(v) for v in self.bootstrap.estimate)
+                self.boot_estimate = self.bootstrap.estimate
+                self.bootstrap = None
+            self.skipped.append(m)
+        else:
+            self.stats.add(m)
+            if self.stats.used >= 5:
+                self.frontend.estimate = tuple(float(v) for v in self.stats.estimate)  # the radar mount for deskew
+        if self.keep_pairs:
+            self.last_pairs = (self.last_pairs + [(pair, radar)])[-self.keep_pairs:]
+        return m
+
+    # ------------------------------------------------------------------ output
+
+    def result(self) -> dict:
+        """The result JSON (a contract): T_lidar_radar as x, y, yaw with its statistics and every pair."""
+        s = self.stats.summary()
+        est = s["estimate"]
+        return {
+            "x": est[0], "y": est[1], "yaw": est[2],
+            "std": dict(zip(("x", "y", "yaw"), s["std"])),
+            "covariance": s["covariance"],
+            "pairs_used": s["pairs_used"], "pairs_total": s["pairs_total"] + len(self.skipped),
+            "converged": s["converged"],
+            "parent_frame": str(self.params.get("lidar_frame", "lidar")),
+            "child_frame": str(self.params.get("radar_frame", "radar")),
+            "mean": dict(zip(("x", "y", "yaw"), s["mean"])),
+            "standard_error": dict(zip(("x", "y", "yaw"), s["standard_error"])),
+            "method": self.method, "deskew_modes": dict(self.modes),
+            "bootstrap_pairs": len(self.skipped),
+            "pairs": [m.to_dict() for m in sorted(self.skipped + self.stats.measurements, key=lambda m: m.stamp)],
+        }
