@@ -219,6 +219,16 @@ def intersect(world: World, prim: np.ndarray, origin: np.ndarray, direction: np.
     return t_hit
 
 
+def _sweep_bounds(origin: np.ndarray, times: np.ndarray):
+    """Viewpoint (2,) m, middle time s, half time span s and how far (m) ray origins lie from the
+    viewpoint: what :func:`candidate_pairs` grows its bounds by."""
+    if not len(origin):
+        return np.zeros(2), 0.0, 0.0, 0.0
+    view = origin[:, :2].mean(axis=0)
+    t_mid = float((times.min() + times.max()) / 2)
+    return view, t_mid, float(times.max() - t_mid), float(np.hypot(*(origin[:, :2] - view).T).max())
+
+
 def first_hits(world: World, origin: np.ndarray, direction: np.ndarray, times: np.ndarray,
                max_range: float, cull_occluded: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Range (m) and primitive id of each ray's first hit, ground included; inf / -2 when none.
@@ -226,10 +236,7 @@ def first_hits(world: World, origin: np.ndarray, direction: np.ndarray, times: n
     origin, direction (N, 3) world frame (unit directions), times (N,) s.
     """
     n = len(origin)
-    view = origin[:, :2].mean(axis=0)
-    travel = float(np.hypot(*(origin[:, :2] - view).T).max()) if n else 0.0
-    t_mid = float((times.min() + times.max()) / 2) if n else 0.0
-    half_span = float(times.max() - t_mid) if n else 0.0
+    view, t_mid, half_span, travel = _sweep_bounds(origin, times)
     occlusion = None
     if cull_occluded and n:
         horizontal = np.hypot(direction[:, 0], direction[:, 1])
@@ -259,11 +266,8 @@ def first_hits(world: World, origin: np.ndarray, direction: np.ndarray, times: n
 def all_hits_2d(world: World, origin: np.ndarray, direction: np.ndarray, times: np.ndarray,
                 max_range: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every footprint each horizontal ray enters: (ray index, range m, primitive id), sorted by ray then range."""
-    n = len(origin)
-    view = origin[:, :2].mean(axis=0)
-    travel = float(np.hypot(*(origin[:, :2] - view).T).max()) if n else 0.0
-    t_mid = float((times.min() + times.max()) / 2) if n else 0.0
-    rays, prim = candidate_pairs(world, view, t_mid, float(times.max() - t_mid) if n else 0.0, travel,
+    view, t_mid, half_span, travel = _sweep_bounds(origin, times)
+    rays, prim = candidate_pairs(world, view, t_mid, half_span, travel,
                                  np.arctan2(direction[:, 1], direction[:, 0]), max_range)
     t = intersect(world, prim, origin[rays], direction[rays], times[rays], use_z=False)
     keep = t < max_range
