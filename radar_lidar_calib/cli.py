@@ -254,8 +254,48 @@ def cmd_calibrate(args) -> int:
     deg = math.degrees(result["yaw"]) if result["yaw"] == result["yaw"] else float("nan")
     print(f"T_lidar_radar: x = {result['x']:.4f} m, y = {result['y']:.4f} m, yaw = {deg:.4f} deg "
           f"({result['pairs_used']} of {result['pairs_total']} pairs, converged: {result['converged']})")
+    truth = _ground_truth(args)
+    if truth is not None:
+        from .statistics import wrap
+
+        print(f"ground truth:  x = {truth[0]:.4f} m, y = {truth[1]:.4f} m, yaw = {math.degrees(truth[2]):.4f} deg; "
+              f"error {result['x'] - truth[0]:+.4f} m, {result['y'] - truth[1]:+.4f} m, "
+              f"{math.degrees(float(wrap(result['yaw'] - truth[2]))):+.4f} deg")
     if args.output:
         print(f"result: {args.output}")
+    if args.plots:
+        from .plots import write_plots
+
+        best = cal.best_pair[:2] if cal.best_pair is not None else None
+        for path in write_plots(result, Path(args.plots), cal.grid, best, truth):
+            print(f"plot: {path}")
+    return 0
+
+
+def _ground_truth(args):
+    """(x, y, yaw) of T_lidar_radar from --ground-truth, or from a simulated recording's
+    ground_truth.yaml beside (or in) INPUT; None when there is none."""
+    from .datasets.recording import read_ground_truth
+
+    if args.ground_truth:
+        return read_ground_truth(args.ground_truth).planar
+    inp = Path(args.input)
+    for cand in (inp / "ground_truth.yaml", inp.parent / "ground_truth.yaml"):
+        if cand.is_file():
+            return read_ground_truth(cand).planar
+    return None
+
+
+def cmd_benchmark_calibration(args) -> int:
+    from .calibration_benchmark import HEADER, benchmark, write_table
+
+    deskew = {"on": (True,), "off": (False,), "both": (True, False)}[args.deskew]
+    config = file_params(args.config) if args.config else None
+    print(HEADER)
+    rows = benchmark(args.drives, args.translators.split(","), args.methods.split(","), deskew,
+                     args.model, args.cnn_model, config)
+    md, csv_path = write_table(rows, Path(args.out))
+    print(f"table: {md}, {csv_path}")
     return 0
 
 
@@ -389,8 +429,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-max", type=float, metavar="S")
     p.add_argument("--no-deskew", action="store_true")
     p.add_argument("--output", metavar="result.json")
+    p.add_argument("--plots", metavar="DIR", help="write pairs.png (Fig. 7), overlay.png (Fig. 8), convergence.png")
+    p.add_argument("--ground-truth", metavar="GROUND_TRUTH.yaml",
+                   help="print and plot the error against it (default: ground_truth.yaml beside a simulated bag)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser("benchmark-calibration", help="Table 4: every translator x method on drives with ground truth",
+                       description="Calibrate drives with ground truth (sim:SCENE:SEED:DURATION[:RIG] specs, "
+                                   "simulated in memory, or folders written by `simulate`) with every translator "
+                                   "and method; writes OUT/table.md and OUT/table.csv (mean and std of x, y, yaw "
+                                   "over the accepted pairs, the error against the ground truth, ms per pair).")
+    p.add_argument("drives", nargs="+", metavar="DRIVE")
+    p.add_argument("--translators", default="none,median,gaussian,cfar,cyclegan",
+                   help="comma-separated (cyclegan, none, median, gaussian, cnn, cfar)")
+    p.add_argument("--methods", default="mi,phase", help="comma-separated (mi, phase)")
+    p.add_argument("--deskew", default="on", choices=["on", "off", "both"])
+    p.add_argument("--model", metavar="MODEL.pt", help="CycleGAN generator (default: the shipped one)")
+    p.add_argument("--cnn-model", metavar="CNN.pt", help="the CNN filter from evaluate-translation (for cnn)")
+    p.add_argument("--config", metavar="PARAMS.yaml", help="parameters over the defaults (a drive's own win)")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.set_defaults(func=cmd_benchmark_calibration)
 
     p = sub.add_parser("params", help="list every parameter with its default and meaning")
     p.set_defaults(func=lambda a: print("\n".join(

@@ -1,4 +1,9 @@
-"""``make demo``: what the package can do so far, on an embedded default and the real samples.
+"""``make demo``: the whole job on a simulated drive, and the BEVs of an embedded scene and the real samples.
+
+First a held-out drive (``street_canyon``, seed 7, 15 s, the paper's MulRan rig) is simulated into
+a ROS 2 bag with its ground truth and calibrated with the shipped CycleGAN generator, exactly as a
+user runs ``radar-lidar-calib simulate`` and ``calibrate``; the estimate is printed beside the
+ground truth (and, for comparison, the raw radar's) and the plots are written.
 
 Writes the embedded synthetic scene as a MulRan radar PNG and an OS1-64-like ``.bin``, decodes
 them through the same readers users' files go through, draws their BEV images and translates the
@@ -37,6 +42,7 @@ def run_demo(out: Path):
     """Run the demo into ``out``; yields one line per result for the terminal."""
     from .cli import bev_images, write_bev_pngs
 
+    yield from run_calibration_demo(out)
     params = defaults()
     inputs = write_synthetic_inputs(out / "input")
     yield f"synthetic scene written: {', '.join(str(p) for p in inputs)}"
@@ -58,6 +64,23 @@ def run_demo(out: Path):
     for path in write_bev_pngs(images, out / "bev"):
         yield f"BEV: {path}"
     yield f"overview: {write_overview(images, out / 'overview.png')}"
+
+
+def run_calibration_demo(out: Path, scene: str = "street_canyon", seed: int = 7, duration: float = 15.0):
+    """Simulate a drive into ``out/drive`` and calibrate it (shipped generator, then raw radar)."""
+    import shutil
+
+    from .cli import main
+
+    drive = out / "drive"
+    if drive.exists():
+        shutil.rmtree(drive)  # the demo's own folder from an earlier run
+    yield f"simulating {duration:g} s of {scene} (seed {seed}) into {drive} ..."
+    main(["simulate", "--scene", scene, "--seed", str(seed), "--duration", str(duration), "--out", str(drive)])
+    for translator in ("cyclegan", "none"):
+        yield f"calibrating with --translator {translator} ..."
+        main(["calibrate", str(drive / "bag"), "--config", str(drive / "params.yaml"), "--translator", translator,
+              "--output", str(out / f"result_{translator}.json"), "--plots", str(out / f"plots_{translator}")])
 
 
 def write_overview(images, target: Path) -> Path:

@@ -49,6 +49,7 @@ class Calibrator:
         self.last_pairs: list[tuple[BevPair, np.ndarray]] = []
         self.skipped: list[Measurement] = []  # the bootstrap pairs
         self.boot_estimate = None
+        self.best_pair = None  # (lidar BEV, registered radar BEV, score) of the best accepted pair: Fig. 8
 
     # ------------------------------------------------------------------ input
 
@@ -91,6 +92,8 @@ class Calibrator:
             self.stats.add(m)
             if self.stats.used >= 5:
                 self.frontend.estimate = tuple(float(v) for v in self.stats.estimate)  # the radar mount for deskew
+        if m.accepted and (self.best_pair is None or m.score > self.best_pair[2]):
+            self.best_pair = (lidar, radar, m.score)
         if self.keep_pairs:
             self.last_pairs = (self.last_pairs + [(pair, radar)])[-self.keep_pairs:]
         return m

@@ -2,6 +2,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from radar_lidar_calib.cli import main
 from radar_lidar_calib.config import defaults
@@ -32,8 +33,49 @@ def test_the_bootstrap_finds_the_mounting_and_the_deskewed_pairs_the_extrinsic(t
     write_recording(Simulation(SimConfig(scene="street_canyon", duration=4.0, seed=11)), tmp_path / "rec", "mcap",
                     progress=False)
     assert main(["calibrate", str(tmp_path / "rec" / "bag"), "--config", str(tmp_path / "rec" / "params.yaml"),
-                 "--output", str(tmp_path / "result.json"), "--quiet"]) == 0
+                 "--output", str(tmp_path / "result.json"), "--plots", str(tmp_path / "plots"), "--quiet"]) == 0
     out = json.loads((tmp_path / "result.json").read_text())
     assert {"x", "y", "yaw", "std", "covariance", "pairs_used", "pairs_total", "converged", "parent_frame",
             "child_frame", "pairs"} <= set(out)
-    assert "T_lidar_radar" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "T_lidar_radar" in printed and "ground truth:  x = 0.2041 m" in printed  # found beside the bag
+    import cv2
+
+    for name in ("pairs.png", "convergence.png", "overlay.png"):
+        image = cv2.imread(str(tmp_path / "plots" / name))
+        assert image is not None and image.shape[0] > 300 and image.std() > 5, name
+
+
+def test_running_estimates_replay_the_statistics_median():
+    from radar_lidar_calib.plots import overlay_image, running_estimates
+    from radar_lidar_calib.bev import BevGrid
+
+    pairs = [{"stamp": float(t), "x": x, "y": 0.0, "yaw": np.pi - 0.01 * (t % 2), "accepted": t != 2, "score": 1}
+             for t, x in enumerate([0.1, 0.3, 9.0, 0.2])]
+    t, est, se = running_estimates({"pairs": pairs})
+    assert list(t) == [0.0, 1.0, 3.0]  # the rejected pair is not in the running estimate
+    assert est[:, 0] == pytest.approx([0.1, 0.2, 0.2]) and np.all(np.abs(est[:, 2]) > 3.1)
+    assert np.isnan(se[0, 0]) and se[-1, 0] == pytest.approx(np.std([0.1, 0.3, 0.2], ddof=1) / np.sqrt(3))
+    # Fig. 8 colours: LiDAR pink, radar (warped into the LiDAR frame) green, agreement white
+    grid = BevGrid(40, 40, 1.0)
+    img = np.zeros((40, 40), np.float32)
+    img[10, 20] = 1.0
+    over = overlay_image(img, img, grid, (0.0, 0.0, 0.0))
+    assert tuple(over[10, 20]) == (255, 255, 255) and over.sum() == 3 * 255
+    shifted = overlay_image(img, img, grid, (-2.0, 0.0, 0.0))  # the radar 2 m back: 2 rows down
+    assert tuple(shifted[10, 20]) == (255, 0, 255) and tuple(shifted[12, 20]) == (0, 255, 0)
+
+
+def test_benchmark_calibration_rows_against_the_ground_truth(tmp_path):
+    out = tmp_path / "t4"
+    assert main(["benchmark-calibration", "sim:open_campus:3:3", "--translators", "none,median", "--methods",
+                 "phase", "--deskew", "both", "--out", str(out)]) == 0
+    lines = (out / "table.md").read_text().splitlines()
+    assert len(lines) == 2 + 4 and "| sim:open_campus:3:3 | median | phase | off |" in "\n".join(lines)
+    import csv
+
+    rows = list(csv.DictReader((out / "table.csv").open()))
+    assert len(rows) == 4 and all(int(r["pairs_total"]) >= 8 for r in rows)
+    truth_x = 0.2041
+    for r in rows:  # the error column is the estimate minus the truth
+        assert float(r["err_x"]) == pytest.approx(float(r["mean_x"]) - truth_x, abs=0.5)

@@ -1,0 +1,93 @@
+"""Registration time and accuracy per pair, and calibrate throughput (goal: a whole pair,
+translation included, under 250 ms on 2 CPU cores).
+
+    .venv/bin/python bench/bench_calibrate.py [--duration S] [--pairs N]
+
+On deskewed pairs of a held-out simulated drive (``street_canyon``, seed 7, the MulRan rig), each
+pair registered from the same CAD-like start (the truth off by 0.3 m, -0.2 m, 1 deg):
+
+- ``phase``: the package's rotation search (+- 10 deg) with phase correlation;
+- ``mi``: phase, then the package's mutual information;
+- ``cv2.phaseCorrelate`` alone: the radar image rotated by the start's yaw, translation only;
+- SimpleITK Mattes-MI: a 2D Euler transform from the start, regular-step gradient descent
+  (needs ``pip install SimpleITK``; skipped without it);
+
+with the raw radar BEV and with the shipped CycleGAN's translation. Then ``calibrate``'s whole
+loop (gtsam fusion, pairing, deskew, BEV, translation, registration, statistics) on a bag of the
+same drive: pairs per second and milliseconds per pair.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import cv2  # noqa: E402
+
+from radar_lidar_calib.config import defaults  # noqa: E402
+from radar_lidar_calib.datasets.simulator import SimConfig, Simulation  # noqa: E402
+from radar_lidar_calib.datasets.sources import feed, simulation_samples  # noqa: E402
+from radar_lidar_calib.frontend import MotionFrontEnd  # noqa: E402
+from radar_lidar_calib.register import mi_register, phase_register, warp, wrap_angle  # noqa: E402
+from radar_lidar_calib.transforms import planar  # noqa: E402
+from radar_lidar_calib.translate import make_translator  # noqa: E402
+
+
+def package_phase(radar, lidar, grid, start):
+    return phase_register(radar, lidar, grid, yaw_center=start[2], yaw_window=np.radians(10.0))
+
+
+def package_mi(radar, lidar, grid, start):
+    c = package_phase(radar, lidar, grid, start)
+    return mi_register(radar, lidar, grid, start=(c.x, c.y, c.yaw), window=(1.5, 1.5, np.radians(3.0)))
+
+
+def opencv_phase_alone(radar, lidar, grid, start):
+    rotated = warp(radar, grid, 0.0, 0.0, start[2])
+    (du, dv), _ = cv2.phaseCorrelate(rotated, np.asarray(lidar, np.float32))
+    return type("R", (), {"x": -dv * grid.resolution, "y": -du * grid.resolution, "yaw": start[2]})
+
+
+def simpleitk_mattes(radar, lidar, grid, start):
+    import SimpleITK as sitk
+
+    A = grid.pixel_from_metric()  # [u, v] = M [x, y] + c
+    Minv = np.linalg.inv(A[:, :2])
+
+    def image(a):  # physical coordinates = the sensor's metric (x, y)
+        img = sitk.GetImageFromArray(np.asarray(a, np.float32))
+        img.SetSpacing((grid.resolution, grid.resolution))
+        img.SetDirection(tuple((Minv / grid.resolution).ravel()))
+        img.SetOrigin(tuple(-Minv @ A[:, 2]))
+        return img
+
+    fixed, moving = image(lidar), image(radar)
+    # ITK maps fixed (LiDAR) points to moving (radar) points: p_radar = R(-yaw) p_lidar - R(-yaw) t
+    c, s = np.cos(start[2]), np.sin(start[2])
+    R = np.array([[c, -s], [s, c]])
+    tf = sitk.Euler2DTransform()
+    tf.SetAngle(float(-start[2]))
+    tf.SetTranslation(tuple(float(v) for v in -R.T @ np.array(start[:2])))
+    reg = sitk.ImageRegistrationMethod()
+    reg.SetMetricAsMattesMutualInformation(numberOfHistogramBins=32)
+    reg.SetMetricSamplingStrategy(reg.RANDOM)
+    reg.SetMetricSamplingPercentage(0.25, seed=1)
+    reg.SetInterpolator(sitk.sitkLinear)
+    reg.SetOptimizerAsRegularStepGradientDescent(learningRate=0.5, minStep=1e-4, numberOfIterations=200)
+    reg.SetOptimizerScales([1.0 / np.radians(1.0), 1.0 / 0.5, 1.0 / 0.5])
+    reg.SetShrinkFactorsPerLevel([2, 1])
+    reg.SetSmoothingSigmasPerLevel([1.0, 0.0])
+    reg.SetInitialTransform(tf, inPlace=True)
+    reg.Execute(fixed, moving)
+    yaw = -tf.GetAngle()
+    c, s = np.cos(yaw), np.sin(yaw)
+    t = -np.array([[c, -s], [s, c]]) @ np.array(tf.GetTranslation())
+    return type("R", (), {"x": t[0], "y": t[1], "yaw": float(yaw)})
