@@ -30,6 +30,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.py")),
     ],
     install_requires=[
         "numpy>=1.24",
@@ -51,6 +52,13 @@ setup(
     entry_points={
         "console_scripts": [
             "radar-lidar-calib = radar_lidar_calib.cli:main",
+            # the ROS 2 executables (names are a contract): on PATH after pip, in lib/<pkg> after colcon
+            "radar_bev_node = radar_lidar_calib.nodes.radar_bev_node:main",
+            "lidar_bev_node = radar_lidar_calib.nodes.lidar_bev_node:main",
+            "trajectory_node = radar_lidar_calib.nodes.trajectory_node:main",
+            "calibration_node = radar_lidar_calib.nodes.calibration_node:main",
+            "calibration_stack = radar_lidar_calib.nodes.calibration_stack:main",
+            "bag_player = radar_lidar_calib.nodes.bag_player:main",
         ],
     },
 )

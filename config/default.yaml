@@ -23,6 +23,9 @@
       yaw_window: 3.14159265     # rad, yaw search half-width around the initial guess
       search_window: 1.5         # m, (x, y) search half-width around each pair's start
       min_score: 0.05            # pairs with a lower registration score (NCC) are rejected
+      translator: none           # cyclegan | none | median | gaussian | cnn | cfar (radar BEV before registration)
+      model: ""                  # TorchScript translator; "" with cyclegan = the shipped generator
+      method: mi                 # mi (phase correlation, then mutual information) | phase
     base_frame: base_link        # the body frame the odometry describes
     lidar_frame: lidar           # parent frame of the published extrinsic
     radar_frame: radar           # child frame of the published extrinsic
@@ -42,7 +45,7 @@
     pairing:
       t_max: 0.05                # s, largest header-stamp difference of a radar/LiDAR pair
       queue_size: 8              # scans per sensor waiting for a partner
-      reorder_window: 0.2        # s, wait for out-of-order arrivals
+      reorder_window: 1.0        # s, wait for out-of-order arrivals (topics drift apart under load)
     lidar:
       mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # [x, y, z, roll, pitch, yaw] m, rad in base_frame
       scan_period: 0.1           # s (only for clouds without a time field)
@@ -55,3 +58,12 @@
       max_range: 0.0             # m, 0 = no limit
       bev_mode: density          # density | occupancy | intensity | height
       bev_saturation: 8.0        # points per cell for a full-scale density pixel
+    node:
+      max_pending_pairs: 2       # pairs waiting for registration; when full the oldest is dropped (counted)
+      state_file: ""             # YAML the estimate is saved to and restored from; "" = none
+      state_period: 30.0         # s between periodic saves of the state file
+      publish_tf_static: true    # /tf_static when tf2_msgs is importable
+      debug_images: true         # radar, translated, LiDAR and overlay BEV images
+      diagnostics_period: 1.0    # s between /diagnostics messages
+      sensor_qos: sensor_data    # sensor_data (best effort) | reliable
+      trajectory_topic: trajectory  # trajectory_node's fused odometry, read by the BEV nodes

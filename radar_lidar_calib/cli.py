@@ -232,8 +232,9 @@ def cmd_calibrate(args) -> int:
                                 ("odom", args.odom_topic)) if v}
     from .bev import BevGrid
 
-    translator = make_translator(args.translator, BevGrid.from_params(params), args.model)
-    cal = Calibrator(params, translator, args.method)
+    name = args.translator or params["calibration.translator"]
+    translator = make_translator(name, BevGrid.from_params(params), args.model or params["calibration.model"] or None)
+    cal = Calibrator(params, translator, args.method or params["calibration.method"])
     samples = recording_samples(args.input, params, topics)
     if not args.quiet:
         from tqdm import tqdm
@@ -422,10 +423,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lidar-topic")
     p.add_argument("--imu-topic")
     p.add_argument("--odom-topic")
-    p.add_argument("--translator", default="none", choices=["cyclegan", "none", "median", "gaussian", "cnn", "cfar"],
-                   help="radar BEV translation before registration (default none: see README)")
+    p.add_argument("--translator", choices=["cyclegan", "none", "median", "gaussian", "cnn", "cfar"],
+                   help="radar BEV translation before registration (default: calibration.translator, none)")
     p.add_argument("--model", metavar="MODEL.pt", help="translator model (cyclegan: default the shipped one; cnn)")
-    p.add_argument("--method", default="mi", choices=["mi", "phase"])
+    p.add_argument("--method", choices=["mi", "phase"], help="default: calibration.method (mi)")
     p.add_argument("--t-max", type=float, metavar="S")
     p.add_argument("--no-deskew", action="store_true")
     p.add_argument("--output", metavar="result.json")

@@ -27,10 +27,12 @@ class Parameter:
     default: object
     description: str
     choices: tuple = ()
+    range: tuple | None = None  # (low, high) for numbers, checked by validate and the nodes' descriptors
+    dynamic: bool = False  # the nodes accept a change at run time (the others are read-only there)
 
 
-def _p(name, default, description, choices=()):
-    return Parameter(name, default, description, tuple(choices))
+def _p(name, default, description, choices=(), range=None, dynamic=False):
+    return Parameter(name, default, description, tuple(choices), range, dynamic)
 
 
 #: Every parameter the package reads, by its ROS name.
@@ -73,7 +75,7 @@ PARAMETERS = {p.name: p for p in [
     _p("deskew.time_resolution", 1e-4, "s, point times are grouped into bins this wide for deskewing"),
     _p("pairing.t_max", 0.05, "s, largest header-stamp difference of a radar/LiDAR pair"),
     _p("pairing.queue_size", 8, "scans queued per sensor while waiting for a partner"),
-    _p("pairing.reorder_window", 0.2, "s, scans wait this long for out-of-order arrivals before pairing"),
+    _p("pairing.reorder_window", 1.0, "s, scans wait this long for out-of-order arrivals before pairing (the nodes get topics out of step by up to about a second under load)"),
     _p("calibration.initial_guess", [], "[x, y, yaw] (m, rad) of T_lidar_radar from CAD, or [] to search every yaw"),
     _p("calibration.yaw_window", math.pi, "rad, yaw search half-width around the initial guess (pi: any yaw)"),
     _p("calibration.search_window", 1.5, "m, half-width of the (x, y) search around the start of each pair"),
@@ -88,6 +90,24 @@ PARAMETERS = {p.name: p for p in [
     _p("lidar.bev_mode", "density", "what a LiDAR BEV pixel holds",
        ("density", "occupancy", "intensity", "height")),
     _p("lidar.bev_saturation", 8.0, "points per cell that make a density pixel full scale"),
+    # the calibration (CLI options of the same meaning override these)
+    _p("calibration.translator", "none", "radar BEV translation before registration",
+       ("cyclegan", "none", "median", "gaussian", "cnn", "cfar")),
+    _p("calibration.model", "", "TorchScript translator file (cyclegan: empty = the shipped generator; cnn)"),
+    _p("calibration.method", "mi", "registration: mi (phase correlation, then mutual information) or phase",
+       ("mi", "phase")),
+    # the nodes
+    _p("node.max_pending_pairs", 2, "pairs waiting for registration; when full the oldest is dropped (counted)",
+       range=(1, 100)),
+    _p("node.state_file", "", "YAML file the estimate is saved to (on convergence, periodically, on shutdown) "
+       "and restored from at start; empty: no state"),
+    _p("node.state_period", 30.0, "s between periodic saves of the state file", range=(1.0, 3600.0)),
+    _p("node.publish_tf_static", True, "publish /tf_static (when tf2_msgs is importable)"),
+    _p("node.debug_images", True, "publish debug BEV images (radar, translated, LiDAR, overlay)", dynamic=True),
+    _p("node.diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
+    _p("node.sensor_qos", "sensor_data", "QoS of the sensor subscriptions: sensor_data (best effort) or reliable",
+       ("sensor_data", "reliable")),
+    _p("node.trajectory_topic", "trajectory", "fused odometry topic of trajectory_node (read by the BEV nodes)"),
 ]}
 
 
@@ -145,6 +165,8 @@ def validate(params: dict, source: str = "parameters") -> dict:
                               f"expected a {want.__name__}")
         if spec.choices and value not in spec.choices:
             raise ConfigError(f"{source}: parameter {name!r} = {value!r}; expected one of {list(spec.choices)}")
+        if spec.range is not None and not spec.range[0] <= value <= spec.range[1]:
+            raise ConfigError(f"{source}: parameter {name!r} = {value!r}; expected {spec.range[0]} .. {spec.range[1]}")
         out[name] = value
     return out
 

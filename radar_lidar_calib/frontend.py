@@ -39,6 +39,7 @@ class BevPair:
     mode: str
     radar_scan: RadarScan | None = None
     lidar_scan: LidarScan | None = None
+    radar_deskewed: bool = False  # False with a trajectory means: drawn before the radar's mounting was known
 
 
 class MotionFrontEnd:
@@ -125,7 +126,8 @@ class MotionFrontEnd:
         t0 = min(float(radar.times.min()), float(lt.min()) if len(lt) else lidar.stamp, t_c)
         t1 = max(self._end(pair), t_c)
         window = self.trajectory.window(t0, t1) if self.deskew else Window(None, "none")
-        if window.spline is None or self.estimate is None:
+        radar_deskewed = window.spline is not None and self.estimate is not None
+        if not radar_deskewed:
             radar_bev = polar_to_bev(radar, self.grid, "forward")
         else:
             T_body_radar = radar_mount(self.T_body_lidar, *self.estimate)
@@ -136,4 +138,4 @@ class MotionFrontEnd:
             lidar_bev = scan_bev(deskew_lidar(lidar, window, self.T_body_lidar, t_ref=t_c, resolution=self.resolution),
                                  self.grid, self.style)
         return BevPair(t_c, radar_bev, lidar_bev, pair.radar_stamp, pair.lidar_stamp, window.mode,
-                       radar if self.keep_scans else None, lidar if self.keep_scans else None)
+                       radar if self.keep_scans else None, lidar if self.keep_scans else None, radar_deskewed)

@@ -19,11 +19,53 @@ import dataclasses
 
 import numpy as np
 
+from .bev import BevGrid
 from .frontend import BevPair, MotionFrontEnd
 from .register import mi_register, phase_register
 from .statistics import Measurement, RunningStatistics, StatisticsConfig
 
 METHODS = ("mi", "phase")
+
+
+def register_pair(translator, grid, method: str, window, yaw_window: float, radar_bev, lidar_bev, start):
+    """(x, y, yaw, score, translated radar BEV) of one pair: translation, phase correlation (every
+    yaw without a ``start``, else +- 10 deg around it), then MI from there (method ``mi``). A pure
+    function of its arguments, so it can run in a worker process."""
+    radar = np.asarray(translator(radar_bev), np.float32)
+    if start is None:
+        coarse = phase_register(radar, lidar_bev, grid)
+    else:
+        coarse = phase_register(radar, lidar_bev, grid, yaw_center=float(start[2]),
+                                yaw_window=min(yaw_window, np.radians(10.0)))
+    reg = coarse
+    if method == "mi":
+        reg = mi_register(radar, lidar_bev, grid, start=(coarse.x, coarse.y, coarse.yaw), window=window)
+    return reg.x, reg.y, reg.yaw, coarse.score, radar
+
+
+class Registrar:
+    """:func:`register_pair` with its settings from the parameters, for a worker process: it
+    builds its own translator (a TorchScript model does not pickle) on first use."""
+
+    def __init__(self, params: dict):
+        self.params = dict(params)
+        self._translator = None
+
+    def __call__(self, radar_bev, lidar_bev, start):
+        p = self.params
+        if self._translator is None:
+            from .translate import make_translator
+
+            self._translator = make_translator(p["calibration.translator"], BevGrid.from_params(p),
+                                               p["calibration.model"] or None)
+        cal = _settings(p)
+        return register_pair(self._translator, BevGrid.from_params(p), p["calibration.method"], cal["window"],
+                             cal["yaw_window"], radar_bev, lidar_bev, start)
+
+
+def _settings(params: dict) -> dict:
+    return {"yaw_window": float(params.get("calibration.yaw_window", np.pi)),
+            "window": (float(params.get("calibration.search_window", 1.5)),) * 2 + (np.radians(3.0),)}
 
 
 class Calibrator:
@@ -40,8 +82,7 @@ class Calibrator:
         self.grid = self.frontend.grid
         self.translator = translator or (lambda bev: bev)
         self.method = method
-        self.yaw_window = float(params.get("calibration.yaw_window", np.pi))
-        self.window = (float(params.get("calibration.search_window", 1.5)),) * 2 + (np.radians(3.0),)
+        self.yaw_window, self.window = _settings(params)["yaw_window"], _settings(params)["window"]
         self.stats = RunningStatistics(StatisticsConfig(min_score=float(params.get("calibration.min_score", 0.05))))
         self.params = params
         self.modes: dict[str, int] = {}
@@ -49,6 +90,8 @@ class Calibrator:
         self.last_pairs: list[tuple[BevPair, np.ndarray]] = []
         self.skipped: list[Measurement] = []  # the bootstrap pairs
         self.boot_estimate = None
+        self.restored_bootstrap_pairs = 0
+        self.last_translated = None
         self.best_pair = None  # (lidar BEV, registered radar BEV, score) of the best accepted pair: Fig. 8
 
     # ------------------------------------------------------------------ input
@@ -65,21 +108,23 @@ class Calibrator:
 
     def process(self, pair: BevPair) -> Measurement:
         """Translate, register and take in one pair."""
-        self.modes[pair.mode] = self.modes.get(pair.mode, 0) + 1
-        radar = np.asarray(self.translator(pair.radar_bev), np.float32)
-        lidar = pair.lidar_bev
+        x, y, yaw, score, radar = register_pair(self.translator, self.grid, self.method, self.window, self.yaw_window,
+                                                pair.radar_bev, pair.lidar_bev, self.start())
+        return self.take(pair, x, y, yaw, score, radar)
+
+    def start(self):
+        """Where the next pair's registration starts: the running estimate (after 3 pairs), the
+        bootstrap's or the initial guess; None: search every yaw."""
         est = self.stats.estimate if self.stats.used >= 3 else (
             self.boot_estimate if self.boot_estimate is not None else self.initial)
-        if est is None or not np.all(np.isfinite(est)):
-            coarse = phase_register(radar, lidar, self.grid)
-        else:
-            coarse = phase_register(radar, lidar, self.grid, yaw_center=float(est[2]),
-                                    yaw_window=min(self.yaw_window, np.radians(10.0)))
-        reg = coarse
-        if self.method == "mi":
-            fine = mi_register(radar, lidar, self.grid, start=(coarse.x, coarse.y, coarse.yaw), window=self.window)
-            reg = fine
-        m = Measurement(pair.stamp, reg.x, reg.y, reg.yaw, coarse.score)
+        return None if est is None or not np.all(np.isfinite(est)) else tuple(float(v) for v in est)
+
+    def take(self, pair: BevPair, x: float, y: float, yaw: float, score: float, radar=None) -> Measurement:
+        """Take in one pair's registration (from :func:`register_pair`, here or in a worker process)."""
+        self.modes[pair.mode] = self.modes.get(pair.mode, 0) + 1
+        self.last_translated = radar
+        lidar = pair.lidar_bev
+        m = Measurement(pair.stamp, x, y, yaw, score)
         if self.bootstrap is not None:  # the radar not yet deskewed: these pairs only find the mounting
             self.bootstrap.add(dataclasses.replace(m))
             m.accepted, m.reason = False, "bootstrap (radar not deskewed yet)"
@@ -87,6 +132,10 @@ class Calibrator:
                 self.frontend.estimate = tuple(float(v) for v in self.bootstrap.estimate)
                 self.boot_estimate = self.bootstrap.estimate
                 self.bootstrap = None
+            self.skipped.append(m)
+        elif pair.mode != "none" and not pair.radar_deskewed:
+            # drawn before the bootstrap gave the radar's mounting (a queue of pairs): it lags v T / 2
+            m.accepted, m.reason = False, "radar not deskewed (drawn before its mounting was known)"
             self.skipped.append(m)
         else:
             self.stats.add(m)
@@ -98,6 +147,27 @@ class Calibrator:
             self.last_pairs = (self.last_pairs + [(pair, radar)])[-self.keep_pairs:]
         return m
 
+    # ------------------------------------------------------------------ state
+
+    def state(self) -> dict:
+        """What a restart needs to lose nothing: the estimate and every measurement taken in."""
+        return {"estimate": [float(v) for v in self.stats.estimate],
+                "bootstrap_estimate": None if self.boot_estimate is None else [float(v) for v in self.boot_estimate],
+                "measurements": [[m.stamp, m.x, m.y, m.yaw, m.score] for m in self.stats.measurements],
+                "bootstrap_pairs": len(self.skipped)}  # every pair outside the statistics
+
+    def restore(self, state: dict) -> None:
+        """Take back :meth:`state`: the measurements go through the same gating again, the
+        radar's mounting is the restored estimate (no bootstrap)."""
+        for stamp, x, y, yaw, score in state.get("measurements", []):
+            self.stats.add(Measurement(float(stamp), float(x), float(y), float(yaw), float(score)))
+        est = self.stats.estimate if self.stats.used else np.asarray(state.get("estimate", [np.nan] * 3), float)
+        if np.all(np.isfinite(est)):
+            self.boot_estimate = np.asarray(est, float)
+            self.frontend.estimate = tuple(float(v) for v in est)
+            self.bootstrap = None
+        self.restored_bootstrap_pairs = int(state.get("bootstrap_pairs", 0))
+
     # ------------------------------------------------------------------ output
 
     def result(self) -> dict:
@@ -108,13 +178,33 @@ class Calibrator:
             "x": est[0], "y": est[1], "yaw": est[2],
             "std": dict(zip(("x", "y", "yaw"), s["std"])),
             "covariance": s["covariance"],
-            "pairs_used": s["pairs_used"], "pairs_total": s["pairs_total"] + len(self.skipped),
+            "pairs_used": s["pairs_used"],
+            "pairs_total": s["pairs_total"] + len(self.skipped) + self.restored_bootstrap_pairs,
             "converged": s["converged"],
             "parent_frame": str(self.params.get("lidar_frame", "lidar")),
             "child_frame": str(self.params.get("radar_frame", "radar")),
             "mean": dict(zip(("x", "y", "yaw"), s["mean"])),
             "standard_error": dict(zip(("x", "y", "yaw"), s["standard_error"])),
             "method": self.method, "deskew_modes": dict(self.modes),
-            "bootstrap_pairs": len(self.skipped),
+            "bootstrap_pairs": sum(m.reason.startswith("bootstrap") for m in self.skipped),
             "pairs": [m.to_dict() for m in sorted(self.skipped + self.stats.measurements, key=lambda m: m.stamp)],
         }
+
+
+# --------------------------------------------------------------------------- worker processes
+
+_WORKER: Registrar | None = None
+
+
+def init_registration_worker(params: dict) -> None:
+    """Initializer of a registration worker process (see :class:`Registrar`)."""
+    global _WORKER
+    import torch
+
+    torch.set_num_threads(1)
+    _WORKER = Registrar(params)
+
+
+def register_in_worker(radar_bev, lidar_bev, start):
+    """:func:`register_pair` in a worker process made by :func:`init_registration_worker`."""
+    return _WORKER(radar_bev, lidar_bev, start)

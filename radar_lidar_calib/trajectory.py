@@ -462,3 +462,48 @@ class TrajectoryEstimator:
         for s in steps:  # one 4 x 4 product per IMU sample (10 ms), not per point
             T.append(T[-1] @ s)
         return StampedPoses(t, np.array(T))
+
+
+class PoseBuffer:
+    """The last ``horizon`` seconds of received poses (e.g. trajectory_node's fused odometry) and
+    the :class:`Window` around a scan from them: what the BEV nodes deskew with. A stamp more than
+    ``reset_after`` s behind the newest (a bag loop) clears the buffer."""
+
+    def __init__(self, horizon: float = 10.0, reset_after: float = 1.0):
+        self.horizon, self.reset_after = float(horizon), float(reset_after)
+        self.times: list[float] = []
+        self.T: list[np.ndarray] = []
+        self.resets = 0
+
+    @property
+    def newest(self) -> float:
+        return self.times[-1] if self.times else -np.inf
+
+    def add(self, stamp: float, T_odom_body: np.ndarray) -> None:
+        if self.times and stamp < self.times[-1] - self.reset_after:
+            self.times, self.T = [], []
+            self.resets += 1
+        if self.times and stamp <= self.times[-1]:
+            return  # a repeat or a small step back: the newer pose stands
+        self.times.append(float(stamp))
+        self.T.append(np.asarray(T_odom_body, float))
+        cut = int(np.searchsorted(self.times, stamp - self.horizon))
+        if cut:
+            del self.times[:cut], self.T[:cut]
+
+    def covers(self, t0: float, t1: float, gap: float = 0.1) -> bool:
+        """Poses on both sides of [t0, t1] with no gap over ``gap`` s inside."""
+        if len(self.times) < 2 or self.times[0] > t0 or self.times[-1] < t1:
+            return False
+        t = np.asarray(self.times)
+        inside = t[(t >= t0 - gap) & (t <= t1 + gap)]
+        return len(inside) > 1 and float(np.diff(inside).max(initial=0.0)) <= gap
+
+    def window(self, t0: float, t1: float, margin: float = 0.05, mode: str = "imu+odometry") -> Window:
+        """The B-spline over [t0 - margin, t1 + margin]; mode ``none`` when not covered."""
+        if not self.covers(t0, t1):
+            return Window(None, "none")
+        t = np.asarray(self.times)
+        sel = np.flatnonzero((t >= t0 - margin) & (t <= t1 + margin))
+        lo, hi = max(sel[0] - 1, 0), min(sel[-1] + 2, len(t))
+        return Window(BSpline(StampedPoses(t[lo:hi], np.array(self.T[lo:hi]))), mode)

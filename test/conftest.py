@@ -9,3 +9,12 @@ def samples():
     if shared_data_dir() is None:
         pytest.skip("../shared/data is not beside this checkout")
     return sample_files()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def own_ros_domain():
+    """The ROS 2 tests talk on a domain of their own, away from anything else on this machine."""
+    import os
+
+    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+    yield

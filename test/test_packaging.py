@@ -12,7 +12,11 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SHARE_FILES = ["share/radar_lidar_calib/package.xml", "share/radar_lidar_calib/config/default.yaml",
                "share/radar_lidar_calib/config/oxford.yaml",
-               "share/ament_index/resource_index/packages/radar_lidar_calib"]
+               "share/ament_index/resource_index/packages/radar_lidar_calib",
+               "share/radar_lidar_calib/launch/calibration.launch.py"]
+#: the ROS 2 executables (a contract)
+EXECUTABLES = ["radar_bev_node", "lidar_bev_node", "trajectory_node", "calibration_node", "calibration_stack",
+               "bag_player"]
 
 
 def _source_copy(dst: Path) -> Path:
@@ -42,6 +46,8 @@ def test_pip_install_into_a_fresh_venv(tmp_path):
     Path(purelib, "zz_deps.pth").write_text("\n".join(site.getsitepackages()) + "\n")
     exe = env_dir / "bin" / "radar-lidar-calib"
     assert exe.is_file() and os.access(exe, os.X_OK)
+    for name in EXECUTABLES:  # console scripts on PATH after pip install
+        assert os.access(env_dir / "bin" / name, os.X_OK), name
     assert not (env_dir / "lib" / "radar_lidar_calib").exists()  # setup.cfg's colcon dirs stay out
     for rel in SHARE_FILES:
         assert (env_dir / rel).is_file(), rel
@@ -67,15 +73,18 @@ def test_colcon_build_gives_the_ros_layout(tmp_path, symlink):
     prefix = ws / "install" / "radar_lidar_calib"
     exe = prefix / "lib" / "radar_lidar_calib" / "radar-lidar-calib"  # where `ros2 run` looks
     assert exe.is_file() and os.access(exe, os.X_OK)
+    for name in EXECUTABLES:
+        assert os.access(prefix / "lib" / "radar_lidar_calib" / name, os.X_OK), name
     for rel in SHARE_FILES:
         assert (prefix / rel).exists(), rel
     # as a ROS user does: source the workspace, then run the executable `ros2 run` would find
     env = {k: v for k, v in os.environ.items() if k not in ("AMENT_PREFIX_PATH", "PYTHONPATH")}
-    script = (f"source {ws / 'install' / 'setup.bash'} && {exe} --help && {sys.executable} -c "
+    player = prefix / "lib" / "radar_lidar_calib" / "bag_player"
+    script = (f"source {ws / 'install' / 'setup.bash'} && {exe} --help && {player} --help && {sys.executable} -c "
               "'import radar_lidar_calib as m; from radar_lidar_calib.config import share_dir; "
               "print(m.__file__); print(share_dir())'")
     out = _run(["bash", "-c", script], env=env, cwd=tmp_path).strip().splitlines()
     module, found = out[-2], out[-1]
-    assert "radar-lidar-calib" in "\n".join(out[:-2])
+    assert "radar-lidar-calib" in "\n".join(out[:-2]) and "bag_player" in "\n".join(out[:-2])
     assert Path(module).resolve().is_relative_to(ws)  # the workspace's copy, not this checkout
     assert Path(found).resolve() == (prefix / "share" / "radar_lidar_calib").resolve()

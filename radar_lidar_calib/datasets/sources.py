@@ -25,6 +25,24 @@ MSGTYPES = {"radar": "sensor_msgs/msg/Image", "lidar": "sensor_msgs/msg/PointClo
             "odom": "nav_msgs/msg/Odometry"}
 
 
+class MessageDecoder:
+    """Decodes a sensor's message (rclpy or rosbags) into its sample, as the parameters say:
+    ``radar`` Image -> RadarScan, ``lidar`` PointCloud2 -> LidarScan, ``imu`` -> ImuSample,
+    ``odom`` Odometry -> OdometrySample. Raises :class:`~..errors.DecodeError` naming the topic."""
+
+    def __init__(self, params: dict):
+        self.layout, self.spin = RadarLayout.from_params(params), SpinModel.from_params(params)
+
+    def __call__(self, sensor: str, msg, topic: str):
+        if sensor == "radar":
+            return scan_from_image_msg(msg, self.layout, topic)
+        if sensor == "lidar":
+            return scan_from_pointcloud2(msg, self.spin, topic)
+        if sensor == "imu":
+            return imu_from_msg(msg)
+        return odometry_from_msg(msg)
+
+
 def is_mulran(path: Path) -> bool:
     return Path(path).is_dir() and (Path(path) / "sensor_data").is_dir()
 
@@ -46,7 +64,7 @@ def bag_samples(path: str | Path, params: dict, topics: dict | None = None) -> I
     from rosbags.highlevel import AnyReader
 
     topics = {**DEFAULT_TOPICS, **(topics or {})}
-    layout, spin = RadarLayout.from_params(params), SpinModel.from_params(params)
+    decode = MessageDecoder(params)
     path = Path(path)
     try:
         reader = AnyReader([path], default_typestore=rosbags_typestore())
@@ -63,15 +81,7 @@ def bag_samples(path: str | Path, params: dict, topics: dict | None = None) -> I
         conns = [c for c in reader.connections if c.topic in by_topic]
         for conn, _, raw in reader.messages(connections=conns):
             sensor = by_topic[conn.topic]
-            msg = reader.deserialize(raw, conn.msgtype)
-            if sensor == "radar":
-                yield sensor, scan_from_image_msg(msg, layout, conn.topic)
-            elif sensor == "lidar":
-                yield sensor, scan_from_pointcloud2(msg, spin, conn.topic)
-            elif sensor == "imu":
-                yield sensor, imu_from_msg(msg)
-            else:
-                yield sensor, odometry_from_msg(msg)
+            yield sensor, decode(sensor, reader.deserialize(raw, conn.msgtype), conn.topic)
     finally:
         reader.close()
 

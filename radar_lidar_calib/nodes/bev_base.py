@@ -1,0 +1,86 @@
+"""The part both BEV nodes share: a scan waits (bounded) until trajectory_node's poses cover it,
+is deskewed to its own stamp along a B-spline through them, and its BEV goes out as a 32FC1
+``sensor_msgs/Image`` (row 0 forward, column 0 left, the sensor at the centre; header.stamp = the
+scan's stamp, frame_id = the sensor's frame)."""
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+from rclpy.node import Node
+
+from ..bev import BevGrid
+from ..datasets.sources import MessageDecoder
+from ..errors import ConfigError
+from ..messages import image_message, message_types
+from ..odometry import odometry_from_msg
+from ..trajectory import PoseBuffer, Window
+from .common import BadInput, declare_parameters, sensor_qos
+
+#: s a scan waits for the trajectory to cover it before it goes out un-deskewed
+COVER_TIMEOUT = 0.5
+
+
+class BevNode(Node):
+    sensor = ""  # radar | lidar
+    in_topic = ""
+    in_type = ""
+    frame_param = ""
+
+    def __init__(self, name: str, **kwargs):
+        super().__init__(name, **kwargs)
+        p = declare_parameters(self)
+        self.params = p
+        self.types = message_types("rclpy")
+        self.grid = BevGrid.from_params(p)
+        self.decode = MessageDecoder(p)
+        self.bad = BadInput(self.get_logger())
+        self.poses = PoseBuffer()
+        self.pending: deque = deque(maxlen=int(p["pairing.queue_size"]))
+        self.deskew = bool(p["deskew.enabled"])
+        self.counts = {"published": 0, "deskewed": 0, "not_deskewed": 0, "dropped": 0}
+        self.pub = self.create_publisher(self.types.Image, f"{self.sensor}/bev", 10)
+        self.create_subscription(self.types.msg(self.in_type), self.in_topic, self.on_scan, sensor_qos(p, 5))
+        if self.deskew:
+            self.create_subscription(self.types.msg("nav_msgs/msg/Odometry"), p["node.trajectory_topic"],
+                                     self.on_pose, sensor_qos(p, 200))
+
+    # subclasses: the scan's time span and its deskewed BEV
+    def span(self, scan) -> tuple[float, float]:
+        raise NotImplementedError
+
+    def bev(self, scan, window: Window) -> tuple[np.ndarray, bool]:
+        raise NotImplementedError
+
+    def on_scan(self, msg) -> None:
+        topic = self.resolve_topic_name(self.in_topic)
+        try:
+            scan = self.decode(self.sensor, msg, topic)
+        except (ValueError, ConfigError) as exc:
+            self.bad.report(exc, topic)
+            return
+        if len(self.pending) == self.pending.maxlen:
+            self.counts["dropped"] += 1
+        self.pending.append(scan)
+        self.flush()
+
+    def on_pose(self, msg) -> None:
+        o = odometry_from_msg(msg)
+        self.poses.add(o.stamp, o.T_frame_child)
+        self.flush()
+
+    def flush(self) -> None:
+        """Publish every waiting scan the trajectory now covers (or that waited too long)."""
+        while self.pending:
+            scan = self.pending[0]
+            t0, t1 = self.span(scan)
+            newest = max(self.poses.newest, self.pending[-1].stamp)
+            if self.deskew and not self.poses.covers(t0, t1) and newest < t1 + COVER_TIMEOUT:
+                return
+            self.pending.popleft()
+            window = self.poses.window(t0, t1) if self.deskew else Window(None, "none")
+            image, deskewed = self.bev(scan, window)
+            self.counts["deskewed" if deskewed else "not_deskewed"] += 1
+            self.pub.publish(image_message(np.asarray(image, np.float32), scan.stamp,
+                                           str(self.params[self.frame_param]), self.types))
+            self.counts["published"] += 1

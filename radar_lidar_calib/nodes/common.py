@@ -1,0 +1,116 @@
+"""What every node shares: parameters with descriptors, QoS, bad-input accounting, ``main``.
+
+Parameters are :data:`~..config.PARAMETERS`, declared with their description, choices, range and
+read-only flag (only ``dynamic`` ones may change at run time), read back and checked by
+:func:`~..config.validate` -- the same names and rules as the CLI. ``--ros-args --params-file F``
+and ``-p name:=value`` set them; topics are remapped with ``-r from:=to``.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+from collections import Counter
+
+from ..config import PARAMETERS, validate
+from ..errors import ConfigError, DecodeError
+
+
+def declare_parameters(node) -> dict:
+    """Declare every package parameter on ``node``; returns the validated flat values."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+    from rclpy.exceptions import ParameterUninitializedException
+    from rclpy.parameter import Parameter
+
+    values = {}
+    for name, spec in PARAMETERS.items():
+        text = spec.description + (f" (one of: {', '.join(map(str, spec.choices))})" if spec.choices else "")
+        d = ParameterDescriptor(name=name, description=text, read_only=not spec.dynamic)
+        if spec.range is not None and isinstance(spec.default, bool) is False:
+            lo, hi = spec.range
+            if isinstance(spec.default, int):
+                d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=0)]
+            elif isinstance(spec.default, float):
+                d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+        if isinstance(spec.default, list):
+            # a list parameter is typed (an empty default says nothing): floats, or any type for bev.size
+            d.dynamic_typing = name == "bev.size"
+            default = Parameter.Type.DOUBLE_ARRAY if not spec.default else [float(v) for v in spec.default]
+        else:
+            default = spec.default
+            d.dynamic_typing = name == "bev.size"  # an int, or [rows, cols]
+        try:
+            node.declare_parameter(name, default, d)
+            value = node.get_parameter(name).value
+        except ParameterUninitializedException:
+            value = list(spec.default)
+        except Exception as exc:  # rclpy's type and range errors: one message naming the parameter
+            raise ConfigError(f"node {node.get_name()}: parameter {name!r}: {exc}") from exc
+        values[name] = list(value) if isinstance(value, (list, tuple)) or hasattr(value, "tolist") else value
+    return validate(values, f"node {node.get_name()}")
+
+
+def sensor_qos(params: dict, depth: int = 10):
+    """The sensors' subscription QoS: sensor data (best effort, volatile) or reliable."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+    if params.get("node.sensor_qos", "sensor_data") == "reliable":
+        return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+    return qos_profile_sensor_data
+
+
+def latched_qos():
+    """Depth 1, reliable, transient local: a late subscriber still gets the last message."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class BadInput:
+    """Counts bad input by (topic, field) and logs one clear line per kind (then every 100th)."""
+
+    def __init__(self, logger):
+        self.logger = logger
+        self.counts: Counter = Counter()
+        self._lock = threading.Lock()
+
+    def report(self, exc: Exception, topic: str) -> None:
+        field = exc.field if isinstance(exc, DecodeError) else type(exc).__name__
+        key = f"{topic} {field}"
+        with self._lock:
+            self.counts[key] += 1
+            n = self.counts[key]
+        if n == 1 or n % 100 == 0:
+            text = str(exc) if isinstance(exc, DecodeError) else f"{topic}: {type(exc).__name__}: {exc}"
+            self.logger.error(f"bad input dropped ({n} so far): {text}")
+
+
+def main_for(node_class, argv=None, name: str | None = None) -> int:
+    """Init rclpy with ``argv`` (ROS args included), spin ``node_class``; 0 on a clean stop,
+    2 on a configuration error (one line on stderr)."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+
+    rclpy.init(args=sys.argv if argv is None else argv)
+    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+    nodes = []
+    try:
+        classes = node_class if isinstance(node_class, (list, tuple)) else [node_class]
+        nodes = [c() for c in classes]
+        executor = MultiThreadedExecutor()
+        for n in nodes:
+            executor.add_node(n)
+        executor.spin()
+    except ConfigError as exc:
+        print(f"{name or 'radar_lidar_calib'}: {exc}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for n in nodes:
+            close = getattr(n, "close", None)
+            if close is not None:
+                close()
+            n.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,35 @@
+"""lidar_bev_node: ``sensor_msgs/PointCloud2`` (``/lidar/points``) -> the LiDAR BEV deskewed to the
+cloud's stamp (``lidar/bev``, 32FC1), along trajectory_node's poses."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..deskew import deskew_lidar
+from ..lidar import LidarBevStyle, scan_bev
+from ..transforms import matrix_from_xyzrpy
+from .bev_base import BevNode
+from .common import main_for
+
+
+class LidarBevNode(BevNode):
+    sensor, in_topic, in_type, frame_param = "lidar", "/lidar/points", "sensor_msgs/msg/PointCloud2", "lidar_frame"
+
+    def __init__(self, **kwargs):
+        super().__init__("lidar_bev_node", **kwargs)
+        self.style = LidarBevStyle.from_params(self.params)
+        self.T_body_lidar = matrix_from_xyzrpy(self.params["lidar.mount"])
+
+    def span(self, scan):
+        t = scan.times[np.isfinite(scan.times)]
+        return (float(t.min()), float(t.max())) if len(t) else (scan.stamp, scan.stamp)
+
+    def bev(self, scan, window):
+        if window.spline is None:
+            return scan_bev(scan, self.grid, self.style), False
+        res = float(self.params["deskew.time_resolution"])
+        return scan_bev(deskew_lidar(scan, window, self.T_body_lidar, t_ref=scan.stamp, resolution=res),
+                        self.grid, self.style), True
+
+
+def main(argv=None) -> int:
+    return main_for(LidarBevNode, argv, "lidar_bev_node")

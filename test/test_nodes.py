@@ -1,0 +1,177 @@
+"""The ROS 2 nodes: parameters, remapping, state restore, and the whole graph with real processes."""
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy", reason="the ROS 2 wheels are the [ros] extra (make venv installs them)")
+
+from radar_lidar_calib.config import defaults, write_param_file  # noqa: E402
+from radar_lidar_calib.datasets.recording import write_recording  # noqa: E402
+from radar_lidar_calib.datasets.simulator import SimConfig, Simulation  # noqa: E402
+from radar_lidar_calib.errors import ConfigError  # noqa: E402
+from radar_lidar_calib.pipeline import Calibrator  # noqa: E402
+from radar_lidar_calib.state_file import read_state, write_state  # noqa: E402
+from radar_lidar_calib.statistics import Measurement  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture
+def ros():
+    def init(*ros_args):
+        rclpy.init(args=["test", "--ros-args", *ros_args] if ros_args else ["test"])
+
+    yield init
+    rclpy.try_shutdown()
+
+
+def test_parameters_from_a_file_with_descriptors_and_validation(ros, tmp_path):
+    from radar_lidar_calib.nodes.calibration_node import CalibrationNode
+
+    params = tmp_path / "p.yaml"
+    write_param_file(params, {"bev.size": 200, "calibration.method": "phase", "lidar_frame": "os_sensor",
+                              "calibration.initial_guess": [0.2, 0.0, -3.1]})
+    ros("--params-file", str(params), "-r", "/radar/polar:=/navtech/polar")
+    node = CalibrationNode()
+    try:
+        assert node.params["bev.size"] == 200 and node.params["calibration.method"] == "phase"
+        assert node.params["lidar_frame"] == "os_sensor" and node.cal.initial.tolist() == [0.2, 0.0, -3.1]
+        assert node.params["radar.layout"] == defaults()["radar.layout"]  # not in the file: the default
+        d = node.describe_parameter("bev.size")
+        assert d.read_only and "pixels" in d.description
+        d = node.describe_parameter("node.max_pending_pairs")
+        assert d.integer_range[0].from_value == 1 and d.integer_range[0].to_value == 100
+        assert not node.describe_parameter("node.debug_images").read_only
+        # remapped: the radar subscription is on the new name, the others on their defaults
+        topics = dict(node.get_topic_names_and_types())
+        assert topics.get("/navtech/polar") == ["sensor_msgs/msg/Image"] and "/radar/polar" not in topics
+        assert topics.get("/lidar/points") == ["sensor_msgs/msg/PointCloud2"]
+        assert node.get_publishers_info_by_topic("/radar_lidar_calibration/extrinsic")
+    finally:
+        node.close()
+        node.destroy_node()
+
+
+@pytest.mark.parametrize("arg, message", [
+    ("calibration.method:=icp", "expected one of ['mi', 'phase']"),
+    ("node.max_pending_pairs:=0", "node.max_pending_pairs"),
+    ("bev.resolution:=fast", "bev.resolution"),
+])
+def test_a_bad_parameter_is_one_clear_error_at_start(ros, arg, message):
+    from radar_lidar_calib.nodes.calibration_node import CalibrationNode
+
+    ros("-p", arg)
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        CalibrationNode()
+
+
+def test_a_bad_parameter_exits_the_executable_with_one_line(tmp_path):
+    out = subprocess.run([str(BIN / "calibration_node"), "--ros-args", "-p", "calibration.translator:=magic"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2
+    assert "calibration.translator" in out.stderr and "magic" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_state_file_round_trip_restores_the_statistics(tmp_path):
+    params = defaults()
+    cal = Calibrator(params)
+    rng = np.random.default_rng(0)
+    for k in range(30):
+        cal.stats.add(Measurement(float(k), 0.2 + 0.01 * rng.normal(), 0.02 + 0.01 * rng.normal(),
+                                  -3.12 + 0.001 * rng.normal(), 0.3))
+    path = write_state(tmp_path / "state.yaml", cal.result(), cal.state())
+    r = cal.result()
+    line = next(t for t in path.read_text().splitlines() if t.startswith("static_transform_publisher:"))
+    assert line.endswith(f"--x {r['x']:.6f} --y {r['y']:.6f} --z 0 --yaw {r['yaw']:.8f} --pitch 0 --roll 0 "
+                         "--frame-id lidar --child-frame-id radar")
+    again = Calibrator(params)
+    again.restore(read_state(path))
+    a, b = cal.result(), again.result()
+    assert a["pairs_used"] == b["pairs_used"] == 30
+    assert b["x"] == a["x"] and b["yaw"] == a["yaw"] and b["std"] == a["std"]
+    assert again.frontend.estimate == tuple(a[k] for k in ("x", "y", "yaw"))  # the radar deskews at once
+    assert again.bootstrap is None
+    (tmp_path / "junk.yaml").write_text("hello: [1, 2\n")
+    with pytest.raises(ConfigError, match="junk.yaml: not a radar_lidar_calib state file"):
+        read_state(tmp_path / "junk.yaml")
+    assert read_state(tmp_path / "missing.yaml") is None
+
+
+def _start(name, *args, log):
+    return subprocess.Popen([str(BIN / name), *args], stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def _listen(timeout=150.0):
+    out = subprocess.run([sys.executable, str(HERE / "helpers" / "extrinsic_listener.py"), str(timeout)],
+                         capture_output=True, text=True, timeout=timeout + 60)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _stop(procs):
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+
+
+def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp_path):
+    sim = Simulation(SimConfig(scene="street_canyon", duration=8.0, seed=7))
+    write_recording(sim, tmp_path / "rec", "mcap", progress=False)
+    truth = sim.ground_truth(rate=1.0)["T_lidar_radar"]
+    state = tmp_path / "state.yaml"
+    ros_args = ["--ros-args", "--params-file", str(tmp_path / "rec" / "params.yaml"),
+                "-p", "node.sensor_qos:=reliable",
+                "-p", "calibration.initial_guess:=[0.5, -0.2, -3.10]"]  # a CAD-like guess, 0.3 m and 1.7 deg off
+    calib_args = ros_args + ["-p", f"node.state_file:={state}", "-p", "node.state_period:=1.0",
+                             "-p", "node.max_pending_pairs:=100"]
+    logs = {n: open(tmp_path / f"{n}.log", "w") for n in ("trajectory_node", "radar_bev_node", "lidar_bev_node",
+                                                           "calibration_node", "calibration_node_2", "counter")}
+    procs = [_start(n, *ros_args, log=logs[n]) for n in ("trajectory_node", "radar_bev_node", "lidar_bev_node")]
+    calib = _start("calibration_node", *calib_args, log=logs["calibration_node"])
+    procs.append(calib)
+    counter = subprocess.Popen([sys.executable, str(HERE / "helpers" / "topic_counter.py"), "40"],
+                               stdout=subprocess.PIPE, stderr=logs["counter"], text=True)
+    try:
+        time.sleep(3)
+        played = subprocess.run([str(BIN / "bag_player"), str(tmp_path / "rec" / "bag"), "--wait-for-subscribers",
+                                 "20", "--quiet"], capture_output=True, text=True, timeout=180)
+        assert played.returncode == 0, played.stderr
+        got = _listen()  # a separate, late subscriber: the extrinsic is latched
+        counts = json.loads(counter.communicate(timeout=120)[0].strip().splitlines()[-1])
+        e, d = got["extrinsic"], got["diagnostics"]
+        assert e["frame_id"] == "lidar" and e["child_frame_id"] == "radar"
+        assert abs(e["x"] - truth["x"]) < 0.15 and abs(e["y"] - truth["y"]) < 0.15, (e, truth, d)
+        assert abs(math.degrees(e["yaw"]) - truth["yaw_deg"]) < 0.5, (e, truth)
+        assert int(d["pairs_used"]) >= 10 and d["pairs_dropped"] == "0" and int(d["messages"]) > 500
+        assert "imu+odometry" in d["deskew_modes"]
+        # the other nodes worked too: deskewed BEVs and the fused trajectory reached a subscriber
+        assert counts["/radar/bev"] >= 20 and counts["/lidar/bev"] >= 50 and counts["/trajectory"] > 300, counts
+        # SIGKILL: nothing is saved at the end, the periodic state file is whole and comes back
+        time.sleep(1.5)
+        os.killpg(calib.pid, signal.SIGKILL)
+        calib.wait(timeout=10)
+        saved = read_state(state)
+        assert len(saved["measurements"]) >= 10
+        procs.append(_start("calibration_node", *calib_args, log=logs["calibration_node_2"]))
+        back = _listen(60)["extrinsic"]  # published at start from the state, without any data
+        assert abs(back["x"] - e["x"]) < 0.03 and abs(back["y"] - e["y"]) < 0.03
+        assert abs(back["yaw"] - e["yaw"]) < math.radians(0.1)
+    finally:
+        _stop(procs)
+        if counter.poll() is None:
+            counter.kill()
+        for f in logs.values():
+            f.close()
