@@ -28,6 +28,8 @@ bench: venv
 	$(PY) bench/bench_bev.py
 	$(PY) bench/bench_deskew.py
 	$(PY) bench/bench_simulate.py
+	$(PY) -m pip install -q --disable-pip-version-check 'SimpleITK>=2.2'
+	$(PY) bench/bench_calibrate.py
 
 clean:
 	rm -rf $(VENV) build install log demo_out *.egg-info

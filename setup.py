@@ -47,6 +47,7 @@ setup(
     extras_require={
         "ros": ROS_WHEELS,
         "test": ["pytest>=7", "hypothesis>=6"],
+        "bench": ["SimpleITK>=2.2"],  # bench/bench_calibrate.py's Mattes-MI comparison
     },
     zip_safe=False,
     entry_points={

@@ -109,23 +109,28 @@ class ApproximateTimePairer:
         self._seq += 1
         heapq.heappush(self._pending, (stamp, self._seq, sensor, item))
         self._newest[sensor] = max(self._newest[sensor], stamp)
-        self._release(max(self._newest.values()) - self.reorder_window)
-        return self._match()
+        pairs = self._release(max(self._newest.values()) - self.reorder_window)
+        return pairs + self._match()
 
-    def _release(self, upto: float) -> None:
-        """Move buffered scans stamped at or before ``upto`` into their queues, in stamp order."""
+    def _release(self, upto: float) -> list[Pair]:
+        """Move buffered scans stamped at or before ``upto`` into their queues, in stamp order,
+        matching after each one (a long reorder window releases many at once: matching as they
+        go keeps the queues from overflowing); returns the pairs made."""
         self._watermark = max(self._watermark, upto)
+        pairs = []
         while self._pending and self._pending[0][0] <= upto:
             stamp, seq, sensor, item = heapq.heappop(self._pending)
             queue = self.queues[sensor]
             bisect.insort(queue, _Entry(stamp, seq, item))
+            pairs += self._match()
             while len(queue) > self.queue_size:
                 self._drop(sensor, "overflow")
+        return pairs
 
     def flush(self) -> list[Pair]:
         """At the end of a stream: take the pairs that waiting could still have changed, drop the rest."""
-        self._release(float("inf"))
-        pairs = self._match(final=True)
+        pairs = self._release(float("inf"))
+        pairs += self._match(final=True)
         for s in SENSORS:
             while self.queues[s]:
                 self._drop(s, f"unmatched_{s}")

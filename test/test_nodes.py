@@ -175,3 +175,111 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
             counter.kill()
         for f in logs.values():
             f.close()
+
+
+def _imu_bag(path, seconds=2.0, rate=100, ros1=False):
+    """A bag of ``seconds`` of IMU messages at ``rate`` Hz (ROS 2 mcap, or ROS 1 with rosbags)."""
+    from radar_lidar_calib.imu import ImuSample, imu_message
+    from radar_lidar_calib.messages import message_types
+
+    t0 = 1_600_000_000_000_000_000
+    n = int(seconds * rate)
+    if not ros1:
+        from radar_lidar_calib.datasets.bag import BagWriter
+
+        types = message_types("rosbags")
+        with BagWriter(path) as w:
+            for k in range(n):
+                ns = t0 + k * 1_000_000_000 // rate
+                w.write("/imu/data", "sensor_msgs/msg/Imu", ns, imu_message(
+                    ImuSample(ns * 1e-9, np.array([0.0, 0.0, 0.1 * k]), np.array([0.0, 0.0, 9.8])), types))
+        return n
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    Imu, Header, Time = ts.types["sensor_msgs/msg/Imu"], ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
+    V3, Q = ts.types["geometry_msgs/msg/Vector3"], ts.types["geometry_msgs/msg/Quaternion"]
+    with Writer(path) as w:
+        conn = w.add_connection("/imu/data", "sensor_msgs/msg/Imu", typestore=ts)
+        for k in range(n):
+            ns = t0 + k * 1_000_000_000 // rate
+            msg = Imu(header=Header(seq=k, stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="imu"),
+                      orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0), orientation_covariance=np.full(9, -1.0),
+                      angular_velocity=V3(x=0.0, y=0.0, z=0.1 * k), angular_velocity_covariance=np.zeros(9),
+                      linear_acceleration=V3(x=0.0, y=0.0, z=9.8), linear_acceleration_covariance=np.zeros(9))
+            w.write(conn, ns, ts.serialize_ros1(msg, "sensor_msgs/msg/Imu"))
+    return n
+
+
+@pytest.mark.parametrize("ros1", [False, True], ids=["ros2-mcap", "ros1"])
+def test_bag_player_keeps_the_timing_with_rate_start_and_clock(ros, tmp_path, ros1):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu
+
+    bag = tmp_path / ("imu.bag" if ros1 else "imu")
+    _imu_bag(bag, ros1=ros1)
+    ros()
+    node = rclpy.create_node("player_check")
+    got, clock = [], []
+    node.create_subscription(Imu, "/imu/data", lambda m: got.append((time.monotonic(), m)),
+                             QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE))
+    node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec + 1e-9 * m.clock.nanosec), 500)
+    player = subprocess.Popen([str(BIN / "bag_player"), str(bag), "--rate", "2", "--start", "1.0", "--clock",
+                               "--wait-for-subscribers", "20", "--quiet"], stderr=subprocess.PIPE, text=True)
+    end = time.monotonic() + 60
+    while player.poll() is None and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    for _ in range(20):
+        rclpy.spin_once(node, timeout_sec=0.05)
+    node.destroy_node()
+    assert player.returncode == 0, player.stderr.read()
+    assert len(got) == 100  # the second of the two seconds, every message
+    stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _, m in got])
+    assert stamps[0] == pytest.approx(1_600_000_001.0) and np.all(np.diff(stamps) > 0)
+    assert got[-1][1].angular_velocity.z == pytest.approx(0.1 * 199) and got[0][1].header.frame_id in ("imu", "")
+    wall = got[-1][0] - got[0][0]
+    assert 0.35 < wall < 0.8  # 0.99 s of bag at rate 2
+    assert len(clock) >= 100 and clock[-1] == pytest.approx(stamps[-1])
+
+
+def test_bag_player_names_the_topics_of_the_bag_for_a_wrong_one(tmp_path):
+    _imu_bag(tmp_path / "imu", seconds=0.1)
+    out = subprocess.run([str(BIN / "bag_player"), str(tmp_path / "imu"), "--topics", "/imu"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "/imu/data (sensor_msgs/msg/Imu)" in out.stderr
+    out = subprocess.run([str(BIN / "bag_player"), str(tmp_path / "nothing")], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "nothing" in out.stderr and "readable" in out.stderr
+
+
+def test_calibration_stack_runs_the_four_nodes_in_one_process(ros, tmp_path):
+    stack = _start("calibration_stack", "--ros-args", "-p", "node.diagnostics_period:=0.2",
+                   log=open(tmp_path / "stack.log", "w"))
+    try:
+        ros()
+        node = rclpy.create_node("stack_check")
+        want = {"trajectory_node", "radar_bev_node", "lidar_bev_node", "radar_lidar_calibration"}
+        end = time.monotonic() + 60
+        names = set()
+        while time.monotonic() < end and not want <= names:
+            rclpy.spin_once(node, timeout_sec=0.2)
+            names = set(node.get_node_names())
+        assert want <= names, names
+        node.destroy_node()
+    finally:
+        os.killpg(stack.pid, signal.SIGINT)
+        assert stack.wait(timeout=30) == 0  # a clean stop on SIGINT
+    assert "Traceback" not in (tmp_path / "stack.log").read_text()
+
+
+def test_the_launch_file_starts_the_four_node_executables():
+    import ast
+    import re
+
+    text = (HERE.parent / "launch" / "calibration.launch.py").read_text()
+    tree = ast.parse(text)  # valid Python for ros2 launch
+    names = next(ast.literal_eval(n.value) for n in ast.walk(tree) if isinstance(n, ast.Assign)
+                 and getattr(n.targets[0], "id", "") == "EXECUTABLES")
+    scripts = set(re.findall(r'"(\w+) = radar_lidar_calib\.nodes\.', (HERE.parent / "setup.py").read_text()))
+    assert set(names) == {"trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node"} <= scripts

@@ -68,14 +68,17 @@ def test_running_estimates_replay_the_statistics_median():
 
 def test_benchmark_calibration_rows_against_the_ground_truth(tmp_path):
     out = tmp_path / "t4"
-    assert main(["benchmark-calibration", "sim:open_campus:3:3", "--translators", "none,median", "--methods",
+    assert main(["benchmark-calibration", "sim:open_campus:3:4", "--translators", "none,median", "--methods",
                  "phase", "--deskew", "both", "--out", str(out)]) == 0
     lines = (out / "table.md").read_text().splitlines()
-    assert len(lines) == 2 + 4 and "| sim:open_campus:3:3 | median | phase | off |" in "\n".join(lines)
+    assert len(lines) == 2 + 4 and "| sim:open_campus:3:4 | median | phase | off |" in "\n".join(lines)
     import csv
 
     rows = list(csv.DictReader((out / "table.csv").open()))
-    assert len(rows) == 4 and all(int(r["pairs_total"]) >= 8 for r in rows)
+    assert len(rows) == 4 and all(int(r["pairs_total"]) >= 12 for r in rows)
     truth_x = 0.2041
-    for r in rows:  # the error column is the estimate minus the truth
-        assert float(r["err_x"]) == pytest.approx(float(r["mean_x"]) - truth_x, abs=0.5)
+    for r in rows:  # the error is the robust estimate minus the truth: near the mean minus the truth
+        assert int(r["pairs_used"]) >= 3, r
+        assert float(r["err_x"]) == pytest.approx(float(r["mean_x"]) - truth_x, abs=0.3)
+    on = [r for r in rows if r["deskew"] == "True"]
+    assert all(abs(float(r["err_x"])) < 0.3 for r in on)
