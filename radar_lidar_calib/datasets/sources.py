@@ -12,7 +12,7 @@ from typing import Iterator
 
 import numpy as np
 
-from ..errors import DecodeError
+from ..errors import BadInput, DecodeError
 from ..imu import imu_from_msg
 from ..lidar import SpinModel, scan_from_pointcloud2
 from ..messages import ns_seconds, rosbags_typestore
@@ -25,22 +25,94 @@ MSGTYPES = {"radar": "sensor_msgs/msg/Image", "lidar": "sensor_msgs/msg/PointClo
             "odom": "nav_msgs/msg/Odometry"}
 
 
+#: plausibility limits of the decoded samples (beyond any vehicle IMU's range: a value past
+#: them is a unit or driver error, e.g. degrees where radians are meant)
+MAX_GYRO = 35.0  # rad/s (2000 deg/s, the largest MEMS gyro range)
+MAX_ACCEL = 160.0  # m/s^2 (16 g)
+MAX_SPEED = 70.0  # m/s between two odometry poses (250 km/h)
+
+
 class MessageDecoder:
-    """Decodes a sensor's message (rclpy or rosbags) into its sample, as the parameters say:
-    ``radar`` Image -> RadarScan, ``lidar`` PointCloud2 -> LidarScan, ``imu`` -> ImuSample,
-    ``odom`` Odometry -> OdometrySample. Raises :class:`~..errors.DecodeError` naming the topic."""
+    """Decodes and checks a sensor's message (rclpy or rosbags) into its sample, as the
+    parameters say: ``radar`` Image -> RadarScan, ``lidar`` PointCloud2 -> LidarScan, ``imu`` ->
+    ImuSample, ``odom`` Odometry -> OdometrySample. Anything unusable raises one
+    :class:`~..errors.DecodeError` naming the topic, field and value:
+
+    - clouds without a finite point; radar scans that are all zeros, or of another shape than the
+      topic's first scan;
+    - IMU samples that are not finite or past :data:`MAX_GYRO` / :data:`MAX_ACCEL`;
+    - odometry that is not finite, or jumps faster than :data:`MAX_SPEED` from the last pose
+      (a stamp going back, e.g. a bag loop, starts the comparison again).
+
+    Clouds keep their finite points (non-dense clouds are normal); ``dropped_points`` counts the
+    others by topic.
+    """
 
     def __init__(self, params: dict):
         self.layout, self.spin = RadarLayout.from_params(params), SpinModel.from_params(params)
+        self._shape: dict[str, tuple] = {}
+        self._last_odom: dict[str, OdometrySample] = {}
+        self.dropped_points: dict[str, int] = {}
 
     def __call__(self, sensor: str, msg, topic: str):
         if sensor == "radar":
-            return scan_from_image_msg(msg, self.layout, topic)
+            return self._radar(scan_from_image_msg(msg, self.layout, topic), topic)
         if sensor == "lidar":
-            return scan_from_pointcloud2(msg, self.spin, topic)
+            return self._lidar(msg, topic)
         if sensor == "imu":
-            return imu_from_msg(msg)
-        return odometry_from_msg(msg)
+            return self._imu(imu_from_msg(msg), topic)
+        return self._odometry(odometry_from_msg(msg), topic)
+
+    def _radar(self, scan, topic):
+        shape = scan.intensity.shape
+        first = self._shape.setdefault(topic, shape)
+        if shape != first:
+            raise DecodeError(topic, "azimuths x bins", f"{shape[0]} x {shape[1]}",
+                              f"{first[0]} x {first[1]} like the topic's first scan")
+        if not np.any(scan.intensity):
+            raise DecodeError(topic, "data", "all zeros", "a scan with returns")
+        return scan
+
+    def _lidar(self, msg, topic):
+        scan = scan_from_pointcloud2(msg, self.spin, topic, keep_invalid=True)
+        ok = np.isfinite(scan.xyz).all(axis=1)
+        if not ok.any():
+            what = "0 points" if not len(ok) else f"{len(ok)} points, none finite"
+            raise DecodeError(topic, "points", what, "a cloud with finite x, y, z")
+        if not ok.all():
+            self.dropped_points[topic] = self.dropped_points.get(topic, 0) + int((~ok).sum())
+            scan.xyz, scan.intensity, scan.times = scan.xyz[ok], scan.intensity[ok], scan.times[ok]
+        t = scan.times
+        if not np.all(np.isfinite(t)):
+            raise DecodeError(topic, "point times", "not finite", "finite per-point times")
+        return scan
+
+    def _imu(self, sample, topic):
+        for field, v, limit, unit in (("angular_velocity", sample.gyro, MAX_GYRO, "rad/s"),
+                                      ("linear_acceleration", sample.accel, MAX_ACCEL, "m/s^2")):
+            v = np.asarray(v, float)
+            if not np.all(np.isfinite(v)):
+                raise DecodeError(topic, field, np.round(v, 4).tolist(), "finite numbers")
+            if np.abs(v).max() > limit:
+                hint = " (degrees where radians are meant?)" if field == "angular_velocity" else ""
+                raise DecodeError(topic, field, f"{np.round(v, 3).tolist()} {unit}",
+                                  f"|components| <= {limit:g} {unit}{hint}")
+        return sample
+
+    def _odometry(self, sample, topic):
+        T = sample.T_frame_child
+        if not np.all(np.isfinite(T)):
+            raise DecodeError(topic, "pose", "not finite", "a finite pose")
+        last = self._last_odom.get(topic)
+        if last is not None and sample.stamp > last.stamp:
+            jump = float(np.linalg.norm(T[:3, 3] - last.T_frame_child[:3, 3]))
+            dt = sample.stamp - last.stamp
+            if jump > MAX_SPEED * dt + 0.5:
+                raise DecodeError(topic, "pose.position", f"a jump of {jump:.2f} m in {dt:.3f} s",
+                                  f"at most {MAX_SPEED:g} m/s from the last pose")
+        if last is None or sample.stamp > last.stamp or sample.stamp < last.stamp - 1.0:
+            self._last_odom[topic] = sample
+        return sample
 
 
 def is_mulran(path: Path) -> bool:
@@ -55,14 +127,18 @@ def recording_samples(path: str | Path, params: dict, topics: dict | None = None
     return bag_samples(path, params, topics)
 
 
-def bag_samples(path: str | Path, params: dict, topics: dict | None = None) -> Iterator[tuple[str, object]]:
+def bag_samples(path: str | Path, params: dict, topics: dict | None = None,
+                bad: BadInput | None = None) -> Iterator[tuple[str, object]]:
     """Decoded messages of a ROS 1 or ROS 2 bag (rosbags AnyReader), in log-time order.
 
     ``topics`` maps sensor -> topic (defaults: :data:`DEFAULT_TOPICS`). A missing radar or LiDAR
     topic is an error that lists what the bag has; missing IMU or odometry topics are allowed.
+    A message that does not decode is skipped and reported to ``bad`` (default: a line on stderr
+    per kind); a bag that breaks off (truncated, corrupt) ends with a DecodeError naming it.
     """
     from rosbags.highlevel import AnyReader
 
+    bad = bad or BadInput()
     topics = {**DEFAULT_TOPICS, **(topics or {})}
     decode = MessageDecoder(params)
     path = Path(path)
@@ -79,9 +155,28 @@ def bag_samples(path: str | Path, params: dict, topics: dict | None = None) -> I
                 raise DecodeError(str(path), f"{sensor} topic", topics[sensor], f"one of the bag's topics: {listing}")
         by_topic = {topics[s]: s for s in topics}
         conns = [c for c in reader.connections if c.topic in by_topic]
-        for conn, _, raw in reader.messages(connections=conns):
+        messages = reader.messages(connections=conns)
+        while True:
+            try:
+                conn, _, raw = next(messages)
+            except StopIteration:
+                break
+            except Exception as exc:  # rosbags' own errors for a truncated or corrupt bag
+                raise DecodeError(str(path), "bag", type(exc).__name__,
+                                  f"a complete bag ({exc}); the messages before it were read") from exc
             sensor = by_topic[conn.topic]
-            yield sensor, decode(sensor, reader.deserialize(raw, conn.msgtype), conn.topic)
+            try:
+                msg = reader.deserialize(raw, conn.msgtype)
+            except Exception as exc:  # garbled bytes: rosbags raises struct / index errors
+                bad.report(DecodeError(conn.topic, "serialized message", f"{len(raw)} bytes ({type(exc).__name__})",
+                                       f"a valid {conn.msgtype}"), conn.topic)
+                continue
+            try:
+                sample = decode(sensor, msg, conn.topic)
+            except (DecodeError, ValueError) as exc:
+                bad.report(exc, conn.topic)
+                continue
+            yield sensor, sample
     finally:
         reader.close()
 

@@ -93,10 +93,14 @@ class CalibrationNode(Node):
                 self.pub_static = self.create_publisher(TFMessage, "/tf_static", latched)
             except ImportError:
                 self.log.info("tf2_msgs is not importable: /tf_static is not published (~/extrinsic is)")
+        self.callbacks = {}  # sensor -> subscription callback (the tests feed them directly)
+        self.arrived: dict[str, float] = {}  # sensor -> monotonic time of its last good message
+        self.last_mode = None
         for sensor, topic in DEFAULT_TOPICS.items():
             # deep queues: a callback busy with a pair (or a GIL held by registration) must not cost samples
             depth = {"imu": 2000, "odom": 400, "lidar": 20, "radar": 10}[sensor]
-            self.create_subscription(msg(MSGTYPES[sensor]), topic, self._callback(sensor, topic), sensor_qos(p, depth))
+            self.callbacks[sensor] = self._callback(sensor, topic)
+            self.create_subscription(msg(MSGTYPES[sensor]), topic, self.callbacks[sensor], sensor_qos(p, depth))
         self.create_timer(float(p["node.diagnostics_period"]), self.publish_diagnostics)
         if self.state_path:
             self.create_timer(float(p["node.state_period"]), self.save_state)
@@ -120,6 +124,7 @@ class CalibrationNode(Node):
                 self.bad.report(exc, name)
                 return
             self.counts["messages"] += 1
+            self.arrived[sensor] = time.monotonic()
             try:
                 self.inbox.put_nowait((sensor, name, sample))
             except queue.Full:
@@ -177,6 +182,11 @@ class CalibrationNode(Node):
                 if isinstance(exc, BrokenProcessPool):
                     self.pool = None
                 continue
+            if pair.mode != self.last_mode:
+                if self.last_mode is not None:  # e.g. the IMU stopped: deskewing falls back, and says so
+                    self.log.warning(f"deskew: {self.last_mode} -> {pair.mode} (modes: imu+odometry > imu > "
+                                     "odometry > none; a sensor stopped or came back)")
+                self.last_mode = pair.mode
             if m.accepted:
                 self.publish_measurement(m)
                 self.publish_estimate()
@@ -294,6 +304,15 @@ class CalibrationNode(Node):
         }
         for k, v in getattr(pairer, "counts", {}).items():
             values[f"pairing_{k}"] = v
+        traj = self.cal.frontend.trajectory
+        for k, v in traj.dropped.items():
+            values[f"trajectory_dropped_{k}"] = v
+        values["trajectory_resets"] = traj.resets
+        for k, v in self.decode.dropped_points.items():
+            values[f"non-finite points dropped {k}"] = v
+        now = time.monotonic()
+        for sensor, t in self.arrived.items():
+            values[f"age_s {DEFAULT_TOPICS[sensor]}"] = round(now - t, 2)
         for k, v in self.bad.counts.items():
             values[f"bad_input {k}"] = v
         return values
@@ -301,9 +320,13 @@ class CalibrationNode(Node):
     def publish_diagnostics(self) -> None:
         msg = self.types.msg
         values = self.diagnostics_values()
+        stale = [k[6:] for k, v in values.items() if k.startswith("age_s ") and v > 2.0]
+        text = "converged" if values["converged"] else f"calibrating ({values['pairs_used']} pairs used)"
+        if stale:
+            text += f"; no message for over 2 s on {', '.join(stale)}"
         status = msg("diagnostic_msgs/msg/DiagnosticStatus")(
-            level=bytes([0 if values["converged"] else 1]), name=f"{NAME}: T_lidar_radar",
-            message="converged" if values["converged"] else f"calibrating ({values['pairs_used']} pairs used)",
+            level=bytes([0 if values["converged"] and not stale else 1]), name=f"{NAME}: T_lidar_radar",
+            message=text,
             hardware_id=f"{self.params['lidar_frame']}->{self.params['radar_frame']}",
             values=[msg("diagnostic_msgs/msg/KeyValue")(key=k, value=str(v)) for k, v in values.items()])
         arr = msg("diagnostic_msgs/msg/DiagnosticArray")(header=self.types.header(0.0, ""), status=[status])

@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import signal
 import sys
-import threading
-from collections import Counter
 
 from ..config import PARAMETERS, validate
-from ..errors import ConfigError, DecodeError
+from ..errors import BadInput as _BadInput
+from ..errors import ConfigError
 
 
 def declare_parameters(node) -> dict:
@@ -66,23 +65,11 @@ def latched_qos():
     return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-class BadInput:
-    """Counts bad input by (topic, field) and logs one clear line per kind (then every 100th)."""
+class BadInput(_BadInput):
+    """:class:`~..errors.BadInput` saying its lines through a node's logger."""
 
     def __init__(self, logger):
-        self.logger = logger
-        self.counts: Counter = Counter()
-        self._lock = threading.Lock()
-
-    def report(self, exc: Exception, topic: str) -> None:
-        field = exc.field if isinstance(exc, DecodeError) else type(exc).__name__
-        key = f"{topic} {field}"
-        with self._lock:
-            self.counts[key] += 1
-            n = self.counts[key]
-        if n == 1 or n % 100 == 0:
-            text = str(exc) if isinstance(exc, DecodeError) else f"{topic}: {type(exc).__name__}: {exc}"
-            self.logger.error(f"bad input dropped ({n} so far): {text}")
+        super().__init__(logger.error)
 
 
 def main_for(node_class, argv=None, name: str | None = None) -> int:

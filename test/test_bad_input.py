@@ -1,0 +1,250 @@
+"""Bad input and faults: one clear message naming the topic, field and value, a counter in
+/diagnostics, no crash, and the estimate unchanged (issue 8)."""
+import errno
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy", reason="the ROS 2 wheels are the [ros] extra (make venv installs them)")
+
+from radar_lidar_calib.config import defaults, file_params  # noqa: E402
+from radar_lidar_calib.datasets.sources import MessageDecoder  # noqa: E402
+from radar_lidar_calib.errors import BadInput, DecodeError  # noqa: E402
+from radar_lidar_calib.imu import ImuSample, imu_message  # noqa: E402
+from radar_lidar_calib.lidar import LidarScan, pointcloud2_message  # noqa: E402
+from radar_lidar_calib.messages import image_message, message_types  # noqa: E402
+from radar_lidar_calib.odometry import OdometrySample, odometry_message  # noqa: E402
+from radar_lidar_calib.pipeline import Calibrator  # noqa: E402
+from radar_lidar_calib.state_file import read_state, write_state  # noqa: E402
+from radar_lidar_calib.statistics import Measurement  # noqa: E402
+
+T = message_types("rclpy")
+STAMP = 1_600_000_000.0
+
+
+def _state_file(path):
+    cal = Calibrator(defaults())
+    rng = np.random.default_rng(1)
+    for k in range(25):
+        cal.stats.add(Measurement(float(k), 0.2 + 0.02 * rng.normal(), 0.02 + 0.02 * rng.normal(), -3.12, 0.3))
+    return write_state(path, cal.result(), cal.state())
+
+
+@pytest.fixture
+def node(tmp_path):
+    from radar_lidar_calib.nodes.calibration_node import CalibrationNode
+
+    state = _state_file(tmp_path / "state.yaml")
+    rclpy.init(args=["test", "--ros-args", "-p", f"node.state_file:={state}", "-p", "node.state_period:=3600.0"])
+    n = CalibrationNode()
+    lines = []
+    n.bad.say = lines.append
+    n.lines = lines
+    yield n
+    n.close()
+    n.destroy_node()
+    rclpy.try_shutdown()
+
+
+def _cloud(n=100, **kw):
+    rng = np.random.default_rng(0)
+    xyz = rng.uniform(-20, 20, (n, 3))
+    xyz[:, 2] = rng.uniform(-1, 2, n)
+    return pointcloud2_message(LidarScan(xyz, np.ones(n, np.float32), STAMP + np.linspace(0, 0.1, n), STAMP, "lidar"),
+                               T, **kw)
+
+
+def _radar(shape=(3360, 400), value=30):
+    img = np.zeros(shape, np.uint8)
+    img[100:200, :] = value
+    return image_message(img, STAMP + 0.25, "radar", T)
+
+
+def _with(msg, **changes):
+    for k, v in changes.items():
+        setattr(msg, k, v)
+    return msg
+
+
+def _nan_cloud():
+    m = _cloud(10)
+    data = np.frombuffer(bytes(m.data), np.uint8).copy()
+    f = data.view(np.float32).reshape(10, -1)
+    f[:, :3] = np.nan
+    m.data = f.view(np.uint8).tobytes()
+    return m
+
+
+def _missing_z():
+    m = _cloud(10)
+    m.fields = [f for f in m.fields if f.name != "z"]
+    return m
+
+
+def _bad_datatype():
+    m = _cloud(10)
+    m.fields[0].datatype = 42
+    return m
+
+
+def _imu(gyro=(0.0, 0.0, 0.1), accel=(0.0, 0.0, 9.8), stamp=STAMP):
+    return imu_message(ImuSample(stamp, np.array(gyro, float), np.array(accel, float)), T)
+
+
+def _odom(x=0.0, stamp=STAMP):
+    pose = np.eye(4)
+    pose[0, 3] = x
+    return odometry_message(OdometrySample(stamp, pose), T)
+
+
+CASES = [  # sensor, messages (the last one is the bad one), topic, field, value in the message
+    ("lidar", [lambda: _with(_cloud(0), width=0, row_step=0, data=b"")], "/lidar/points", "points", "0 points"),
+    ("lidar", [_nan_cloud], "/lidar/points", "points", "none finite"),
+    ("lidar", [_missing_z], "/lidar/points", "fields", "missing z"),
+    ("lidar", [lambda: _with(_cloud(10), row_step=10)], "/lidar/points", "row_step", "row_step = 10"),
+    ("lidar", [lambda: _with(_cloud(10), data=bytes(50))], "/lidar/points", "data", "50 bytes"),
+    ("lidar", [_bad_datatype], "/lidar/points", "fields[x].datatype", "= 42"),
+    ("radar", [lambda: _with(_radar(), encoding="rgb8")], "/radar/polar", "encoding", "rgb8"),
+    ("radar", [_radar, lambda: _radar((3360, 200))], "/radar/polar", "azimuths x bins", "200 x 3360"),
+    ("radar", [lambda: _with(_radar(), step=100)], "/radar/polar", "step", "step = 100"),
+    ("radar", [lambda: _radar(value=0)], "/radar/polar", "data", "all zeros"),
+    ("imu", [lambda: _imu(gyro=(np.nan, 0, 0))], "/imu/data", "angular_velocity", "nan"),
+    ("imu", [lambda: _imu(gyro=(0, 0, 57.3))], "/imu/data", "angular_velocity", "degrees where radians"),
+    ("imu", [lambda: _imu(accel=(0, 0, np.inf))], "/imu/data", "linear_acceleration", "inf"),
+    ("odom", [_odom, lambda: _odom(x=100.0, stamp=STAMP + 0.1)], "/odom", "pose.position", "a jump of 100.00 m"),
+]
+
+
+@pytest.mark.parametrize("sensor, messages, topic, field, value", CASES,
+                         ids=[f"{c[0]}-{c[3]}-{c[4][:12]}" for c in CASES])
+def test_bad_input_is_one_message_a_counter_and_no_change(node, sensor, messages, topic, field, value):
+    before = node.cal.result()
+    for make in messages:
+        node.callbacks[sensor](make())
+    assert len(node.lines) == 1, node.lines
+    line = node.lines[0]
+    assert f"{topic}: {field} = " in line and value in line, line
+    key = f"{topic} {field}"
+    assert node.bad.counts[key] == 1
+    assert node.diagnostics_values()[f"bad_input {key}"] == 1
+    # the same again: counted, not said again
+    node.callbacks[sensor](messages[-1]())
+    assert node.bad.counts[key] == 2 and len(node.lines) == 1
+    time.sleep(0.2)  # the front-end thread has the good messages: nothing changes either
+    after = node.cal.result()
+    assert (after["x"], after["y"], after["yaw"], after["pairs_used"]) == \
+        (before["x"], before["y"], before["yaw"], before["pairs_used"]) and after["pairs_used"] == 25
+
+
+def test_big_endian_clouds_decode_like_little_endian_ones():
+    decode = MessageDecoder(defaults())
+    little = decode("lidar", _cloud(50), "/lidar/points")
+    big = decode("lidar", _cloud(50, big_endian=True), "/lidar/points")
+    assert np.allclose(big.xyz, little.xyz) and np.allclose(big.times, little.times)
+
+
+def test_radar_metadata_with_impossible_timestamps_is_refused():
+    from radar_lidar_calib.config import share_dir
+    from radar_lidar_calib.datasets.bag import BagWriter  # noqa: F401  (the decoder is the bag's too)
+
+    params = {**defaults(), **file_params(share_dir() / "config" / "oxford.yaml")}
+    decode = MessageDecoder(params)
+    img = np.zeros((400, 11 + 3768), np.uint8)
+    img[:, 11 + 500] = 80
+    t_us = (1_547_131_046_000_000 + np.arange(400) * 625).astype("<i8")
+    img[:, :8] = t_us.view(np.uint8).reshape(400, 8)
+    enc = (np.arange(400) * 14).astype("<u2")
+    img[:, 8:10] = enc.view(np.uint8).reshape(400, 2)
+    img[:, 10] = 255
+    ok = decode("radar", image_message(img, 0.0, "radar", T), "/radar/polar")
+    assert ok.intensity.shape == (400, 3768)
+    bad = img.copy()
+    bad[200, :8] = np.array([-5], "<i8").view(np.uint8)  # a time going back mid-sweep
+    with pytest.raises(DecodeError, match="/radar/polar: metadata timestamp"):
+        decode("radar", image_message(bad, 0.0, "radar", T), "/radar/polar")
+    bad = img.copy()
+    bad[:, 8:10] = np.full(400, 7000, "<u2").view(np.uint8).reshape(400, 2)  # past the 5600 counts
+    with pytest.raises(DecodeError, match="/radar/polar: metadata encoder"):
+        decode("radar", image_message(bad, 0.0, "radar", T), "/radar/polar")
+
+
+def test_imu_and_odometry_out_of_order_are_dropped_and_counted_a_loop_resets():
+    from radar_lidar_calib.trajectory import TrajectoryEstimator
+
+    est = TrajectoryEstimator()
+    for k in range(50):
+        est.add_imu(ImuSample(STAMP + 0.01 * k, np.zeros(3), np.array([0, 0, 9.8])))
+    est.add_imu(ImuSample(STAMP + 0.2, np.zeros(3), np.array([0, 0, 9.8])))  # back in time: a straggler
+    assert est.dropped["duplicate"] + est.dropped["stale"] == 1 and est.resets == 0
+    for k in range(3):  # a bag loop: a run of stamps far back restarts cleanly
+        est.add_imu(ImuSample(STAMP - 100 + 0.01 * k, np.zeros(3), np.array([0, 0, 9.8])))
+    assert est.resets == 1 and est.imu[-1][0] == pytest.approx(STAMP - 100 + 0.02)
+    decode = MessageDecoder(defaults())
+    decode("odom", _odom(0.0, STAMP), "/odom")
+    decode("odom", _odom(1.0, STAMP + 0.1), "/odom")
+    decode("odom", _odom(500.0, STAMP - 50), "/odom")  # a loop: far back in time is a new start, not a jump
+    decode("odom", _odom(501.0, STAMP - 49.9), "/odom")
+
+
+def test_a_full_disk_keeps_the_old_state_file_and_the_estimate(node, monkeypatch):
+    import radar_lidar_calib.state_file as sf
+
+    path = node.state_path
+    old = open(path).read()
+    before = node.cal.result()
+
+    def full(*_):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(sf, "write_text_atomic", full)
+    node.save_state()
+    assert open(path).read() == old and read_state(path)["measurements"]
+    assert any("No space left on device" in line and path in line for line in node.lines), node.lines
+    assert node.cal.result()["x"] == before["x"]
+
+
+def test_a_missing_corrupt_or_other_grid_model_stops_the_node_at_start(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = Path(sys.executable).parent / "calibration_node"
+    (tmp_path / "corrupt.pt").write_bytes(b"not a model")
+    for model, say in ((tmp_path / "missing.pt", "missing.pt"), (tmp_path / "corrupt.pt", "corrupt.pt")):
+        out = subprocess.run([str(exe), "--ros-args", "-p", "calibration.translator:=cyclegan",
+                              "-p", f"calibration.model:={model}"], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 2 and say in out.stderr and "Traceback" not in out.stderr, out.stderr
+    out = subprocess.run([str(exe), "--ros-args", "-p", "calibration.translator:=cyclegan", "-p", "bev.size:=256"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "grid" in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def test_calibrate_skips_bad_messages_and_names_a_truncated_bag(tmp_path, capsys):
+    from radar_lidar_calib.cli import main
+    from radar_lidar_calib.datasets.bag import BagWriter
+    from radar_lidar_calib.datasets.sources import bag_samples
+
+    rb = message_types("rosbags")
+    with BagWriter(tmp_path / "bag") as w:
+        for k in range(5):
+            w.write("/imu/data", "sensor_msgs/msg/Imu", int((STAMP + 0.01 * k) * 1e9),
+                    imu_message(ImuSample(STAMP + 0.01 * k, np.array([0, 0, 90.0 if k == 2 else 0.1]),
+                                          np.array([0, 0, 9.8])), rb))
+        img = np.zeros((3360, 400), np.uint8)
+        w.write("/radar/polar", "sensor_msgs/msg/Image", int(STAMP * 1e9), image_message(img, STAMP, "radar", rb))
+        w.write("/lidar/points", "sensor_msgs/msg/PointCloud2", int(STAMP * 1e9),
+                pointcloud2_message(LidarScan(np.zeros((0, 3)), np.zeros(0, np.float32), np.zeros(0), STAMP), rb))
+    bad = BadInput(lambda text: None)
+    samples = list(bag_samples(tmp_path / "bag", defaults(), bad=bad))
+    assert [s for s, _ in samples] == ["imu"] * 4  # the 90 rad/s one, the empty radar and cloud are skipped
+    assert bad.counts == {"/imu/data angular_velocity": 1, "/radar/polar data": 1, "/lidar/points points": 1}
+    assert main(["calibrate", str(tmp_path / "bag"), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "/imu/data: angular_velocity = [0.0, 0.0, 90.0] rad/s" in err and "/radar/polar: data = all zeros" in err
+    # a truncated bag: one line naming the file
+    mcap = next((tmp_path / "bag").glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    assert main(["calibrate", str(tmp_path / "bag"), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert str(tmp_path / "bag") in err and "Traceback" not in err
