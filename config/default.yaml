@@ -67,3 +67,4 @@
       diagnostics_period: 1.0    # s between /diagnostics messages
       sensor_qos: sensor_data    # sensor_data (best effort) | reliable
       trajectory_topic: trajectory  # trajectory_node's fused odometry, read by the BEV nodes
+      input: bev                 # calibration_node: bev (the BEV nodes + trajectory_node) | scans (raw topics, alone)

@@ -108,6 +108,8 @@ PARAMETERS = {p.name: p for p in [
     _p("node.sensor_qos", "sensor_data", "QoS of the sensor subscriptions: sensor_data (best effort) or reliable",
        ("sensor_data", "reliable")),
     _p("node.trajectory_topic", "trajectory", "fused odometry topic of trajectory_node (read by the BEV nodes)"),
+    _p("node.input", "bev", "calibration_node's input: bev (the BEV nodes' images and trajectory_node's poses) "
+       "or scans (the raw topics, the whole front end in this node)", ("bev", "scans")),
 ]}
 
 

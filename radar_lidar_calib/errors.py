@@ -25,6 +25,10 @@ class BadInput:
         self.counts: Counter = Counter()
         self._lock = threading.Lock()
 
+    def snapshot(self) -> dict:
+        with self._lock:
+            return dict(self.counts)
+
     def report(self, exc: Exception, source: str) -> None:
         field = exc.field if isinstance(exc, DecodeError) else type(exc).__name__
         key = f"{exc.source if isinstance(exc, DecodeError) else source} {field}"

@@ -139,3 +139,72 @@ class MotionFrontEnd:
                                  self.grid, self.style)
         return BevPair(t_c, radar_bev, lidar_bev, pair.radar_stamp, pair.lidar_stamp, window.mode,
                        radar if self.keep_scans else None, lidar if self.keep_scans else None, radar_deskewed)
+
+
+class BevFrontEnd:
+    """The front end for BEVs drawn elsewhere (radar_bev_node and lidar_bev_node, each deskewed
+    to its own stamp along trajectory_node's poses): pairs them under ``t_max`` and moves the
+    LiDAR BEV to the radar's stamp by the LiDAR's rigid motion between the two stamps (a planar
+    warp of the image, from the same poses). Feed :meth:`add_pose`, :meth:`add_radar_bev`
+    (``deskewed``: drawn with the radar's mounting) and :meth:`add_lidar_bev`; each returns the
+    pairs that became ready (the poses cover both stamps, or they waited ``COVER_TIMEOUT`` s of
+    data: then mode ``none``)."""
+
+    def __init__(self, params: dict):
+        from .trajectory import PoseBuffer
+
+        self.grid = BevGrid.from_params(params)
+        self.T_body_lidar = matrix_from_xyzrpy(params.get("lidar.mount", [0.0] * 6))
+        self.pairer = ApproximateTimePairer.from_params(params)
+        self.poses = PoseBuffer()
+        self.estimate = None  # unused here: the radar's mounting lives in radar_bev_node
+        self._waiting: list[Pair] = []
+        self._newest = -np.inf
+
+    def add_pose(self, stamp: float, T_odom_body: np.ndarray) -> list[BevPair]:
+        self.poses.add(stamp, T_odom_body)
+        self._newest = max(self._newest, stamp) if stamp > self._newest - 1.0 else stamp
+        return self._ready()
+
+    def add_radar_bev(self, stamp: float, image: np.ndarray, deskewed: bool) -> list[BevPair]:
+        return self._scan("radar", stamp, (np.asarray(image, np.float32), bool(deskewed)))
+
+    def add_lidar_bev(self, stamp: float, image: np.ndarray) -> list[BevPair]:
+        return self._scan("lidar", stamp, np.asarray(image, np.float32))
+
+    def _scan(self, sensor, stamp, item) -> list[BevPair]:
+        self._newest = max(self._newest, stamp) if stamp > self._newest - 1.0 else stamp
+        self._waiting += self.pairer.add(sensor, stamp, item)
+        return self._ready()
+
+    def flush(self) -> list[BevPair]:
+        self._waiting += self.pairer.flush()
+        return self._ready(final=True)
+
+    def _ready(self, final: bool = False) -> list[BevPair]:
+        out, keep = [], []
+        for pair in self._waiting:
+            lo, hi = min(pair.radar_stamp, pair.lidar_stamp), max(pair.radar_stamp, pair.lidar_stamp)
+            covered = self.poses.covers(lo - 0.01, hi + 0.01)
+            if final or covered or self._newest > hi + COVER_TIMEOUT:
+                out.append(self.draw(pair, covered))
+            else:
+                keep.append(pair)
+        self._waiting = keep
+        return out
+
+    def draw(self, pair: Pair, covered: bool) -> BevPair:
+        from .register import warp
+        from .transforms import planar
+
+        (radar_bev, deskewed), lidar_bev = pair.radar, pair.lidar
+        t_r, t_l = pair.radar_stamp, pair.lidar_stamp
+        mode = "none"
+        if covered:
+            window = self.poses.window(min(t_r, t_l) - 0.01, max(t_r, t_l) + 0.01)
+            if window.spline is not None:
+                # T_lidar(t_r)_lidar(t_l): the LiDAR image redrawn where the LiDAR was at the radar's stamp
+                x, y, yaw = planar(window.motion(self.T_body_lidar, t_r, np.array([t_l]))[0])
+                lidar_bev = warp(lidar_bev, self.grid, x, y, yaw)
+                mode = window.mode
+        return BevPair(t_r, radar_bev, lidar_bev, t_r, t_l, mode, None, None, deskewed)

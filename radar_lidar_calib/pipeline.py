@@ -154,7 +154,7 @@ class Calibrator:
         return {"estimate": [float(v) for v in self.stats.estimate],
                 "bootstrap_estimate": None if self.boot_estimate is None else [float(v) for v in self.boot_estimate],
                 "measurements": [[m.stamp, m.x, m.y, m.yaw, m.score] for m in self.stats.measurements],
-                "bootstrap_pairs": len(self.skipped)}  # every pair outside the statistics
+                "bootstrap_pairs": len(self.skipped) + self.restored_bootstrap_pairs}  # every pair outside the statistics
 
     def restore(self, state: dict) -> None:
         """Take back :meth:`state`: the measurements go through the same gating again, the
@@ -199,8 +199,11 @@ _WORKER: Registrar | None = None
 def init_registration_worker(params: dict) -> None:
     """Initializer of a registration worker process (see :class:`Registrar`)."""
     global _WORKER
+    import signal
+
     import torch
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the node, which stops this process
     torch.set_num_threads(1)
     _WORKER = Registrar(params)
 

@@ -36,7 +36,8 @@ def node(tmp_path):
     from radar_lidar_calib.nodes.calibration_node import CalibrationNode
 
     state = _state_file(tmp_path / "state.yaml")
-    rclpy.init(args=["test", "--ros-args", "-p", f"node.state_file:={state}", "-p", "node.state_period:=3600.0"])
+    rclpy.init(args=["test", "--ros-args", "-p", f"node.state_file:={state}", "-p", "node.state_period:=3600.0",
+                     "-p", "node.input:=scans"])
     n = CalibrationNode()
     lines = []
     n.bad.say = lines.append

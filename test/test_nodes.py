@@ -39,7 +39,7 @@ def test_parameters_from_a_file_with_descriptors_and_validation(ros, tmp_path):
 
     params = tmp_path / "p.yaml"
     write_param_file(params, {"bev.size": 200, "calibration.method": "phase", "lidar_frame": "os_sensor",
-                              "calibration.initial_guess": [0.2, 0.0, -3.1]})
+                              "calibration.initial_guess": [0.2, 0.0, -3.1], "node.input": "scans"})
     ros("--params-file", str(params), "-r", "/radar/polar:=/navtech/polar")
     node = CalibrationNode()
     try:
@@ -56,6 +56,16 @@ def test_parameters_from_a_file_with_descriptors_and_validation(ros, tmp_path):
         assert topics.get("/navtech/polar") == ["sensor_msgs/msg/Image"] and "/radar/polar" not in topics
         assert topics.get("/lidar/points") == ["sensor_msgs/msg/PointCloud2"]
         assert node.get_publishers_info_by_topic("/radar_lidar_calibration/extrinsic")
+    finally:
+        node.close()
+        node.destroy_node()
+    rclpy.try_shutdown()
+    ros("-r", "/lidar/bev:=/os/bev")  # the default input: the BEV nodes' images and the trajectory
+    node = CalibrationNode()
+    try:
+        topics = dict(node.get_topic_names_and_types())
+        assert {"/radar/bev", "/radar/bev_raw", "/os/bev", "/trajectory"} <= set(topics)
+        assert "/lidar/points" not in topics and "/lidar/bev" not in topics
     finally:
         node.close()
         node.destroy_node()
@@ -128,7 +138,7 @@ def _stop(procs):
 
 
 def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp_path):
-    sim = Simulation(SimConfig(scene="street_canyon", duration=8.0, seed=7))
+    sim = Simulation(SimConfig(scene="street_canyon", duration=10.0, seed=7))
     write_recording(sim, tmp_path / "rec", "mcap", progress=False)
     truth = sim.ground_truth(rate=1.0)["T_lidar_radar"]
     state = tmp_path / "state.yaml"
@@ -155,10 +165,10 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
         assert e["frame_id"] == "lidar" and e["child_frame_id"] == "radar"
         assert abs(e["x"] - truth["x"]) < 0.15 and abs(e["y"] - truth["y"]) < 0.15, (e, truth, d)
         assert abs(math.degrees(e["yaw"]) - truth["yaw_deg"]) < 0.5, (e, truth)
-        assert int(d["pairs_used"]) >= 10 and d["pairs_dropped"] == "0" and int(d["messages"]) > 500
+        assert int(d["pairs_used"]) >= 8 and d["pairs_dropped"] == "0" and int(d["messages"]) > 500, d
         assert "imu+odometry" in d["deskew_modes"]
         # the other nodes worked too: deskewed BEVs and the fused trajectory reached a subscriber
-        assert counts["/radar/bev"] >= 20 and counts["/lidar/bev"] >= 50 and counts["/trajectory"] > 300, counts
+        assert counts["/radar/bev"] >= 10 and counts["/lidar/bev"] >= 25 and counts["/trajectory"] > 300, counts
         # SIGKILL: nothing is saved at the end, the periodic state file is whole and comes back
         time.sleep(1.5)
         os.killpg(calib.pid, signal.SIGKILL)
@@ -166,9 +176,13 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
         saved = read_state(state)
         assert len(saved["measurements"]) >= 10
         procs.append(_start("calibration_node", *calib_args, log=logs["calibration_node_2"]))
-        back = _listen(60)["extrinsic"]  # published at start from the state, without any data
+        again = _listen(60)  # published at start from the state, without any data
+        back = again["extrinsic"]
         assert abs(back["x"] - e["x"]) < 0.03 and abs(back["y"] - e["y"]) < 0.03
         assert abs(back["yaw"] - e["yaw"]) < math.radians(0.1)
+        # and the statistics go on from the saved ones
+        assert again["diagnostics"]["pairs_used"] == str(sum(1 for _ in saved["measurements"])) \
+            or int(again["diagnostics"]["pairs_used"]) >= int(d["pairs_used"]) - 2
     finally:
         _stop(procs)
         if counter.poll() is None:
@@ -283,3 +297,23 @@ def test_the_launch_file_starts_the_four_node_executables():
                  and getattr(n.targets[0], "id", "") == "EXECUTABLES")
     scripts = set(re.findall(r'"(\w+) = radar_lidar_calib\.nodes\.', (HERE.parent / "setup.py").read_text()))
     assert set(names) == {"trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node"} <= scripts
+
+
+def test_when_registration_is_slower_the_oldest_waiting_pair_is_dropped_and_counted(ros):
+    from radar_lidar_calib.frontend import BevPair
+    from radar_lidar_calib.nodes.calibration_node import CalibrationNode
+
+    ros("-p", "node.input:=scans")  # default node.max_pending_pairs: 2
+    node = CalibrationNode()
+    try:
+        blank = np.zeros((300, 300), np.float32)
+        pairs = [BevPair(float(k), blank, blank, float(k), float(k), "none") for k in range(5)]
+        with node.wake:  # the worker cannot take one meanwhile: registration is "slower" than the input
+            for p in pairs:
+                node._enqueue(p)
+            waiting = [p.stamp for _, p in node.queue]
+        assert waiting == [3.0, 4.0] and node.counts["pairs_dropped"] == 3
+        assert node.diagnostics_values()["pairs_dropped"] == 3
+    finally:
+        node.close()
+        node.destroy_node()

@@ -98,9 +98,15 @@ def play(node, reader, args) -> int:
             raise DecodeError(str(args.bag), "topics", missing, f"topics of the bag: {listing}")
     ros1 = any(getattr(c, "ext", None) is not None and type(c.ext).__name__ == "ConnectionExtRosbag1" for c in conns)
     pubs, classes = {}, {}
-    for c in conns:
+    for c in list(conns):
         if c.topic not in pubs:
-            classes[c.topic] = rclpy_class(c.msgtype)
+            try:
+                classes[c.topic] = rclpy_class(c.msgtype)
+            except (ImportError, AttributeError):  # a type this ROS 2 installation lacks: that topic stays out
+                print(f"bag_player: {c.topic} ({c.msgtype}) skipped: no ROS 2 message type {c.msgtype}",
+                      file=sys.stderr)
+                conns = [k for k in conns if k.topic != c.topic]
+                continue
             depth = 200 if "Imu" in c.msgtype else 20
             pubs[c.topic] = node.create_publisher(classes[c.topic], c.topic,
                                                   QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE))
@@ -136,7 +142,7 @@ def play(node, reader, args) -> int:
             else:
                 pubs[conn.topic].publish(bytes(raw))
             count += 1
-        if not args.loop:
+        if not args.loop or wall0 is None:  # nothing to play (e.g. --start past the end): do not spin
             break
         if not args.quiet:
             print(f"bag_player: {count} messages so far; playing again", flush=True)
@@ -149,8 +155,9 @@ def main(argv=None) -> int:
 
     argv = sys.argv if argv is None else argv
     args = build_parser().parse_args(remove_ros_args(argv)[1:])
-    if args.rate <= 0:
-        print(f"bag_player: --rate {args.rate}: expected > 0", file=sys.stderr)
+    if args.rate <= 0 or args.start < 0:
+        print(f"bag_player: --rate {args.rate} / --start {args.start}: expected a rate > 0 and a start >= 0",
+              file=sys.stderr)
         return 2
     try:
         reader = open_bag(args.bag)

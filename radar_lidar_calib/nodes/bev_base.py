@@ -4,6 +4,7 @@ is deskewed to its own stamp along a B-spline through them, and its BEV goes out
 scan's stamp, frame_id = the sensor's frame)."""
 from __future__ import annotations
 
+import time
 from collections import deque
 
 import numpy as np
@@ -17,8 +18,10 @@ from ..odometry import odometry_from_msg
 from ..trajectory import PoseBuffer, Window
 from .common import BadInput, declare_parameters, sensor_qos
 
-#: s a scan waits for the trajectory to cover it before it goes out un-deskewed
-COVER_TIMEOUT = 0.5
+#: s (of data) a scan waits for the trajectory to cover it before it goes out un-deskewed
+COVER_TIMEOUT = 1.0
+#: s (of wall time) it waits when no newer data comes at all (the end of a replay)
+WALL_TIMEOUT = 5.0
 
 
 class BevNode(Node):
@@ -43,7 +46,8 @@ class BevNode(Node):
         self.create_subscription(self.types.msg(self.in_type), self.in_topic, self.on_scan, sensor_qos(p, 5))
         if self.deskew:
             self.create_subscription(self.types.msg("nav_msgs/msg/Odometry"), p["node.trajectory_topic"],
-                                     self.on_pose, sensor_qos(p, 200))
+                                     self.on_pose, sensor_qos(p, 2000))
+            self.create_timer(0.5, self.flush)
 
     # subclasses: the scan's time span and its deskewed BEV
     def span(self, scan) -> tuple[float, float]:
@@ -61,7 +65,9 @@ class BevNode(Node):
             return
         if len(self.pending) == self.pending.maxlen:
             self.counts["dropped"] += 1
-        self.pending.append(scan)
+            self.get_logger().warning(f"{topic}: a scan dropped waiting for the trajectory "
+                                      f"({self.counts['dropped']} so far)", throttle_duration_sec=10.0)
+        self.pending.append((time.monotonic(), scan))
         self.flush()
 
     def on_pose(self, msg) -> None:
@@ -72,15 +78,19 @@ class BevNode(Node):
     def flush(self) -> None:
         """Publish every waiting scan the trajectory now covers (or that waited too long)."""
         while self.pending:
-            scan = self.pending[0]
+            arrived, scan = self.pending[0]
             t0, t1 = self.span(scan)
-            newest = max(self.poses.newest, self.pending[-1].stamp)
-            if self.deskew and not self.poses.covers(t0, t1) and newest < t1 + COVER_TIMEOUT:
+            newest = max(self.poses.newest, self.pending[-1][1].stamp)
+            waited = time.monotonic() - arrived  # no newer data at all (the end of a replay) is a timeout too
+            if self.deskew and not self.poses.covers(t0, t1) and newest < t1 + COVER_TIMEOUT \
+                    and waited < WALL_TIMEOUT:
                 return
             self.pending.popleft()
             window = self.poses.window(t0, t1) if self.deskew else Window(None, "none")
             image, deskewed = self.bev(scan, window)
             self.counts["deskewed" if deskewed else "not_deskewed"] += 1
+            if image is None:
+                continue
             self.pub.publish(image_message(np.asarray(image, np.float32), scan.stamp,
                                            str(self.params[self.frame_param]), self.types))
             self.counts["published"] += 1

@@ -30,7 +30,7 @@ from rclpy.node import Node
 
 from ..bev import BevGrid, to_uint8
 from ..datasets.sources import DEFAULT_TOPICS, MSGTYPES, MessageDecoder
-from ..errors import ConfigError
+from ..errors import ConfigError, DecodeError
 from ..messages import image_message, message_types
 from ..pipeline import Calibrator, init_registration_worker, register_in_worker
 from ..plots import overlay_image
@@ -39,6 +39,10 @@ from ..transforms import quaternion
 from .common import BadInput, declare_parameters, latched_qos, main_for, sensor_qos
 
 NAME = "radar_lidar_calibration"
+#: the inputs that are scans (or BEVs); at most SCANS_WAITING of them wait for the front end, the
+#: rest are dropped and counted (IMU, odometry and poses always go on: deskewing needs every one)
+SCANS = ("radar", "lidar", "radar_bev_raw", "radar_bev", "lidar_bev")
+SCANS_WAITING = 16
 
 
 def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
@@ -70,7 +74,8 @@ class CalibrationNode(Node):
         self.queue: deque = deque()
         self.wake = threading.Condition()
         self.counts = {"pairs_dropped": 0, "pairs_processed": 0, "messages": 0, "inbox_dropped": 0}
-        self.inbox: queue.Queue = queue.Queue(maxsize=20000)  # decoded samples for the front end
+        self.inbox: queue.Queue = queue.Queue()  # decoded samples for the front end (scans bounded below)
+        self.scans_waiting = 0
         self.latency: deque = deque(maxlen=200)  # s, pair ready -> estimate published
         self.last_stamp = 0.0
         self.saved_converged = False
@@ -94,16 +99,32 @@ class CalibrationNode(Node):
             except ImportError:
                 self.log.info("tf2_msgs is not importable: /tf_static is not published (~/extrinsic is)")
         self.callbacks = {}  # sensor -> subscription callback (the tests feed them directly)
-        self.arrived: dict[str, float] = {}  # sensor -> monotonic time of its last good message
+        self.arrived: dict[str, float] = {}  # topic -> monotonic time of its last good message
         self.last_mode = None
-        for sensor, topic in DEFAULT_TOPICS.items():
+        self.pub_mount = self.create_publisher(msg("geometry_msgs/msg/TransformStamped"), "~/radar_mount", latched)
+        self.published_mount = None
+        self.bev_front = None
+        if p["node.input"] == "bev":
+            from ..frontend import BevFrontEnd
+
+            self.bev_front = BevFrontEnd(p)
+            for sensor, topic in (("radar_bev_raw", "/radar/bev_raw"), ("radar_bev", "/radar/bev"),
+                                  ("lidar_bev", "/lidar/bev")):
+                self.callbacks[sensor] = self._callback(sensor, topic)
+                self.create_subscription(self.types.Image, topic, self.callbacks[sensor], sensor_qos(p, 20))
+            self.callbacks["pose"] = self._callback("pose", p["node.trajectory_topic"])
+            self.create_subscription(msg("nav_msgs/msg/Odometry"), p["node.trajectory_topic"], self.callbacks["pose"],
+                                     sensor_qos(p, 2000))
+        for sensor, topic in DEFAULT_TOPICS.items() if self.bev_front is None else ():
             # deep queues: a callback busy with a pair (or a GIL held by registration) must not cost samples
             depth = {"imu": 2000, "odom": 400, "lidar": 20, "radar": 10}[sensor]
             self.callbacks[sensor] = self._callback(sensor, topic)
             self.create_subscription(msg(MSGTYPES[sensor]), topic, self.callbacks[sensor], sensor_qos(p, depth))
         self.create_timer(float(p["node.diagnostics_period"]), self.publish_diagnostics)
-        if self.state_path:
-            self.create_timer(float(p["node.state_period"]), self.save_state)
+        self.save_lock = threading.Lock()
+        self.saver = None
+        if self.state_path:  # its own thread: a YAML dump and an fsync never hold up the executor
+            self._schedule_save()
         self.pool = None
         self._pool()
         self.front = threading.Thread(target=self._front, name="front_end", daemon=True)
@@ -112,6 +133,7 @@ class CalibrationNode(Node):
         self.worker.start()
         if self.cal.stats.used:
             self.publish_estimate()
+        self.publish_mount()  # an initial guess or a restored estimate: radar_bev_node deskews at once
 
     # ------------------------------------------------------------------ input (executor thread)
 
@@ -119,31 +141,68 @@ class CalibrationNode(Node):
         def callback(msg):
             name = self.resolve_topic_name(topic)
             try:
-                sample = self.decode(sensor, msg, name)
+                sample = self._decode(sensor, msg, name)
             except (ValueError, ConfigError) as exc:
                 self.bad.report(exc, name)
                 return
             self.counts["messages"] += 1
-            self.arrived[sensor] = time.monotonic()
-            try:
-                self.inbox.put_nowait((sensor, name, sample))
-            except queue.Full:
-                self.counts["inbox_dropped"] += 1
+            self.arrived[name] = time.monotonic()
+            if sensor in SCANS:
+                with self.wake:
+                    if self.scans_waiting >= SCANS_WAITING:  # the front end is behind: scans go, motion stays
+                        self.counts["inbox_dropped"] += 1
+                        return
+                    self.scans_waiting += 1
+            self.inbox.put((sensor, name, sample))
 
         return callback
+
+    def _decode(self, sensor: str, msg, topic: str):
+        if sensor in ("radar_bev_raw", "radar_bev", "lidar_bev"):
+            from ..messages import stamp_seconds
+            from ..radar import image_array
+
+            image = image_array(msg, topic)
+            if image.shape != self.grid.shape:
+                raise DecodeError(topic, "height x width", f"{image.shape[0]} x {image.shape[1]}",
+                                  f"the BEV grid's {self.grid.shape[0]} x {self.grid.shape[1]}")
+            return stamp_seconds(msg.header.stamp), image.astype(np.float32, copy=False)
+        if sensor == "pose":
+            from ..odometry import odometry_from_msg
+
+            o = odometry_from_msg(msg)
+            return o.stamp, o.T_frame_child
+        return self.decode(sensor, msg, topic)
+
+    def _front_add(self, sensor: str, sample) -> list:
+        """One sample into the front end: the scans' (node.input scans) or the BEVs' (bev)."""
+        if self.bev_front is None:
+            add = {"radar": "add_radar", "lidar": "add_lidar", "imu": "add_imu", "odom": "add_odometry"}[sensor]
+            return getattr(self.cal.frontend, add)(sample)
+        stamp, data = sample
+        if sensor == "pose":
+            return self.bev_front.add_pose(stamp, data)
+        if sensor == "lidar_bev":
+            return self.bev_front.add_lidar_bev(stamp, data)
+        mount_known = self.cal.frontend.estimate is not None
+        if (sensor == "radar_bev") != mount_known:
+            return []  # before the mounting is known the raw BEVs count, after it the deskewed ones
+        return self.bev_front.add_radar_bev(stamp, data, sensor == "radar_bev")
 
     # ------------------------------------------------------------------ front end (its own thread)
 
     def _front(self) -> None:
         """Pairs, deskew and BEVs, off the executor: the callbacks only decode and queue."""
-        add = {"radar": "add_radar", "lidar": "add_lidar", "imu": "add_imu", "odom": "add_odometry"}
         while self.running:
             try:
                 sensor, name, sample = self.inbox.get(timeout=0.5)
             except queue.Empty:
                 continue
+            if sensor in SCANS:
+                with self.wake:
+                    self.scans_waiting -= 1
             try:
-                pairs = getattr(self.cal.frontend, add[sensor])(sample)
+                pairs = self._front_add(sensor, sample)
             except Exception as exc:  # never lose the node (or the estimate) to one bad sample
                 self.bad.report(exc, name)
                 continue
@@ -172,39 +231,54 @@ class CalibrationNode(Node):
                 with self.lock:
                     start = self.cal.start()
                 x, y, yaw, score, radar = self._pool().submit(register_in_worker, pair.radar_bev, pair.lidar_bev,
-                                                              start).result()
+                                                              start).result(timeout=300)
                 with self.lock:
                     m = self.cal.take(pair, x, y, yaw, score, radar)
                     self.counts["pairs_processed"] += 1
                     self.last_stamp = pair.stamp
             except Exception as exc:  # a failed registration (or a lost worker, made again) costs one pair
+                if not self.running:
+                    return
                 self.bad.report(exc, "registration")
-                if isinstance(exc, BrokenProcessPool):
-                    self.pool = None
+                if isinstance(exc, (BrokenProcessPool, TimeoutError)):
+                    self._stop_pool()
                 continue
-            if pair.mode != self.last_mode:
-                if self.last_mode is not None:  # e.g. the IMU stopped: deskewing falls back, and says so
-                    self.log.warning(f"deskew: {self.last_mode} -> {pair.mode} (modes: imu+odometry > imu > "
-                                     "odometry > none; a sensor stopped or came back)")
-                self.last_mode = pair.mode
-            if m.accepted:
-                self.publish_measurement(m)
-                self.publish_estimate()
-            self.latency.append(time.monotonic() - ready)
-            if self.params["node.debug_images"]:
-                self.publish_debug(pair, radar)
-            if self.state_path and not self.saved_converged and self.converged():
-                self.saved_converged = True
-                self.save_state()
-                self.log.info(f"converged after {self.cal.stats.used} pairs; state saved to {self.state_path}")
+            try:
+                if pair.mode != self.last_mode:
+                    if self.last_mode is not None:  # e.g. the IMU stopped: deskewing falls back, and says so
+                        self.log.warning(f"deskew: {self.last_mode} -> {pair.mode} (modes: imu+odometry > imu > "
+                                         "odometry > none; a sensor stopped or came back)")
+                    self.last_mode = pair.mode
+                if m.accepted:
+                    self.publish_measurement(m)
+                    self.publish_estimate()
+                self.publish_mount()
+                self.latency.append(time.monotonic() - ready)
+                if self.get_parameter("node.debug_images").value:  # dynamic: read each time
+                    self.publish_debug(pair, radar)
+                if self.state_path and not self.saved_converged and self.converged():
+                    self.saved_converged = True
+                    self.save_state()
+                    self.log.info(f"converged after {self.cal.stats.used} pairs; state saved to {self.state_path}")
+            except Exception as exc:  # publishing after shutdown, or a debug image gone wrong
+                if not self.running:
+                    return
+                self.bad.report(exc, "publishing")
 
     def _pool(self) -> ProcessPoolExecutor:
         """The registration worker process: translation and registration run there, so they hold
         no lock the executor and the front end need (the GIL included)."""
-        if self.pool is None:
+        if self.pool is None and self.running:
             self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
                                             initializer=init_registration_worker, initargs=(dict(self.params),))
         return self.pool
+
+    def _stop_pool(self) -> None:
+        pool, self.pool = self.pool, None
+        if pool is not None:
+            for proc in list(getattr(pool, "_processes", {}).values()):
+                proc.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
 
     def converged(self) -> bool:
         with self.lock:
@@ -226,7 +300,10 @@ class CalibrationNode(Node):
         """6 x 6 (x, y, z, roll, pitch, yaw) from the 3 x 3 of (x, y, yaw); z, roll and pitch are not
         estimated: variance 1e6 (unknown)."""
         c = np.diag([0.0, 0.0, 1e6, 1e6, 1e6, 0.0])
-        cov3 = np.nan_to_num(np.asarray(cov3, float), nan=1e6)
+        cov3 = np.asarray(cov3, float)
+        unknown = ~np.isfinite(np.diag(cov3))
+        cov3 = np.nan_to_num(cov3, nan=0.0, posinf=0.0, neginf=0.0)  # unknown: no correlation ...
+        cov3[np.diag_indices(3)] = np.where(unknown, 1e6, np.diag(cov3))  # ... and a huge variance
         idx = [0, 1, 5]
         for i, a in enumerate(idx):
             for j, b in enumerate(idx):
@@ -255,6 +332,24 @@ class CalibrationNode(Node):
             from tf2_msgs.msg import TFMessage
 
             self.pub_static.publish(TFMessage(transforms=[tf]))
+
+    def publish_mount(self) -> None:
+        """``~/radar_mount`` (latched): the T_lidar_radar radar_bev_node deskews with (the bootstrap's,
+        then the running estimate), when it moved by more than 1 cm or 0.05 deg."""
+        est = self.cal.frontend.estimate
+        if est is None:
+            return
+        old = self.published_mount
+        if old is not None and abs(est[0] - old[0]) < 0.01 and abs(est[1] - old[1]) < 0.01 \
+                and abs(math.remainder(est[2] - old[2], 2 * math.pi)) < math.radians(0.05):
+            return
+        self.published_mount = tuple(est)
+        tf = self.types.msg("geometry_msgs/msg/TransformStamped")(header=self._header(self.last_stamp),
+                                                                  child_frame_id=str(self.params["radar_frame"]))
+        tf.transform.translation.x, tf.transform.translation.y = float(est[0]), float(est[1])
+        q = yaw_quaternion(est[2])
+        tf.transform.rotation.x, tf.transform.rotation.y, tf.transform.rotation.z, tf.transform.rotation.w = q
+        self.pub_mount.publish(tf)
 
     def publish_measurement(self, m) -> None:
         with self.lock:
@@ -289,7 +384,7 @@ class CalibrationNode(Node):
             boot = len(self.cal.skipped)
         est, std = s["estimate"], s["std"]
         lat = np.array(self.latency) if self.latency else np.zeros(1)
-        pairer = self.cal.frontend.pairer
+        pairer = (self.bev_front or self.cal.frontend).pairer
         values = {
             "x": est[0], "y": est[1], "yaw_deg": math.degrees(est[2]) if np.isfinite(est[2]) else float("nan"),
             "mean_x": s["mean"][0], "mean_y": s["mean"][1],
@@ -304,16 +399,19 @@ class CalibrationNode(Node):
         }
         for k, v in getattr(pairer, "counts", {}).items():
             values[f"pairing_{k}"] = v
-        traj = self.cal.frontend.trajectory
-        for k, v in traj.dropped.items():
-            values[f"trajectory_dropped_{k}"] = v
-        values["trajectory_resets"] = traj.resets
+        if self.bev_front is None:  # the node's own trajectory fusion
+            traj = self.cal.frontend.trajectory
+            for k, v in traj.dropped.items():
+                values[f"trajectory_dropped_{k}"] = v
+            values["trajectory_resets"] = traj.resets
+        else:
+            values["pose_buffer_resets"] = self.bev_front.poses.resets
         for k, v in self.decode.dropped_points.items():
             values[f"non-finite points dropped {k}"] = v
         now = time.monotonic()
-        for sensor, t in self.arrived.items():
-            values[f"age_s {DEFAULT_TOPICS[sensor]}"] = round(now - t, 2)
-        for k, v in self.bad.counts.items():
+        for topic, t in list(self.arrived.items()):
+            values[f"age_s {topic}"] = round(now - t, 2)
+        for k, v in self.bad.snapshot().items():
             values[f"bad_input {k}"] = v
         return values
 
@@ -333,25 +431,38 @@ class CalibrationNode(Node):
         arr.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(arr)
 
+    def _schedule_save(self) -> None:
+        def periodic():
+            self.save_state()
+            if self.running:
+                self._schedule_save()
+
+        self.saver = threading.Timer(float(self.params["node.state_period"]), periodic)
+        self.saver.daemon = True
+        self.saver.start()
+
     def save_state(self) -> None:
+        """Write the state file (atomically); one writer at a time, each with a fresh snapshot."""
         if not self.state_path:
             return
-        with self.lock:
-            result, state = self.cal.result(), self.cal.state()
-        try:
-            write_state(self.state_path, result, state)
-        except OSError as exc:  # e.g. a full disk: the old file stays whole, the estimate stays in memory
-            self.bad.report(exc, f"state file {self.state_path}")
+        with self.save_lock:
+            with self.lock:
+                result, state = self.cal.result(), self.cal.state()
+            try:
+                write_state(self.state_path, result, state)
+            except OSError as exc:  # e.g. a full disk: the old file stays whole, the estimate stays in memory
+                self.bad.report(exc, f"state file {self.state_path}")
 
     def close(self) -> None:
         """Stop the worker and save the state (called on shutdown)."""
         with self.wake:
             self.running = False
             self.wake.notify_all()
+        self._stop_pool()  # a pair in flight is given up: the statistics stay as they are
         self.front.join(timeout=30)
         self.worker.join(timeout=30)
-        if self.pool is not None:
-            self.pool.shutdown(wait=False, cancel_futures=True)
+        if self.saver is not None:
+            self.saver.cancel()
         self.save_state()
 
 

@@ -7,7 +7,6 @@ and ``-p name:=value`` set them; topics are remapped with ``-r from:=to``.
 """
 from __future__ import annotations
 
-import signal
 import sys
 
 from ..config import PARAMETERS, validate
@@ -51,11 +50,11 @@ def declare_parameters(node) -> dict:
 
 def sensor_qos(params: dict, depth: int = 10):
     """The sensors' subscription QoS: sensor data (best effort, volatile) or reliable."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    if params.get("node.sensor_qos", "sensor_data") == "reliable":
-        return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
-    return qos_profile_sensor_data
+    reliable = params.get("node.sensor_qos", "sensor_data") == "reliable"
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, durability=DurabilityPolicy.VOLATILE,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
 
 
 def latched_qos():
@@ -78,8 +77,7 @@ def main_for(node_class, argv=None, name: str | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
-    rclpy.init(args=sys.argv if argv is None else argv)
-    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+    rclpy.init(args=sys.argv if argv is None else argv)  # rclpy's own SIGINT / SIGTERM handlers shut it down
     nodes = []
     try:
         classes = node_class if isinstance(node_class, (list, tuple)) else [node_class]

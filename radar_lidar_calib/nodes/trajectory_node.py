@@ -15,6 +15,10 @@ from ..trajectory import TrajectoryEstimator, TrajectoryParams
 from .common import BadInput, declare_parameters, main_for, sensor_qos
 
 
+#: s of IMU samples published together (one trajectory query each)
+BATCH = 0.05
+
+
 class TrajectoryNode(Node):
     def __init__(self, **kwargs):
         super().__init__("trajectory_node", **kwargs)
@@ -57,6 +61,8 @@ class TrajectoryNode(Node):
             return
         if t < self.last - 1.0 or t - self.last > 1.0:  # a bag loop or a long gap: start again at t
             self.last = t - 1e-6
+        elif t - self.last < BATCH:
+            return  # one fusion query per BATCH s of IMU: the poses go out together
         times = np.array([e[0] for e in self.estimator.imu], float)
         times = times[(times > self.last) & (times <= t)]
         if not len(times):
