@@ -91,3 +91,68 @@ def simpleitk_mattes(radar, lidar, grid, start):
     c, s = np.cos(yaw), np.sin(yaw)
     t = -np.array([[c, -s], [s, c]]) @ np.array(tf.GetTranslation())
     return type("R", (), {"x": t[0], "y": t[1], "yaw": float(yaw)})
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=12.0)
+    ap.add_argument("--pairs", type=int, default=20)
+    args = ap.parse_args()
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, numpy {np.__version__}, opencv {cv2.__version__}")
+    sim = Simulation(SimConfig(scene="street_canyon", seed=7, duration=args.duration))
+    params = {**defaults(), **sim.parameters()}
+    truth = np.array(planar(sim.rig.T_lidar_radar))
+    fe = MotionFrontEnd(params, tuple(truth))
+    pairs = list(feed(fe, simulation_samples(sim, pairable_only=float(params["pairing.t_max"]))))[2:2 + args.pairs]
+    start = truth + np.array([0.3, -0.2, np.radians(1.0)])
+    grid = fe.grid
+    methods = {"phase (package)": package_phase, "mi (package)": package_mi,
+               "cv2.phaseCorrelate alone": opencv_phase_alone}
+    try:
+        import SimpleITK  # noqa: F401
+
+        methods["SimpleITK Mattes-MI"] = simpleitk_mattes
+    except ImportError:
+        print("SimpleITK not installed: its row is skipped (pip install SimpleITK)")
+    print(f"{len(pairs)} deskewed pairs; start = truth + (0.3 m, -0.2 m, 1 deg)\n")
+    print("| input | method | ms / pair | median error x (cm) | y (cm) | yaw (deg) | within 10 cm, 0.5 deg |")
+    print("|---|---|---|---|---|---|---|")
+    for tname in ("none", "cyclegan"):
+        translator = make_translator(tname, grid)
+        t0 = time.perf_counter()
+        images = [np.asarray(translator(p.radar_bev), np.float32) for p in pairs]
+        t_ms = 1e3 * (time.perf_counter() - t0) / len(pairs)
+        label = "raw radar" if tname == "none" else f"CycleGAN ({t_ms:.0f} ms translation)"
+        for name, fn in methods.items():
+            errs, times = [], []
+            for img, p in zip(images, pairs):
+                t = time.perf_counter()
+                r = fn(img, p.lidar_bev, grid, start)
+                times.append(time.perf_counter() - t)
+                errs.append([r.x - truth[0], r.y - truth[1], float(wrap_angle(r.yaw - truth[2]))])
+            e = np.abs(np.array(errs))
+            ok = np.mean((e[:, 0] < 0.1) & (e[:, 1] < 0.1) & (e[:, 2] < np.radians(0.5)))
+            print(f"| {label} | {name} | {1e3 * np.median(times):.1f} | {100 * np.median(e[:, 0]):.1f} "
+                  f"| {100 * np.median(e[:, 1]):.1f} | {np.degrees(np.median(e[:, 2])):.3f} | {100 * ok:.0f} % |",
+                  flush=True)
+    import json
+
+    from radar_lidar_calib.cli import main as cli
+
+    with tempfile.TemporaryDirectory() as tmp:  # the whole loop on a bag
+        cli(["simulate", "--scene", "street_canyon", "--seed", "7", "--duration", str(args.duration),
+             "--out", f"{tmp}/drive", "--quiet"])
+        for tname in ("none", "cyclegan"):
+            t = time.perf_counter()
+            cli(["calibrate", f"{tmp}/drive/bag", "--config", f"{tmp}/drive/params.yaml", "--translator", tname,
+                 "--output", f"{tmp}/r.json", "--quiet"])
+            wall = time.perf_counter() - t
+            n = json.loads(Path(f"{tmp}/r.json").read_text())["pairs_total"]
+            print(f"calibrate --translator {tname}: {n} pairs in {wall:.1f} s = {n / wall:.2f} pairs/s, "
+                  f"{1e3 * wall / n:.0f} ms per pair (the whole loop, bag reading and bootstrap included); "
+                  f"the radar gives 4 pairs/s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
