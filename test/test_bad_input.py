@@ -249,3 +249,64 @@ def test_calibrate_skips_bad_messages_and_names_a_truncated_bag(tmp_path, capsys
     assert main(["calibrate", str(tmp_path / "bag"), "--quiet"]) == 1
     err = capsys.readouterr().err
     assert str(tmp_path / "bag") in err and "Traceback" not in err
+
+
+class _Log:
+    def __init__(self):
+        self.lines = []
+
+    def __getattr__(self, level):
+        return lambda text, **kw: self.lines.append((level, text))
+
+
+def test_imu_stopping_mid_run_falls_back_says_so_and_a_silent_sensor_shows(tmp_path):
+    from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
+    from radar_lidar_calib.datasets.sources import simulation_samples
+    from radar_lidar_calib.nodes.calibration_node import CalibrationNode
+    from radar_lidar_calib.radar import RadarLayout, polar_image
+
+    sim = Simulation(SimConfig(scene="street_canyon", duration=4.0, seed=7))
+    params = {**defaults(), **sim.parameters()}
+    layout = RadarLayout.from_params(params)
+    args = ["test", "--ros-args", "-p", "node.input:=scans", "-p", "node.max_pending_pairs:=100",
+            "-p", "calibration.initial_guess:=[0.2, 0.0, -3.12]"]
+    for k in ("radar.layout", "radar.azimuth_direction", "lidar.mount", "imu.mount"):
+        args += ["-p", f"{k}:={params[k]}"]
+    rclpy.init(args=args)
+    node = CalibrationNode()
+    node.log = _Log()
+    sent = []
+    try:
+        stop = sim.config.start_ns * 1e-9 + 2.0
+        for sensor, s in simulation_samples(sim, pairable_only=0.05):
+            if sensor == "imu" and s.stamp > stop:
+                continue  # the IMU stops after 2 s
+            msg = {"radar": lambda: image_message(polar_image(s, layout), s.stamp, "radar", T),
+                   "lidar": lambda: pointcloud2_message(s, T),
+                   "imu": lambda: imu_message(s, T),
+                   "odom": lambda: odometry_message(s, T)}[sensor]()
+            node.callbacks[sensor](msg)
+            sent.append(sensor)
+        end = time.monotonic() + 120
+        last = -1
+        while time.monotonic() < end:  # until the worker is done with every pair
+            time.sleep(1.0)
+            if node.counts["pairs_processed"] == last and not node.queue and node.inbox.empty():
+                break
+            last = node.counts["pairs_processed"]
+        modes = node.cal.modes
+        assert modes.get("imu+odometry", 0) >= 3 and modes.get("odometry", 0) >= 2, modes
+        warnings = [t for level, t in node.log.lines if level == "warning"]
+        assert any("deskew: imu+odometry -> odometry" in t for t in warnings), node.log.lines
+        assert node.cal.result()["pairs_used"] >= 5
+        # the IMU has been silent for over 2 s: /diagnostics says so
+        time.sleep(2.1 - min(2.1, time.monotonic() - node.arrived["/imu/data"]))
+        published = []
+        node.pub_diag.publish = published.append
+        node.publish_diagnostics()
+        status = published[-1].status[0]
+        assert "no message for over 2 s on /imu/data" in status.message and status.level == bytes([1])
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.try_shutdown()

@@ -61,6 +61,10 @@ class MessageDecoder:
             return self._lidar(msg, topic)
         if sensor == "imu":
             return self._imu(imu_from_msg(msg), topic)
+        o = msg.pose.pose.orientation
+        q = np.array([o.x, o.y, o.z, o.w], float)
+        if not np.all(np.isfinite(q)) or not 0.5 < np.linalg.norm(q) < 2.0:
+            raise DecodeError(topic, "pose.orientation", np.round(q, 4).tolist(), "a unit quaternion")
         return self._odometry(odometry_from_msg(msg), topic)
 
     def _radar(self, scan, topic):
