@@ -1,0 +1,173 @@
+"""Soak: the four nodes as separate processes under a real-time stream of a 20 Hz, 128k-point LiDAR,
+a 4 Hz radar, a 100 Hz IMU and 10 Hz odometry, for MINUTES; memory and latency over time.
+
+    .venv/bin/python bench/soak.py [--minutes 30] [--out soak.csv]
+
+The stream is a parked vehicle in the simulated street canyon (the same scans again with new
+stamps, so every pair is a real registration): LiDAR clouds are two OS1-64 turns (131 072
+points) with their times squeezed into 0.05 s. Every 10 s it samples each node's resident memory
+(/proc/PID/status VmRSS, the registration worker included) and the calibration node's
+/diagnostics (latency, pairs processed and dropped); at the end it prints the resident memory
+after warm-up (the first 2 minutes) against the end, and the latency's median and maximum.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+NODES = ("trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node")
+
+
+def rss_mb(pid: int) -> float:
+    """Resident memory (MB) of ``pid`` and its children (the registration worker)."""
+    total = 0.0
+    for p in [pid] + children(pid):
+        try:
+            for line in Path(f"/proc/{p}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    total += int(line.split()[1]) / 1024
+        except OSError:
+            pass
+    return total
+
+
+def children(pid: int) -> list[int]:
+    out = []
+    for task in Path("/proc").glob("[0-9]*"):
+        try:
+            if int((task / "stat").read_text().split(")")[1].split()[1]) == pid:
+                out.append(int(task.name))
+                out += children(int(task.name))
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
+
+
+def stream(stop: threading.Event, params: dict):
+    """Publish the parked stream in real time until ``stop``."""
+    import rclpy
+
+    from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
+    from radar_lidar_calib.imu import ImuSample, imu_message
+    from radar_lidar_calib.lidar import LidarScan, pointcloud2_message
+    from radar_lidar_calib.messages import image_message, message_types
+    from radar_lidar_calib.odometry import OdometrySample, odometry_message
+    from radar_lidar_calib.radar import RadarLayout, polar_image
+
+    sim = Simulation(SimConfig(scene="street_canyon", duration=1.0, seed=3))
+    layout = RadarLayout.from_params(params)
+    turns = [sim.lidar_scan(k) for k in (0, 1)]
+    xyz = np.vstack([t.xyz for t in turns])
+    ok = np.isfinite(xyz[:, 0])
+    xyz = np.where(ok[:, None], xyz, 0.0)[: 131_072]
+    rel = np.concatenate([t.times - t.stamp for t in turns])[: len(xyz)] * 0.5
+    radar = sim.radar_scan(1)
+    polar = polar_image(radar, layout)
+    T = message_types("rclpy")
+    node = rclpy.create_node("soak_stream")
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    qos = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
+    pubs = {"radar": node.create_publisher(T.Image, "/radar/polar", qos),
+            "lidar": node.create_publisher(T.PointCloud2, "/lidar/points", qos),
+            "imu": node.create_publisher(T.msg("sensor_msgs/msg/Imu"), "/imu/data", QoSProfile(depth=200)),
+            "odom": node.create_publisher(T.msg("nav_msgs/msg/Odometry"), "/odom", qos)}
+    t0 = time.time()
+    k = 0
+    while not stop.is_set():
+        t = t0 + 0.01 * k
+        delay = t - time.time()
+        if delay > 0:
+            time.sleep(delay)
+        pubs["imu"].publish(imu_message(ImuSample(t, np.zeros(3), np.array([0.0, 0.0, 9.80665])), T))
+        if k % 10 == 0:
+            pubs["odom"].publish(odometry_message(OdometrySample(t, np.eye(4)), T))
+        if k % 5 == 0:  # 20 Hz
+            scan = LidarScan(xyz, np.ones(len(xyz), np.float32), t - 0.05 + rel, t - 0.05, "lidar")
+            pubs["lidar"].publish(pointcloud2_message(scan, T))
+        if k % 25 == 0:  # 4 Hz, stamped at the sweep's end
+            pubs["radar"].publish(image_message(polar, t, "radar", T))
+        k += 1
+    node.destroy_node()
+
+
+def main() -> int:
+    import rclpy
+
+    from radar_lidar_calib.config import defaults
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=30.0)
+    ap.add_argument("--out", default="soak.csv")
+    args = ap.parse_args()
+    bindir = Path(sys.executable).parent
+    params = defaults()
+    ros = ["--ros-args", "-p", "calibration.initial_guess:=[0.2, 0.0, -3.12]", "-p", "node.sensor_qos:=reliable"]
+    procs = {n: subprocess.Popen([str(bindir / n), *ros], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                 start_new_session=True) for n in NODES}
+    rclpy.init()
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    diag = {}
+    listener = rclpy.create_node("soak_listener")
+    listener.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diag.update(
+        {kv.key: kv.value for s in m.status for kv in s.values}), 10)
+    stop = threading.Event()
+    feeder = threading.Thread(target=stream, args=(stop, params), daemon=True)
+    time.sleep(5)
+    feeder.start()
+    rows = []
+    start = time.monotonic()
+    next_sample = start
+    try:
+        while time.monotonic() - start < args.minutes * 60:
+            rclpy.spin_once(listener, timeout_sec=0.2)
+            if time.monotonic() >= next_sample:
+                next_sample += 10.0
+                row = {"t_s": round(time.monotonic() - start, 1),
+                       **{f"rss_mb {n}": round(rss_mb(p.pid), 1) for n, p in procs.items()},
+                       **{k: diag.get(k, "") for k in ("latency_ms_mean", "latency_ms_max", "pairs_processed",
+                                                       "pairs_dropped", "pairs_used", "inbox", "inbox_dropped")}}
+                rows.append(row)
+                print(row, flush=True)
+    finally:
+        stop.set()
+        feeder.join(timeout=10)
+        for p in procs.values():
+            os.killpg(p.pid, signal.SIGINT)
+        for p in procs.values():
+            p.wait(timeout=60)
+        listener.destroy_node()
+        rclpy.try_shutdown()
+    with open(args.out, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    warm = [r for r in rows if r["t_s"] >= 120] or rows
+    print(f"\n{args.minutes:g} min; resident memory after warm-up (2 min) -> end, MB:")
+    for n in NODES:
+        print(f"  {n}: {warm[0][f'rss_mb {n}']} -> {rows[-1][f'rss_mb {n}']} (max {max(r[f'rss_mb {n}'] for r in warm)})")
+    lat = [float(r["latency_ms_mean"]) for r in warm if r["latency_ms_mean"] not in ("", "nan")]
+    lat_max = [float(r["latency_ms_max"]) for r in warm if r["latency_ms_max"] not in ("", "nan")]
+    if lat:
+        print(f"  pair latency (mean of the last 200, sampled every 10 s): median {np.median(lat):.0f} ms, "
+              f"largest {max(lat_max):.0f} ms")
+    print(f"  pairs processed {rows[-1]['pairs_processed']}, dropped {rows[-1]['pairs_dropped']}, "
+          f"used {rows[-1]['pairs_used']}; scans dropped before the front end {rows[-1]['inbox_dropped']}")
+    print(f"  samples: {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
