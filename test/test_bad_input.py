@@ -310,3 +310,55 @@ def test_imu_stopping_mid_run_falls_back_says_so_and_a_silent_sensor_shows(tmp_p
         node.close()
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def test_clock_jumps_under_sim_time_change_nothing_but_the_diagnostics_stamp(tmp_path):
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+
+    from radar_lidar_calib.nodes.calibration_node import CalibrationNode
+
+    state = _state_file(tmp_path / "state.yaml")
+    rclpy.init(args=["test", "--ros-args", "-p", "use_sim_time:=true", "-p", "node.input:=scans",
+                     "-p", f"node.state_file:={state}"])
+    node = CalibrationNode()
+    try:
+        before = node.cal.result()
+        pub = node.create_publisher(Clock, "/clock", 10)
+        published = []
+        node.pub_diag.publish = published.append
+        seen = []
+        for sec in (1000, 500, 2000, 10):  # forwards, back, forwards, far back
+            pub.publish(Clock(clock=Time(sec=sec)))
+            end = time.monotonic() + 5
+            while time.monotonic() < end and node.get_clock().now().seconds_nanoseconds()[0] != sec:
+                rclpy.spin_once(node, timeout_sec=0.1)
+            node.publish_diagnostics()
+            seen.append(published[-1].header.stamp.sec)
+        assert seen == [1000, 500, 2000, 10]
+        after = node.cal.result()
+        assert (after["x"], after["pairs_used"]) == (before["x"], before["pairs_used"])
+        node.callbacks["imu"](_imu(stamp=STAMP))  # and the node still takes data
+        assert node.counts["messages"] == 1
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def test_a_parameter_file_with_an_unknown_name_or_a_wrong_type_stops_the_node(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = Path(sys.executable).parent / "calibration_node"
+    for text, say in (("/**:\n  ros__parameters:\n    bev:\n      sise: 200\n", "'bev.sise' (did you mean 'bev.size'?)"),
+                      ("radar_lidar_calibration:\n  ros__parameters:\n    pairing:\n      t_max: fast\n",
+                       "'pairing.t_max' = 'fast'"),
+                      ("other_node:\n  ros__parameters:\n    speed: 3\n/**:\n  ros__parameters:\n    node:\n"
+                       "      state_period: 0.1\n", "node.state_period")):
+        f = tmp_path / "p.yaml"
+        f.write_text(text)
+        out = subprocess.run([str(exe), "--ros-args", "--params-file", str(f)], capture_output=True, text=True,
+                             timeout=120)
+        assert out.returncode == 2 and say in out.stderr and "Traceback" not in out.stderr, out.stderr

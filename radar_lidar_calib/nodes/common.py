@@ -14,8 +14,34 @@ from ..errors import BadInput as _BadInput
 from ..errors import ConfigError
 
 
+def check_parameter_files(node, argv=None) -> None:
+    """The ``--params-file`` files of the command line, checked as the CLI checks them: rcl
+    silently ignores a name no node declares, so a misspelt parameter (``bev.sise``) is one
+    ConfigError here, with a did-you-mean. Only the sections for every node (``/**``) and for
+    this node are read: other nodes' sections are theirs."""
+    import yaml
+
+    from ..config import flatten
+
+    argv = sys.argv if argv is None else argv
+    files = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--params-file"]
+    for path in files:
+        try:
+            with open(path) as f:
+                doc = yaml.safe_load(f) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ConfigError(f"{path}: cannot read parameter file: {exc}") from exc
+        for key, section in (doc.items() if isinstance(doc, dict) else ()):
+            if key in ("/**", node.get_name(), f"/{node.get_name()}", node.get_fully_qualified_name()) \
+                    and isinstance(section, dict):
+                names = {k: v for k, v in flatten(section.get("ros__parameters") or {}).items()
+                         if k not in ("use_sim_time",)}
+                validate(names, f"{path} ({key})")
+
+
 def declare_parameters(node) -> dict:
     """Declare every package parameter on ``node``; returns the validated flat values."""
+    check_parameter_files(node)
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from rclpy.exceptions import ParameterUninitializedException
     from rclpy.parameter import Parameter
