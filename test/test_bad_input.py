@@ -184,13 +184,17 @@ def test_imu_and_odometry_out_of_order_are_dropped_and_counted_a_loop_resets():
     decode = MessageDecoder(defaults())
     decode("odom", _odom(0.0, STAMP), "/odom")
     decode("odom", _odom(1.0, STAMP + 0.1), "/odom")
-    decode("odom", _odom(500.0, STAMP - 50), "/odom")  # a loop: far back in time is a new start, not a jump
-    decode("odom", _odom(501.0, STAMP - 49.9), "/odom")
+    with pytest.raises(DecodeError, match=r"/odom: header.stamp = .*\(a straggler\)"):  # one wild message: refused
+        decode("odom", _odom(9000.0, STAMP - 50), "/odom")
+    assert decode("odom", _odom(1.5, STAMP + 0.2), "/odom").stamp == STAMP + 0.2  # and it locked nothing out
+    for k in range(2):  # a loop: far back, three in a row, is a new start, not a jump
+        with pytest.raises(DecodeError):
+            decode("odom", _odom(500.0 + k, STAMP - 50 + 0.1 * k), "/odom")
+    assert decode("odom", _odom(502.0, STAMP - 49.8), "/odom").T_frame_child[0, 3] == 502.0
+    assert decode("odom", _odom(502.5, STAMP - 49.7), "/odom").T_frame_child[0, 3] == 502.5
 
 
 def test_a_full_disk_keeps_the_old_state_file_and_the_estimate(node, monkeypatch):
-    import radar_lidar_calib.state_file as sf
-
     path = node.state_path
     old = open(path).read()
     before = node.cal.result()
@@ -198,9 +202,15 @@ def test_a_full_disk_keeps_the_old_state_file_and_the_estimate(node, monkeypatch
     def full(*_):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(sf, "write_text_atomic", full)
+    import os as _os
+
+    monkeypatch.setattr(_os, "fsync", full)  # the real writer: its data never reaches the disk
     node.save_state()
+    monkeypatch.undo()
     assert open(path).read() == old and read_state(path)["measurements"]
+    from pathlib import Path as _P
+
+    assert not list(_P(path).parent.glob(f".{_P(path).name}.*"))  # no temporary file left behind
     assert any("No space left on device" in line and path in line for line in node.lines), node.lines
     assert node.cal.result()["x"] == before["x"]
 

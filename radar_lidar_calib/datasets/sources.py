@@ -52,6 +52,7 @@ class MessageDecoder:
         self.layout, self.spin = RadarLayout.from_params(params), SpinModel.from_params(params)
         self._shape: dict[str, tuple] = {}
         self._last_odom: dict[str, OdometrySample] = {}
+        self._odom_back: dict[str, int] = {}
         self.dropped_points: dict[str, int] = {}
 
     def __call__(self, sensor: str, msg, topic: str):
@@ -92,6 +93,9 @@ class MessageDecoder:
         return scan
 
     def _imu(self, sample, topic):
+        if sample.orientation is not None and not np.all(np.isfinite(sample.orientation)):
+            raise DecodeError(topic, "orientation", np.round(sample.orientation, 4).tolist(),
+                              "finite numbers (or orientation_covariance[0] = -1: none)")
         for field, v, limit, unit in (("angular_velocity", sample.gyro, MAX_GYRO, "rad/s"),
                                       ("linear_acceleration", sample.accel, MAX_ACCEL, "m/s^2")):
             v = np.asarray(v, float)
@@ -108,13 +112,26 @@ class MessageDecoder:
         if not np.all(np.isfinite(T)):
             raise DecodeError(topic, "pose", "not finite", "a finite pose")
         last = self._last_odom.get(topic)
+        twist = np.concatenate([np.asarray(sample.linear, float), np.asarray(sample.angular, float)])
+        if not np.all(np.isfinite(twist)):
+            raise DecodeError(topic, "twist", np.round(twist, 4).tolist(), "finite numbers")
+        if last is not None and sample.stamp < last.stamp - 1.0:
+            # a loop or a restart only after three such stamps in a row: one wild message cannot lock out the rest
+            self._odom_back[topic] = self._odom_back.get(topic, 0) + 1
+            if self._odom_back[topic] < 3:
+                raise DecodeError(topic, "header.stamp", f"{sample.stamp:.3f}",
+                                  f"not far before the last pose's {last.stamp:.3f} (a straggler)")
+            self._odom_back[topic] = 0
+            self._last_odom[topic] = sample
+            return sample
+        self._odom_back[topic] = 0
         if last is not None and sample.stamp > last.stamp:
             jump = float(np.linalg.norm(T[:3, 3] - last.T_frame_child[:3, 3]))
             dt = sample.stamp - last.stamp
             if jump > MAX_SPEED * dt + 0.5:
                 raise DecodeError(topic, "pose.position", f"a jump of {jump:.2f} m in {dt:.3f} s",
                                   f"at most {MAX_SPEED:g} m/s from the last pose")
-        if last is None or sample.stamp > last.stamp or sample.stamp < last.stamp - 1.0:
+        if last is None or sample.stamp > last.stamp:
             self._last_odom[topic] = sample
         return sample
 
@@ -157,6 +174,11 @@ def bag_samples(path: str | Path, params: dict, topics: dict | None = None,
             if topics[sensor] not in have:
                 listing = ", ".join(f"{t} ({m})" for t, m in sorted(have.items())) or "none"
                 raise DecodeError(str(path), f"{sensor} topic", topics[sensor], f"one of the bag's topics: {listing}")
+        for sensor, topic in topics.items():
+            if topic in have and have[topic] != MSGTYPES[sensor]:
+                listing = ", ".join(f"{t} ({m})" for t, m in sorted(have.items()))
+                raise DecodeError(str(path), f"{sensor} topic {topic} type", have[topic],
+                                  f"{MSGTYPES[sensor]} (the bag has: {listing})")
         by_topic = {topics[s]: s for s in topics}
         conns = [c for c in reader.connections if c.topic in by_topic]
         messages = reader.messages(connections=conns)
@@ -177,7 +199,7 @@ def bag_samples(path: str | Path, params: dict, topics: dict | None = None,
                 continue
             try:
                 sample = decode(sensor, msg, conn.topic)
-            except (DecodeError, ValueError) as exc:
+            except Exception as exc:  # noqa: BLE001 -- one bad message must not end the reading
                 bad.report(exc, conn.topic)
                 continue
             yield sensor, sample

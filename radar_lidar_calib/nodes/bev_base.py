@@ -12,11 +12,9 @@ from rclpy.node import Node
 
 from ..bev import BevGrid
 from ..datasets.sources import MessageDecoder
-from ..errors import ConfigError
 from ..messages import image_message, message_types
-from ..odometry import odometry_from_msg
 from ..trajectory import PoseBuffer, Window
-from .common import BadInput, declare_parameters, sensor_qos
+from .common import BadInput, declare_parameters, publish_node_diagnostics, sensor_qos, steady_timer
 
 #: s (of data) a scan waits for the trajectory to cover it before it goes out un-deskewed
 COVER_TIMEOUT = 1.0
@@ -43,11 +41,13 @@ class BevNode(Node):
         self.deskew = bool(p["deskew.enabled"])
         self.counts = {"published": 0, "deskewed": 0, "not_deskewed": 0, "dropped": 0}
         self.pub = self.create_publisher(self.types.Image, f"{self.sensor}/bev", 10)
+        self.pub_diag = self.create_publisher(self.types.msg("diagnostic_msgs/msg/DiagnosticArray"), "/diagnostics", 10)
+        steady_timer(self, float(p["node.diagnostics_period"]), self.publish_diagnostics)
         self.create_subscription(self.types.msg(self.in_type), self.in_topic, self.on_scan, sensor_qos(p, 5))
         if self.deskew:
             self.create_subscription(self.types.msg("nav_msgs/msg/Odometry"), p["node.trajectory_topic"],
                                      self.on_pose, sensor_qos(p, 2000))
-            self.create_timer(0.5, self.flush)
+            steady_timer(self, 0.5, self.flush)
 
     # subclasses: the scan's time span and its deskewed BEV
     def span(self, scan) -> tuple[float, float]:
@@ -60,7 +60,7 @@ class BevNode(Node):
         topic = self.resolve_topic_name(self.in_topic)
         try:
             scan = self.decode(self.sensor, msg, topic)
-        except (ValueError, ConfigError) as exc:
+        except Exception as exc:  # noqa: BLE001 -- a bad message costs itself, never the node
             self.bad.report(exc, topic)
             return
         if len(self.pending) == self.pending.maxlen:
@@ -71,9 +71,18 @@ class BevNode(Node):
         self.flush()
 
     def on_pose(self, msg) -> None:
-        o = odometry_from_msg(msg)
+        topic = self.resolve_topic_name(self.params["node.trajectory_topic"])
+        try:
+            o = self.decode("odom", msg, topic)
+        except Exception as exc:  # noqa: BLE001
+            self.bad.report(exc, topic)
+            return
         self.poses.add(o.stamp, o.T_frame_child)
         self.flush()
+
+    def publish_diagnostics(self) -> None:
+        publish_node_diagnostics(self, self.pub_diag, {**self.counts, "waiting": len(self.pending),
+                                                       "pose_resets": self.poses.resets}, self.bad)
 
     def flush(self) -> None:
         """Publish every waiting scan the trajectory now covers (or that waited too long)."""

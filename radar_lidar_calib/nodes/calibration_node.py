@@ -36,7 +36,7 @@ from ..pipeline import Calibrator, init_registration_worker, register_in_worker
 from ..plots import overlay_image
 from ..state_file import read_state, write_state
 from ..transforms import quaternion
-from .common import BadInput, declare_parameters, latched_qos, main_for, sensor_qos
+from .common import BadInput, declare_parameters, latched_qos, main_for, sensor_qos, steady_timer
 
 NAME = "radar_lidar_calibration"
 #: the inputs that are scans (or BEVs); at most SCANS_WAITING of them wait for the front end, the
@@ -120,7 +120,7 @@ class CalibrationNode(Node):
             depth = {"imu": 2000, "odom": 400, "lidar": 20, "radar": 10}[sensor]
             self.callbacks[sensor] = self._callback(sensor, topic)
             self.create_subscription(msg(MSGTYPES[sensor]), topic, self.callbacks[sensor], sensor_qos(p, depth))
-        self.create_timer(float(p["node.diagnostics_period"]), self.publish_diagnostics)
+        steady_timer(self, float(p["node.diagnostics_period"]), self.publish_diagnostics)
         self.save_lock = threading.Lock()
         self.saver = None
         if self.state_path:  # its own thread: a YAML dump and an fsync never hold up the executor
@@ -142,7 +142,7 @@ class CalibrationNode(Node):
             name = self.resolve_topic_name(topic)
             try:
                 sample = self._decode(sensor, msg, name)
-            except (ValueError, ConfigError) as exc:
+            except Exception as exc:  # noqa: BLE001 -- a bad message costs itself, never the node
                 self.bad.report(exc, name)
                 return
             self.counts["messages"] += 1
@@ -166,11 +166,11 @@ class CalibrationNode(Node):
             if image.shape != self.grid.shape:
                 raise DecodeError(topic, "height x width", f"{image.shape[0]} x {image.shape[1]}",
                                   f"the BEV grid's {self.grid.shape[0]} x {self.grid.shape[1]}")
+            if image.dtype.kind == "f" and not np.all(np.isfinite(image)):
+                raise DecodeError(topic, "data", "non-finite pixels", "finite values in [0, 1]")
             return stamp_seconds(msg.header.stamp), image.astype(np.float32, copy=False)
         if sensor == "pose":
-            from ..odometry import odometry_from_msg
-
-            o = odometry_from_msg(msg)
+            o = self.decode("odom", msg, topic)
             return o.stamp, o.T_frame_child
         return self.decode(sensor, msg, topic)
 
@@ -433,9 +433,13 @@ class CalibrationNode(Node):
 
     def _schedule_save(self) -> None:
         def periodic():
-            self.save_state()
-            if self.running:
-                self._schedule_save()
+            try:
+                self.save_state()
+            except Exception as exc:  # noqa: BLE001 -- the next save is scheduled whatever happened
+                self.bad.report(exc, f"state file {self.state_path}")
+            finally:
+                if self.running:
+                    self._schedule_save()
 
         self.saver = threading.Timer(float(self.params["node.state_period"]), periodic)
         self.saver.daemon = True

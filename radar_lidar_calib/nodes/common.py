@@ -34,9 +34,20 @@ def check_parameter_files(node, argv=None) -> None:
         for key, section in (doc.items() if isinstance(doc, dict) else ()):
             if key in ("/**", node.get_name(), f"/{node.get_name()}", node.get_fully_qualified_name()) \
                     and isinstance(section, dict):
-                names = {k: v for k, v in flatten(section.get("ros__parameters") or {}).items()
-                         if k not in ("use_sim_time",)}
+                names = {k: v for k, v in flatten(section.get("ros__parameters") or {}).items() if not _ros_own(k)}
                 validate(names, f"{path} ({key})")
+    for i, a in enumerate(argv[:-1]):  # -p name:=value: the name must be one of ours (or rclpy's own)
+        if a in ("-p", "--param") and ":=" in argv[i + 1]:
+            name = argv[i + 1].split(":=", 1)[0]
+            if ":" in name:  # node:name:=value addresses another node
+                continue
+            if not _ros_own(name) and name not in PARAMETERS:
+                validate({name: None}, f"-p {argv[i + 1]}")
+
+
+def _ros_own(name: str) -> bool:
+    """Parameters rclpy itself declares (or reads) on every node."""
+    return name in ("use_sim_time", "start_type_description_service") or name.startswith("qos_overrides.")
 
 
 def declare_parameters(node) -> dict:
@@ -95,6 +106,25 @@ class BadInput(_BadInput):
 
     def __init__(self, logger):
         super().__init__(logger.error)
+
+
+def steady_timer(node, period: float, callback):
+    """A timer on the steady (wall) clock: it keeps running when /clock pauses under use_sim_time."""
+    from rclpy.clock import Clock, ClockType
+
+    return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def publish_node_diagnostics(node, publisher, values: dict, bad: "BadInput", warn: str = "") -> None:
+    """One DiagnosticStatus named after ``node`` with ``values`` and its bad-input counts."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    values = {**values, **{f"bad_input {k}": v for k, v in bad.snapshot().items()}}
+    status = DiagnosticStatus(level=bytes([1 if warn else 0]), name=node.get_name(), message=warn or "ok",
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+    arr = DiagnosticArray(status=[status])
+    arr.header.stamp = node.get_clock().now().to_msg()
+    publisher.publish(arr)
 
 
 def main_for(node_class, argv=None, name: str | None = None) -> int:

@@ -6,13 +6,11 @@ from __future__ import annotations
 import numpy as np
 from rclpy.node import Node
 
-from ..errors import ConfigError
-from ..imu import imu_from_msg
 from ..messages import message_types
-from ..odometry import OdometrySample, odometry_from_msg, odometry_message
+from ..odometry import OdometrySample, odometry_message
 from ..transforms import matrix_from_xyzrpy
 from ..trajectory import TrajectoryEstimator, TrajectoryParams
-from .common import BadInput, declare_parameters, main_for, sensor_qos
+from .common import BadInput, declare_parameters, main_for, publish_node_diagnostics, sensor_qos, steady_timer
 
 
 #: s of IMU samples published together (one trajectory query each)
@@ -34,21 +32,26 @@ class TrajectoryNode(Node):
         self.last = -np.inf
         self.published = 0
         self.frame, self.child = "odom", p["base_frame"]
+        from ..datasets.sources import MessageDecoder
+
+        self.decode = MessageDecoder(p)
+        self.pub_diag = self.create_publisher(self.types.msg("diagnostic_msgs/msg/DiagnosticArray"), "/diagnostics", 10)
+        steady_timer(self, float(p["node.diagnostics_period"]), self.publish_diagnostics)
 
     def on_odom(self, msg) -> None:
         try:
-            sample = odometry_from_msg(msg)
+            sample = self.decode("odom", msg, self.resolve_topic_name("/odom"))
             self.frame = sample.frame_id or self.frame
             self.estimator.add_odometry(sample)
-        except (ValueError, ConfigError) as exc:
-            self.bad.report(exc, "/odom")
+        except Exception as exc:  # noqa: BLE001 -- a bad message costs itself, never the node
+            self.bad.report(exc, self.resolve_topic_name("/odom"))
 
     def on_imu(self, msg) -> None:
         try:
-            sample = imu_from_msg(msg)
+            sample = self.decode("imu", msg, self.resolve_topic_name("/imu/data"))
             self.estimator.add_imu(sample)
-        except (ValueError, ConfigError) as exc:
-            self.bad.report(exc, "/imu/data")
+        except Exception as exc:  # noqa: BLE001
+            self.bad.report(exc, self.resolve_topic_name("/imu/data"))
             return
         try:
             self.publish_until(sample.stamp)
@@ -75,6 +78,13 @@ class TrajectoryNode(Node):
                                               self.types))
         self.published += len(times)
         self.last = float(times[-1])
+
+
+    def publish_diagnostics(self) -> None:
+        e = self.estimator
+        values = {"poses_published": self.published, "keys": len(e.keys), "resets": e.resets,
+                  **{f"dropped_{k}": v for k, v in e.dropped.items()}}
+        publish_node_diagnostics(self, self.pub_diag, values, self.bad)
 
 
 def main(argv=None) -> int:
