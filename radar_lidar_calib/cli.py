@@ -136,7 +136,10 @@ def cmd_train(args) -> int:
     config = TrainConfig(preset=args.preset, epochs=args.epochs, batch_size=args.batch_size, crop=args.crop,
                          gan_mode=args.gan_mode, cycle_weight=args.cycle_weight,
                          identity_weight=args.identity_weight, seed=args.seed,
-                         iterations_per_epoch=args.iterations_per_epoch)
+                         iterations_per_epoch=args.iterations_per_epoch, lr=args.lr, d_lr=args.d_lr,
+                         min_structure=args.min_structure, radar_window=tuple(args.radar_window),
+                         lidar_blur=args.lidar_blur,
+                         network={"d_norm": args.d_norm} if args.d_norm != "instance" else {})
     try:
         result = train(dataset, args.out, config, resume=args.resume, progress=not args.quiet,
                        device=args.device)
@@ -167,7 +170,7 @@ def cmd_export(args) -> int:
     if not path.is_file():
         raise ConfigError(f"checkpoint {path}: not found")
     try:
-        target = export_checkpoint(path, args.out)
+        target = export_checkpoint(path, args.out, floor=args.floor, tta=args.tta)
     except Exception as exc:  # torch raises pickle, zip and runtime errors for files of other kinds
         raise ConfigError(f"checkpoint {path}: not a radar_lidar_calib training checkpoint "
                           f"({type(exc).__name__}: {str(exc).splitlines()[0][:160]})") from exc
@@ -191,7 +194,7 @@ def cmd_evaluate_translation(args) -> int:
 
     grid = BevGrid(*dataset.grid[:2], dataset.grid[2])
     try:
-        models = generator_rows(args.checkpoints, grid=dataset.grid)
+        models = generator_rows(args.checkpoints, grid=dataset.grid, floor=args.floor, tta=args.tta)
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
     if args.model:
@@ -344,6 +347,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cycle-weight", type=float, default=10.0)
     p.add_argument("--identity-weight", type=float, default=2.0, help="weight of eq. (5) in the loss (the paper's 2)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lr", type=float, default=2e-4, help="Adam learning rate (the paper's 2e-4)")
+    p.add_argument("--d-lr", type=float, default=0.0, help="the discriminators' learning rate (0: --lr)")
+    p.add_argument("--d-norm", default="instance", choices=["instance", "none"],
+                   help="discriminator normalisation: instance (the paper) or none")
+    p.add_argument("--radar-window", type=float, nargs=2, default=[0.0, 1.0], metavar=("LO", "HI"),
+                   help="train on radar levelled to clip((x - LO) / (HI - LO), 0, 1); export keeps it (default 0 1: off)")
+    p.add_argument("--lidar-blur", type=float, default=0.0, metavar="PX",
+                   help="train on LiDAR BEVs smoothed by a Gaussian of this sigma in px (default 0: off)")
+    p.add_argument("--min-structure", type=float, default=0.02,
+                   help="LiDAR crops with fewer non-empty pixels are drawn again")
     p.add_argument("--resume", metavar="CHECKPOINT")
     p.add_argument("--device", help="cpu or cuda (default: cuda when available)")
     p.add_argument("--save-dataset", metavar="DATA.npz", help="also save the BEV pairs for later runs")
@@ -355,6 +368,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "with its metadata (grid, normalisation, network, training data).")
     p.add_argument("checkpoint", metavar="CHECKPOINT")
     p.add_argument("--out", required=True, metavar="MODEL.pt")
+    p.add_argument("--floor", type=float, default=0.0,
+                   help="output cells at or below this (in [0, 1]) are set to 0 (default 0: off)")
+    p.add_argument("--tta", type=int, default=1, choices=[1, 4, 8],
+                   help="average the outputs of 4 turns (8: and flips) of the input (default 1: off)")
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("evaluate-translation", help="PSNR / SSIM table of translators (the paper's Table 3)",
@@ -367,6 +384,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cnn-train", nargs="+", required=True, metavar="INPUT",
                    help="training data of the CNN baseline (other drives than the INPUTs it is scored on)")
     p.add_argument("--cnn-steps", type=int, default=300)
+    p.add_argument("--floor", type=float, default=0.0,
+                   help="for --checkpoints: output cells at or below this are set to 0 (as export --floor)")
+    p.add_argument("--tta", type=int, default=1, choices=[1, 4, 8], help="for --checkpoints: as export --tta")
     p.add_argument("--config", metavar="PARAMS.yaml")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quiet", action="store_true")

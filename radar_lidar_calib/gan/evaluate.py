@@ -152,7 +152,7 @@ def figure(dataset: BevDataset, translate, target: str | Path, index: int | None
     return Path(target)
 
 
-def generator_rows(checkpoints, device: str = "cpu", grid=None) -> dict:
+def generator_rows(checkpoints, device: str = "cpu", grid=None, floor: float = 0.0, tta: int = 1) -> dict:
     """{"CycleGAN (epoch N)": callable} of each checkpoint's radar-to-LiDAR generator; with
     ``grid`` (rows, cols, resolution), checkpoints trained for another BEV grid are refused."""
     from .networks import Generator, NetworkConfig, Translator
@@ -168,7 +168,8 @@ def generator_rows(checkpoints, device: str = "cpu", grid=None) -> dict:
                              f"{trained[2]:g} m/px, the data is {grid[0]} x {grid[1]} at {grid[2]} m/px")
         gen = Generator(NetworkConfig(**json.loads(state["network"])))
         gen.load_state_dict({k[2:]: v for k, v in state["generators"].items() if k.startswith("G.")})
-        model = Translator(gen).eval()
+        window = tuple(json.loads(state["config"]).get("radar_window", (0.0, 1.0))) if "config" in state else (0.0, 1.0)
+        model = Translator(gen, floor=floor, window=window, tta=tta).eval()
 
         def run(images, model=model):
             with torch.inference_mode():

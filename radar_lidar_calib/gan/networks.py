@@ -23,6 +23,9 @@ class NetworkConfig:
     blocks: int = 9
     d_width: int = 64
     d_layers: int = 3
+    #: normalisation of the discriminator's C128.. layers: "instance" (the paper / reference) or
+    #: "none" (instance norm makes the PatchGAN almost blind to how bright the drawn structure is)
+    d_norm: str = "instance"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -81,7 +84,10 @@ class Discriminator(nn.Module):
         for n in range(1, config.d_layers + 1):
             prev, mult = mult, min(2 ** n, 8)
             stride = 2 if n < config.d_layers else 1
-            layers += [nn.Conv2d(k * prev, k * mult, 4, stride=stride, padding=1), nn.InstanceNorm2d(k * mult),
+            norm = [nn.InstanceNorm2d(k * mult)] if config.d_norm == "instance" else []
+            if config.d_norm not in ("instance", "none"):
+                raise ValueError(f"d_norm {config.d_norm!r} is not 'instance' or 'none'")
+            layers += [nn.Conv2d(k * prev, k * mult, 4, stride=stride, padding=1), *norm,
                        nn.LeakyReLU(0.2, True)]
         layers += [nn.Conv2d(k * mult, 1, 4, stride=1, padding=1)]
         self.model = nn.Sequential(*layers)
@@ -109,22 +115,61 @@ class Translator(nn.Module):
     Maps [0, 1] to [-SCALE, SCALE] (:data:`SCALE` = 0.9: an empty cell, which is most of a LiDAR
     BEV, then sits where the tanh still has a gradient, not in its saturation at -1), pads
     (reflect) to a multiple of 4, runs the generator, crops back and maps back to [0, 1].
-    TorchScript-able.
+    ``floor`` (default 0: off): output cells at or below it are set to 0. LiDAR BEVs are ~99 %
+    exactly empty cells, and a generator's faint haze there (a few % of full scale, which no
+    discriminator cares about) is what PSNR / SSIM and mutual information see most. TorchScript-able.
+
+    ``window`` (lo, hi) (default (0, 1): off): the input is first levelled to clip((x - lo) / (hi - lo), 0, 1),
+    the radar normalisation the generator was trained with (``TrainConfig.radar_window``).
+
+    ``tta`` (default 1: off): 4 averages the outputs of the four 90-degree turns of the input (turned
+    back), 8 also of their mirror images (the turns and flips the generator was trained on). What
+    the generator draws from radar-only returns changes with the turn and averages down; what the
+    LiDAR would also see stays, so a ``floor`` then keeps it. Costs ``tta`` generator runs.
     """
 
-    def __init__(self, generator: Generator, scale: float = SCALE):
+    def __init__(self, generator: Generator, scale: float = SCALE, floor: float = 0.0,
+                 window: tuple[float, float] = (0.0, 1.0), tta: int = 1):
         super().__init__()
+        if tta not in (1, 4, 8):
+            raise ValueError(f"tta {tta}: 1, 4 or 8")
+        self.tta = int(tta)
         self.generator = generator
         self.scale = float(scale)
+        self.floor = float(floor)
+        self.lo, self.hi = float(window[0]), float(window[1])
+        if not self.hi > self.lo:
+            raise ValueError(f"radar window {window}: hi must exceed lo")
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         h, w = x.shape[-2], x.shape[-1]
         ph, pw = (4 - h % 4) % 4, (4 - w % 4) % 4
+        if self.lo != 0.0 or self.hi != 1.0:
+            x = torch.clamp((x - self.lo) / (self.hi - self.lo), 0.0, 1.0)
         y = (x * 2.0 - 1.0) * self.scale
         if ph > 0 or pw > 0:
             y = torch.nn.functional.pad(y, [0, pw, 0, ph], mode="reflect")
-        y = self.generator(y)
-        return torch.clamp((y[..., :h, :w] / self.scale + 1.0) * 0.5, 0.0, 1.0)
+        if self.tta == 1:
+            out = self._image(self.generator(y))
+        else:
+            out = torch.zeros_like(y)
+            for k in range(4):
+                for flip in range(2 if self.tta == 8 else 1):
+                    t = torch.rot90(y, k, [2, 3])
+                    if flip == 1:
+                        t = torch.flip(t, [3])
+                    g = self._image(self.generator(t))
+                    if flip == 1:
+                        g = torch.flip(g, [3])
+                    out = out + torch.rot90(g, -k, [2, 3])
+            out = out / float(self.tta)
+        out = out[..., :h, :w]
+        if self.floor > 0.0:
+            out = torch.where(out > self.floor, out, torch.zeros_like(out))
+        return out
+
+    def _image(self, y: torch.Tensor) -> torch.Tensor:
+        return torch.clamp((y / self.scale + 1.0) * 0.5, 0.0, 1.0)
 
 
 def parameter_count(module: nn.Module) -> int:

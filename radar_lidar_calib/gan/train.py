@@ -44,6 +44,7 @@ class TrainConfig:
     batch_size: int = 1
     crop: int = 128
     lr: float = 2e-4
+    d_lr: float = 0.0                  # the discriminators' learning rate (0: ``lr``, as the paper)
     beta1: float = 0.5
     gan_mode: str = "lsgan"
     cycle_weight: float = 10.0
@@ -52,6 +53,8 @@ class TrainConfig:
     seed: int = 0
     iterations_per_epoch: int = 0      # 0: one pass over the radar images
     min_structure: float = 0.02        # LiDAR crops with fewer non-empty pixels are drawn again (up to 10 times)
+    lidar_blur: float = 0.0            # px: LiDAR BEVs smoothed by a Gaussian of this sigma for training (0: off)
+    radar_window: tuple = (0.0, 1.0)   # radar images levelled to clip((x - lo) / (hi - lo), 0, 1) (kept by export)
     network: dict = field(default_factory=dict)  # overrides of the preset's NetworkConfig
 
     def network_config(self) -> NetworkConfig:
@@ -124,7 +127,8 @@ def _augment(img: np.ndarray, crop: int, rng: np.random.Generator) -> np.ndarray
     return out[:, ::-1] if rng.random() < 0.5 else out
 
 
-def _batch(images: np.ndarray, idx, crop: int, rng, min_structure: float = 0.0) -> torch.Tensor:
+def _batch(images: np.ndarray, idx, crop: int, rng, min_structure: float = 0.0, window=(0.0, 1.0),
+           blur: float = 0.0) -> torch.Tensor:
     """Augmented crops; with ``min_structure``, crops that are nearly empty (a LiDAR BEV's open
     ground) are drawn again, so that the discriminator sees what LiDAR structure looks like and
     an all-black output cannot pass for a LiDAR image."""
@@ -134,8 +138,16 @@ def _batch(images: np.ndarray, idx, crop: int, rng, min_structure: float = 0.0) 
             c = _augment(images[i], crop, rng)
             if min_structure <= 0 or (c > 0).mean() >= min_structure:
                 break
+        if blur > 0:
+            import cv2
+
+            c = cv2.GaussianBlur(np.ascontiguousarray(c, dtype=np.float32), (0, 0), blur,
+                                 borderType=cv2.BORDER_REFLECT)
         crops.append(c)
     arr = np.stack(crops).astype(np.float32) / 255.0
+    lo, hi = float(window[0]), float(window[1])
+    if lo != 0.0 or hi != 1.0:
+        arr = np.clip((arr - lo) / (hi - lo), 0.0, 1.0)
     return (torch.from_numpy(np.ascontiguousarray(arr))[:, None] * 2 - 1) * SCALE
 
 
@@ -171,7 +183,8 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
     init_weights(gens)
     init_weights(discs)
     opt_g = torch.optim.Adam(gens.parameters(), lr=config.lr, betas=(config.beta1, 0.999))
-    opt_d = torch.optim.Adam(discs.parameters(), lr=config.lr, betas=(config.beta1, 0.999))
+    d_lr = config.d_lr or config.lr
+    opt_d = torch.optim.Adam(discs.parameters(), lr=d_lr, betas=(config.beta1, 0.999))
     start_epoch, history = 0, []
     if resume:
         state = load_checkpoint(resume)
@@ -213,9 +226,9 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
     per_epoch = config.iterations_per_epoch or math.ceil(n / (config.batch_size * world))
     for epoch in range(start_epoch, config.epochs):
         factor = lr_factor(epoch, config.epochs)
-        for opt in (opt_g, opt_d):
+        for opt, base in ((opt_g, config.lr), (opt_d, d_lr)):
             for group in opt.param_groups:
-                group["lr"] = config.lr * factor
+                group["lr"] = base * factor
         rng = np.random.default_rng([config.seed, epoch, rank])
         pool_x.rng = random.Random(config.seed * 1000 + epoch * 10 + rank)
         pool_y.rng = random.Random(config.seed * 1000 + epoch * 10 + rank + 5)
@@ -228,9 +241,9 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
             bar = tqdm(bar, desc=f"epoch {epoch + 1}/{config.epochs}", unit="it", leave=False)
         for it in bar:
             pick = order[(it * config.batch_size + np.arange(config.batch_size)) % len(order)]
-            x = _batch(dataset.radar, pick, config.crop, rng).to(device)
+            x = _batch(dataset.radar, pick, config.crop, rng, window=config.radar_window).to(device)
             y = _batch(dataset.lidar, rng.integers(0, n, config.batch_size), config.crop, rng,
-                       config.min_structure).to(device)  # unpaired
+                       config.min_structure, blur=config.lidar_blur).to(device)  # unpaired
             with torch.autocast(device.type, enabled=use_amp):
                 fake_y, fake_x, rec_x, rec_y, idt_y, idt_x = g_step(x, y)
                 score_x, score_y = d_step(fake_x, fake_y)
