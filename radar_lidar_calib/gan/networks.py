@@ -151,6 +151,19 @@ class Translator(nn.Module):
             y = torch.nn.functional.pad(y, [0, pw, 0, ph], mode="reflect")
         if self.tta == 1:
             out = self._image(self.generator(y))
+        elif y.shape[-2] == y.shape[-1]:  # square: the turns (and flips) in one batch
+            n = y.shape[0]
+            views = [torch.rot90(y, k, [2, 3]) for k in range(4)]
+            if self.tta == 8:
+                views = views + [torch.flip(v, [3]) for v in views]
+            g = self._image(self.generator(torch.cat(views, 0)))
+            out = torch.zeros_like(y)
+            for i in range(self.tta):
+                gi = g[i * n:(i + 1) * n]
+                if i >= 4:
+                    gi = torch.flip(gi, [3])
+                out = out + torch.rot90(gi, -(i % 4), [2, 3])
+            out = out / float(self.tta)
         else:
             out = torch.zeros_like(y)
             for k in range(4):
