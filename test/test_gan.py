@@ -188,3 +188,32 @@ def test_commands_refuse_bad_inputs_with_one_line(tmp_path, capsys):
     assert "trained for a 40 x 40 BEV" in capsys.readouterr().err
     with pytest.raises(SystemExit):  # the CNN baseline must not train on the pairs it is scored on
         main(["evaluate-translation", str(data), "--out", str(tmp_path / "e")])
+
+
+def test_training_and_inference_options_default_to_the_paper_and_travel_with_the_export(tmp_path):
+    """Discriminator lr / norm, radar window, LiDAR blur at training; floor and turn averaging at
+    inference. The defaults are the paper's method; the exported file applies what it was trained with."""
+    assert TrainConfig().d_lr == 0 and TrainConfig().radar_window == (0.0, 1.0) and TrainConfig().lidar_blur == 0
+    assert PRESETS["tiny"].d_norm == "instance"
+    assert not any(isinstance(m, torch.nn.InstanceNorm2d)
+                   for m in Discriminator(type(PRESETS["tiny"])(8, 4, 16, 3, "none")).modules())
+    ds = _toy_dataset(size=40)
+    cfg = TrainConfig(preset="tiny", epochs=1, crop=32, iterations_per_epoch=3, d_lr=4e-4, radar_window=(0.05, 0.6),
+                      lidar_blur=1.0, network={"d_norm": "none"})
+    train(ds, tmp_path, cfg, progress=False, log=None)
+    model = export_checkpoint(tmp_path / "latest.pt", tmp_path / "model.pt", floor=0.1, tta=4)
+    tr = load_translator(model, BevGrid(40, 40, 0.5))
+    assert tr.metadata["floor"] == 0.1 and tr.metadata["tta"] == 4 and tr.metadata["radar_window"] == [0.05, 0.6]
+    state = load_checkpoint(tmp_path / "latest.pt")
+    gen = Generator(PRESETS["tiny"]).eval()
+    gen.load_state_dict({k[2:]: v for k, v in state["generators"].items() if k.startswith("G.")})
+    x = torch.from_numpy(ds.radar[0].astype(np.float32) / 255)[None, None]
+    plain = Translator(gen)
+    with torch.no_grad():
+        views = [torch.rot90(plain(torch.rot90(torch.clamp((x - 0.05) / 0.55, 0, 1), k, [2, 3])), -k, [2, 3])
+                 for k in range(4)]
+        want = torch.stack(views).mean(0)
+        want = torch.where(want > 0.1, want, torch.zeros_like(want))[0, 0].numpy()
+    assert np.abs(tr(x[0, 0].numpy()) - want).max() < 1e-5
+    with torch.no_grad():  # non-square inputs turn one at a time and come back their own size
+        assert Translator(gen, tta=8)(torch.rand(1, 1, 36, 44)).shape == (1, 1, 36, 44)
