@@ -54,6 +54,9 @@ def children(pid: int) -> list[int]:
     return out
 
 
+feed_lag = [0.0]  # s the stream is behind real time (the largest so far)
+
+
 def stream(stop: threading.Event, params: dict):
     """Publish the parked stream in real time until ``stop``."""
     import rclpy
@@ -90,6 +93,8 @@ def stream(stop: threading.Event, params: dict):
         delay = t - time.time()
         if delay > 0:
             time.sleep(delay)
+        else:
+            feed_lag[0] = max(feed_lag[0], -delay)
         pubs["imu"].publish(imu_message(ImuSample(t, np.zeros(3), np.array([0.0, 0.0, 9.80665])), T))
         if k % 10 == 0:
             pubs["odom"].publish(odometry_message(OdometrySample(t, np.eye(4)), T))
@@ -113,8 +118,10 @@ def main() -> int:
     args = ap.parse_args()
     bindir = Path(sys.executable).parent
     params = defaults()
-    ros = ["--ros-args", "-p", "calibration.initial_guess:=[0.2, 0.0, -3.12]", "-p", "node.sensor_qos:=reliable"]
-    procs = {n: subprocess.Popen([str(bindir / n), *ros], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    ros = ["--ros-args", "-p", "calibration.initial_guess:=[0.2, 0.0, -3.12]", "-p", "node.sensor_qos:=reliable",
+           "-p", f"node.state_file:={args.out}.state.yaml", "-p", "node.state_period:=10.0"]
+    logs = {n: open(f"{args.out}.{n}.log", "w") for n in NODES}  # a node that dies says why here
+    procs = {n: subprocess.Popen([str(bindir / n), *ros], stdout=logs[n], stderr=subprocess.STDOUT,
                                  start_new_session=True) for n in NODES}
     rclpy.init()
     from diagnostic_msgs.msg import DiagnosticArray
@@ -135,7 +142,9 @@ def main() -> int:
             rclpy.spin_once(listener, timeout_sec=0.2)
             if time.monotonic() >= next_sample:
                 next_sample += 10.0
-                row = {"t_s": round(time.monotonic() - start, 1),
+                dead = [n for n, p in procs.items() if p.poll() is not None]
+                row = {"t_s": round(time.monotonic() - start, 1), "dead": " ".join(dead),
+                       "feed_lag_s": round(feed_lag[0], 2),
                        **{f"rss_mb {n}": round(rss_mb(p.pid), 1) for n, p in procs.items()},
                        **{k: diag.get(k, "") for k in ("latency_ms_mean", "latency_ms_max", "pairs_processed",
                                                        "pairs_dropped", "pairs_used", "inbox", "inbox_dropped")}}
@@ -145,9 +154,13 @@ def main() -> int:
         stop.set()
         feeder.join(timeout=10)
         for p in procs.values():
-            os.killpg(p.pid, signal.SIGINT)
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGINT)
         for p in procs.values():
-            p.wait(timeout=60)
+            try:
+                p.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
         listener.destroy_node()
         rclpy.try_shutdown()
     with open(args.out, "w", newline="") as f:
@@ -165,6 +178,10 @@ def main() -> int:
               f"largest {max(lat_max):.0f} ms")
     print(f"  pairs processed {rows[-1]['pairs_processed']}, dropped {rows[-1]['pairs_dropped']}, "
           f"used {rows[-1]['pairs_used']}; scans dropped before the front end {rows[-1]['inbox_dropped']}")
+    died = {n: next((r["t_s"] for r in rows if n in r["dead"].split()), None) for n in NODES}
+    print("  processes that died: " + (", ".join(f"{n} at {t} s (see {args.out}.{n}.log)" for n, t in died.items()
+                                                 if t is not None) or "none"))
+    print(f"  the stream's largest lag behind real time: {max(r['feed_lag_s'] for r in rows):.2f} s")
     print(f"  samples: {args.out}")
     return 0
 

@@ -504,6 +504,9 @@ class PoseBuffer:
         if not self.covers(t0, t1):
             return Window(None, "none")
         t = np.asarray(self.times)
-        sel = np.flatnonzero((t >= t0 - margin) & (t <= t1 + margin))
-        lo, hi = max(sel[0] - 1, 0), min(sel[-1] + 2, len(t))
+        # the poses inside [t0 - margin, t1 + margin] and one on each side (none inside: the neighbours)
+        lo = max(int(np.searchsorted(t, t0 - margin, side="left")) - 1, 0)
+        hi = min(int(np.searchsorted(t, t1 + margin, side="right")) + 1, len(t))
+        if hi - lo < 2:
+            return Window(None, "none")
         return Window(BSpline(StampedPoses(t[lo:hi], np.array(self.T[lo:hi]))), mode)

@@ -222,3 +222,23 @@ def test_parameters_reach_the_fusion_and_the_pairing():
     assert p.gyro_noise == 1e-3 and p.odometry_translation_sigma == 0.2
     pairer = ApproximateTimePairer.from_params({**defaults(), "pairing.t_max": 0.02})
     assert pairer.t_max == 0.02 and pairer.reorder_window == defaults()["pairing.reorder_window"]
+
+
+def test_pose_buffer_windows_resets_and_a_scan_between_two_poses():
+    from radar_lidar_calib.trajectory import PoseBuffer
+
+    buf = PoseBuffer(horizon=5.0)
+    T = np.eye(4)
+    for k in range(100):  # 1 m/s along x at 100 Hz, then a 0.09 s hole
+        T = np.eye(4)
+        T[0, 3] = 0.01 * k
+        buf.add(100.0 + 0.01 * k, T)
+    T2 = np.eye(4)
+    T2[0, 3] = 1.08
+    buf.add(101.08, T2)
+    assert buf.covers(100.5, 100.6) and not buf.covers(99.0, 100.5) and not buf.covers(100.5, 102.0)
+    w = buf.window(101.0, 101.02, margin=0.0)  # no pose inside: the neighbours make it
+    assert w.mode == "imu+odometry" and w.spline.pose(101.01)[0][0, 3] == pytest.approx(1.01, abs=1e-3)
+    assert buf.window(200.0, 201.0).mode == "none"
+    buf.add(50.0, np.eye(4))  # far back: a loop clears it
+    assert buf.resets == 1 and buf.times == [50.0]

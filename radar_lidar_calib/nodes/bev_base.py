@@ -95,8 +95,12 @@ class BevNode(Node):
                     and waited < WALL_TIMEOUT:
                 return
             self.pending.popleft()
-            window = self.poses.window(t0, t1) if self.deskew else Window(None, "none")
-            image, deskewed = self.bev(scan, window)
+            try:
+                window = self.poses.window(t0, t1) if self.deskew else Window(None, "none")
+                image, deskewed = self.bev(scan, window)
+            except Exception as exc:  # noqa: BLE001 -- one scan that cannot be drawn costs itself, never the node
+                self.bad.report(exc, f"{self.in_topic} deskew")
+                continue
             self.counts["deskewed" if deskewed else "not_deskewed"] += 1
             if image is None:
                 continue
