@@ -30,7 +30,7 @@ from rclpy.node import Node
 
 from ..bev import BevGrid, to_uint8
 from ..datasets.sources import DEFAULT_TOPICS, MSGTYPES, MessageDecoder
-from ..errors import ConfigError, DecodeError
+from ..errors import DecodeError
 from ..messages import image_message, message_types
 from ..pipeline import Calibrator, init_registration_worker, register_in_worker
 from ..plots import overlay_image
