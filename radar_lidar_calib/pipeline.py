@@ -170,8 +170,9 @@ class Calibrator:
 
     # ------------------------------------------------------------------ output
 
-    def result(self) -> dict:
-        """The result JSON (a contract): T_lidar_radar as x, y, yaw with its statistics and every pair."""
+    def result(self, with_pairs: bool = True) -> dict:
+        """The result JSON (a contract): T_lidar_radar as x, y, yaw with its statistics and every
+        pair (``with_pairs``; the state file keeps them in :meth:`state` instead)."""
         s = self.stats.summary()
         est = s["estimate"]
         return {
@@ -187,7 +188,8 @@ class Calibrator:
             "standard_error": dict(zip(("x", "y", "yaw"), s["standard_error"])),
             "method": self.method, "deskew_modes": dict(self.modes),
             "bootstrap_pairs": sum(m.reason.startswith("bootstrap") for m in self.skipped),
-            "pairs": [m.to_dict() for m in sorted(self.skipped + self.stats.measurements, key=lambda m: m.stamp)],
+            **({"pairs": [m.to_dict() for m in sorted(self.skipped + self.stats.measurements, key=lambda m: m.stamp)]}
+               if with_pairs else {}),
         }
 
 

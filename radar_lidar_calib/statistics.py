@@ -16,6 +16,7 @@ the circle). Over the accepted ones:
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,16 +31,22 @@ def circular_mean(angles: np.ndarray) -> float:
     return float(np.arctan2(np.sin(angles).mean(), np.cos(angles).mean())) if len(angles) else float("nan")
 
 
-def circular_median(angles: np.ndarray) -> float:
-    """The sample angle with the least summed angular distance to the others."""
-    angles = np.asarray(angles, float)
-    if not len(angles):
+def circular_median(angles: np.ndarray, reference_size: int = 256) -> float:
+    """The angle (rad, wrapped to [-pi, pi)) that minimises the summed absolute angular distance
+    to ``angles`` (rad): the median of the deviations from a reference angle, the sample medoid of
+    at most ``reference_size`` quantiles of them. O(n) in time and memory (a full medoid would be
+    O(n^2): 1.6 GB of temporaries after an hour of 4 Hz pairs)."""
+    a = wrap(np.ravel(angles))
+    if not len(a):
         return float("nan")
-    d = np.abs(wrap(angles[:, None] - angles[None, :])).sum(axis=1)
-    return float(angles[np.argmin(d)])
+    ref = np.sort(a)
+    if len(ref) > reference_size:  # quantiles keep the reference where the mass is
+        ref = ref[np.linspace(0, len(ref) - 1, reference_size).round().astype(int)]
+    ref = ref[np.argmin(np.abs(wrap(ref[:, None] - ref[None, :])).sum(axis=1))]
+    return float(wrap(ref + np.median(wrap(a - ref))))
 
 
-@dataclass
+@dataclass(slots=True)
 class Measurement:
     """One pair's estimate of T_lidar_radar: stamp (s), x, y (m), yaw (rad), score; whether it
     was accepted, and why not."""
@@ -69,9 +76,18 @@ class StatisticsConfig:
 
 @dataclass
 class RunningStatistics:
+    """Every measurement taken in (about 250 bytes each), the accepted (x, y, yaw) in one array,
+    and the last ``stable_pairs`` robust estimates: O(n) per pair, no per-pair temporaries that
+    grow faster than that."""
+
     config: StatisticsConfig = field(default_factory=StatisticsConfig)
     measurements: list = field(default_factory=list)
-    _history: list = field(default_factory=list)  # robust estimate after each accepted pair
+
+    def __post_init__(self):
+        self._values = np.empty((64, 3))  # accepted (x, y, yaw), the first ``used`` rows
+        self._used = 0
+        self._history = deque(maxlen=max(int(self.config.stable_pairs), 1))  # estimates after accepted pairs
+        self._estimate = np.full(3, np.nan)
 
     def add(self, m: Measurement) -> Measurement:
         """Gate ``m`` and take it in; returns it with ``accepted`` / ``reason`` set."""
@@ -93,15 +109,21 @@ class RunningStatistics:
         m.yaw = float(wrap(m.yaw))
         self.measurements.append(m)
         if m.accepted:
-            self._history.append(self.estimate)
+            if self._used == len(self._values):
+                self._values = np.concatenate([self._values, np.empty_like(self._values)])
+            self._values[self._used] = (m.x, m.y, m.yaw)
+            self._used += 1
+            a = self._values[: self._used]
+            self._estimate = np.array([np.median(a[:, 0]), np.median(a[:, 1]), circular_median(a[:, 2])])
+            self._history.append(self._estimate)
         return m
 
     def _accepted(self) -> np.ndarray:
-        return np.array([[m.x, m.y, m.yaw] for m in self.measurements if m.accepted], float).reshape(-1, 3)
+        return self._values[: self._used]
 
     @property
     def used(self) -> int:
-        return sum(m.accepted for m in self.measurements)
+        return self._used
 
     @property
     def rejected(self) -> int:
@@ -110,10 +132,7 @@ class RunningStatistics:
     @property
     def estimate(self) -> np.ndarray:
         """The robust estimate (x, y, yaw): medians, circular for yaw; nan before any pair."""
-        a = self._accepted()
-        if not len(a):
-            return np.full(3, np.nan)
-        return np.array([np.median(a[:, 0]), np.median(a[:, 1]), circular_median(a[:, 2])])
+        return self._estimate.copy()
 
     def summary(self) -> dict:
         """Mean, std, standard errors, covariance, counts and the convergence flag."""
@@ -133,7 +152,7 @@ class RunningStatistics:
         est = self.estimate
         converged = bool(n >= c.min_pairs and np.all(se < np.asarray(c.converge_se)))
         if converged and len(self._history) >= c.stable_pairs:
-            recent = np.array(self._history[-c.stable_pairs:])
+            recent = np.array(self._history)
             drift = np.abs([np.ptp(recent[:, 0]), np.ptp(recent[:, 1]), np.ptp(wrap(recent[:, 2] - est[2]))])
             converged = bool(np.all(drift < np.asarray(c.converge_se)))
         elif converged:

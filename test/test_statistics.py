@@ -68,3 +68,37 @@ def test_nothing_yet_and_bad_values():
     m = stats.add(Measurement(0.0, float("nan"), 0.0, 0.0, 1.0))
     assert not m.accepted and m.reason == "not finite"
     assert m.to_dict()["accepted"] is False
+
+
+def _summed_distance(c, angles):
+    return np.abs((angles - c + np.pi) % (2 * np.pi) - np.pi).sum()
+
+
+@pytest.mark.parametrize("centre", [0.3, np.pi - 0.01, -np.pi + 0.02])  # across the +-pi seam too
+def test_circular_median_minimises_the_summed_angular_distance(centre):
+    rng = np.random.default_rng(1)
+    angles = centre + np.concatenate([rng.normal(0, 0.01, 900), rng.uniform(-np.pi, np.pi, 100)])  # 10 % anywhere
+    m = circular_median(angles)
+    assert -np.pi <= m < np.pi
+    grid = m + np.linspace(-0.02, 0.02, 401)  # no angle nearby does better
+    assert _summed_distance(m, angles) <= min(_summed_distance(c, angles) for c in grid) + 1e-9
+    assert abs((m - centre + np.pi) % (2 * np.pi) - np.pi) < 0.003
+
+
+def test_running_statistics_stay_linear_in_time_and_memory():
+    """Hours of pairs: the estimate after each must not build n x n temporaries (the soak's growth)."""
+    import tracemalloc
+
+    rng = np.random.default_rng(2)
+    stats = RunningStatistics()
+    n = 5_000  # 21 min of a 4 Hz radar
+    _feed(stats, 0.2 + rng.normal(0, 0.05, n - 1), rng.normal(0, 0.05, n - 1), -3.12 + rng.normal(0, 0.003, n - 1))
+    tracemalloc.start()
+    try:
+        stats.add(Measurement(float(n), 0.2, 0.0, -3.12, 1.0))
+        stats.summary()
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert stats.used == n
+    assert peak < 5e6  # bytes; an n x n medoid would need 200 MB

@@ -451,7 +451,7 @@ class CalibrationNode(Node):
             return
         with self.save_lock:
             with self.lock:
-                result, state = self.cal.result(), self.cal.state()
+                result, state = self.cal.result(with_pairs=False), self.cal.state()
             try:
                 write_state(self.state_path, result, state)
             except OSError as exc:  # e.g. a full disk: the old file stays whole, the estimate stays in memory
