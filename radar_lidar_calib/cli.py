@@ -139,7 +139,8 @@ def cmd_train(args) -> int:
                          iterations_per_epoch=args.iterations_per_epoch, lr=args.lr, d_lr=args.d_lr,
                          min_structure=args.min_structure, radar_window=tuple(args.radar_window),
                          lidar_blur=args.lidar_blur,
-                         network={"d_norm": args.d_norm} if args.d_norm != "instance" else {})
+                         network={**({"d_norm": args.d_norm} if args.d_norm != "instance" else {}),
+                                  **({"range_channel": True} if args.range_channel else {})})
     try:
         result = train(dataset, args.out, config, resume=args.resume, progress=not args.quiet,
                        device=args.device)
@@ -165,15 +166,17 @@ def _load_dataset(inputs, params, progress):
 
 def cmd_export(args) -> int:
     from .gan.export import export_checkpoint
+    from .gan.train import load_checkpoint
 
     path = Path(args.checkpoint)
     if not path.is_file():
         raise ConfigError(f"checkpoint {path}: not found")
     try:
-        target = export_checkpoint(path, args.out, floor=args.floor, tta=args.tta)
+        load_checkpoint(path)
     except Exception as exc:  # torch raises pickle, zip and runtime errors for files of other kinds
         raise ConfigError(f"checkpoint {path}: not a radar_lidar_calib training checkpoint "
                           f"({type(exc).__name__}: {str(exc).splitlines()[0][:160]})") from exc
+    target = export_checkpoint(path, args.out, floor=args.floor, tta=args.tta)  # a failure here is ours: its traceback
     print(f"model: {target}")
     return 0
 
@@ -392,6 +395,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--d-lr", type=float, default=0.0, help="the discriminators' learning rate (0: --lr)")
     p.add_argument("--d-norm", default="instance", choices=["instance", "none"],
                    help="discriminator normalisation: instance (the paper) or none")
+    p.add_argument("--range-channel", action="store_true",
+                   help="give every network each cell's range from the sensor as a second channel (not in the paper)")
     p.add_argument("--radar-window", type=float, nargs=2, default=[0.0, 1.0], metavar=("LO", "HI"),
                    help="train on radar levelled to clip((x - LO) / (HI - LO), 0, 1); export keeps it (default 0 1: off)")
     p.add_argument("--lidar-blur", type=float, default=0.0, metavar="PX",

@@ -217,3 +217,40 @@ def test_training_and_inference_options_default_to_the_paper_and_travel_with_the
     assert np.abs(tr(x[0, 0].numpy()) - want).max() < 1e-5
     with torch.no_grad():  # non-square inputs turn one at a time and come back their own size
         assert Translator(gen, tta=8)(torch.rand(1, 1, 36, 44)).shape == (1, 1, 36, 44)
+
+
+def test_the_range_channel_is_each_cells_distance_and_travels_with_crops_training_and_export(tmp_path):
+    from radar_lidar_calib.gan.networks import NetworkConfig, range_image
+    from radar_lidar_calib.gan.train import _batch, dataset_ranges
+
+    r = range_image(5, 5, 10.0, 2.0, 2.0)[0, 0].numpy()  # 10 m/px, the sensor in the middle cell
+    assert r[2, 2] == pytest.approx(-1.0) and r[2, 4] == pytest.approx(20.0 / 50 - 1) and r[0, 0] == pytest.approx(
+        np.hypot(20, 20) / 50 - 1)
+    # the crops of an image and of its range channel are the same crop, turned and flipped alike
+    ds = _toy_dataset(n=2, size=40)
+    ranges = dataset_ranges(ds)
+    encoded = np.round((ranges + 1) * 100).astype(np.uint8)  # an image whose pixels are their range
+    rng = np.random.default_rng(3)
+    for _ in range(8):
+        img, rc = _batch(encoded[None], [0], 24, rng, ranges=ranges)
+        back = np.round(((img / 0.9 + 1) / 2 * 255).numpy())
+        assert np.array_equal(back, np.round((rc.numpy() + 1) * 100))
+    assert not np.array_equal(ranges[:24, :24], ranges[8:32, 8:32])
+    # trained with it, exported, loaded: the file makes the channel itself and agrees with eager
+    cfg = TrainConfig(preset="tiny", epochs=1, crop=32, iterations_per_epoch=3, network={"range_channel": True})
+    train(ds, tmp_path, cfg, progress=False, log=None)
+    model = export_checkpoint(tmp_path / "latest.pt", tmp_path / "model.pt", tta=4)
+    tr = load_translator(model, BevGrid(40, 40, 0.5))
+    assert tr.metadata["network"]["range_channel"] and "range" in tr.metadata["normalisation"]
+    state = load_checkpoint(tmp_path / "latest.pt")
+    gen = Generator(NetworkConfig(**{**PRESETS["tiny"].to_dict(), "range_channel": True})).eval()
+    gen.load_state_dict({k[2:]: v for k, v in state["generators"].items() if k.startswith("G.")})
+    assert gen.model[1].in_channels == 2
+    x = torch.from_numpy(ds.radar[0].astype(np.float32) / 255)[None, None]
+    with torch.no_grad():
+        rimg = range_image(40, 40, 0.5, 19.5, 19.5)
+        views = [torch.rot90(Translator(gen)._image(gen(torch.cat([torch.rot90(x * 1.8 - 0.9, k, [2, 3]), rimg], 1))),
+                             -k, [2, 3]) for k in range(4)]
+    assert np.abs(tr(x[0, 0].numpy()) - torch.stack(views).mean(0)[0, 0].numpy()).max() < 1e-5
+    with torch.no_grad():  # other sizes: the channel is made for them
+        assert Translator(gen, tta=4)(torch.rand(1, 1, 36, 42)).shape == (1, 1, 36, 42)

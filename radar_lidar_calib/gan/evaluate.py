@@ -169,7 +169,7 @@ def generator_rows(checkpoints, device: str = "cpu", grid=None, floor: float = 0
         gen = Generator(NetworkConfig(**json.loads(state["network"])))
         gen.load_state_dict({k[2:]: v for k, v in state["generators"].items() if k.startswith("G.")})
         window = tuple(json.loads(state["config"]).get("radar_window", (0.0, 1.0))) if "config" in state else (0.0, 1.0)
-        model = Translator(gen, floor=floor, window=window, tta=tta).eval()
+        model = Translator(gen, floor=floor, window=window, tta=tta, resolution=float(trained[2])).eval()
 
         def run(images, model=model):
             with torch.inference_mode():

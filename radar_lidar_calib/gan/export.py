@@ -27,9 +27,11 @@ def export_checkpoint(checkpoint: str | Path, out: str | Path, floor: float = 0.
                              f"output y to (y / {SCALE} + 1) / 2, clamped to [0, 1]; sizes not a multiple of 4 "
                              "are reflect-padded and cropped back" +
                              (f"; the outputs of {tta} turns/flips of the input are averaged" if tta > 1 else "") +
-                             (f"; output cells <= {floor:g} are set to 0" if floor > 0 else ""),
+                             (f"; output cells <= {floor:g} are set to 0" if floor > 0 else "") +
+                             ("; a second channel, each cell's range from the sensor at the image centre "
+                              "(0 .. 100 m to -1 .. 1), is made inside" if net.range_channel else ""),
             "floor": float(floor), "tta": int(tta), "radar_window": list(window),
             "network": {**net.to_dict(), "parameters": parameter_count(gen)},
             "training": {**json.loads(state["config"]), "epoch": int(state["epoch"])},
             "data": data, "checkpoint": str(checkpoint)}
-    return export_translator(Translator(gen, floor=floor, window=window, tta=tta), out, meta)
+    return export_translator(Translator(gen, floor=floor, window=window, tta=tta, resolution=float(res)), out, meta)

@@ -26,6 +26,11 @@ class NetworkConfig:
     #: normalisation of the discriminator's C128.. layers: "instance" (the paper / reference) or
     #: "none" (instance norm makes the PatchGAN almost blind to how bright the drawn structure is)
     d_norm: str = "instance"
+    #: a second input channel for every network: the cell's distance from the sensor (see
+    #: :func:`range_image`). Off in the paper. Trained on random crops, a fully convolutional
+    #: network cannot know how far a cell is from the sensor, and near-range radar clutter becomes
+    #: false LiDAR structure; with it, G and the discriminators see the range.
+    range_channel: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -37,6 +42,18 @@ PRESETS = {
     "small": NetworkConfig(16, 6, 32, 3),
     "tiny": NetworkConfig(8, 4, 16, 3),
 }
+
+
+#: range (m) that :func:`range_image` maps to +1 (0 m to -1)
+RANGE_SCALE = 100.0
+
+
+def range_image(h: int, w: int, resolution: float, row: float, col: float, scale: float = 100.0) -> torch.Tensor:
+    """(1, 1, h, w): each cell's distance (m) from the sensor at pixel (``row``, ``col``), mapped
+    linearly from [0, ``scale``] m (:data:`RANGE_SCALE`) to [-1, 1]; ``resolution`` m per pixel."""
+    i = torch.arange(h, dtype=torch.float32)[:, None] - row
+    j = torch.arange(w, dtype=torch.float32)[None, :] - col
+    return (torch.sqrt(i * i + j * j) * (resolution * 2.0 / scale) - 1.0)[None, None]
 
 
 class ResidualBlock(nn.Module):
@@ -53,10 +70,13 @@ class ResidualBlock(nn.Module):
 
 
 class Generator(nn.Module):
-    """The ResNet generator: (N, 1, H, W) in [-1, 1] -> (N, 1, H, W) in [-1, 1]; H, W multiples of 4."""
+    """The ResNet generator: (N, 1, H, W) in [-1, 1] -> (N, 1, H, W) in [-1, 1]; H, W multiples of 4.
+    With ``config.range_channel`` the input is (N, 2, H, W): the image and its :func:`range_image`."""
 
     def __init__(self, config: NetworkConfig = PRESETS["paper"], in_channels: int = 1, out_channels: int = 1):
         super().__init__()
+        self.range_channel = bool(config.range_channel)
+        in_channels += int(self.range_channel)
         k = config.width
         layers = [nn.ReflectionPad2d(3), nn.Conv2d(in_channels, k, 7), nn.InstanceNorm2d(k), nn.ReLU(True)]
         for mult in (1, 2):  # d2k, d4k
@@ -74,10 +94,12 @@ class Generator(nn.Module):
 
 
 class Discriminator(nn.Module):
-    """The 70 x 70 PatchGAN: (N, 1, H, W) -> (N, 1, H', W') real/fake scores per patch (logits)."""
+    """The 70 x 70 PatchGAN: (N, 1, H, W) -> (N, 1, H', W') real/fake scores per patch (logits);
+    (N, 2, H, W) with ``config.range_channel`` (the image and its :func:`range_image`)."""
 
     def __init__(self, config: NetworkConfig = PRESETS["paper"], in_channels: int = 1):
         super().__init__()
+        in_channels += int(config.range_channel)
         k = config.d_width
         layers = [nn.Conv2d(in_channels, k, 4, stride=2, padding=1), nn.LeakyReLU(0.2, True)]
         mult = 1
@@ -129,8 +151,10 @@ class Translator(nn.Module):
     """
 
     def __init__(self, generator: Generator, scale: float = SCALE, floor: float = 0.0,
-                 window: tuple[float, float] = (0.0, 1.0), tta: int = 1):
+                 window: tuple[float, float] = (0.0, 1.0), tta: int = 1, resolution: float = 0.5):
         super().__init__()
+        self.range_channel = generator.range_channel
+        self.resolution = float(resolution)  # m per pixel, for the range channel (the sensor at the image centre)
         if tta not in (1, 4, 8):
             raise ValueError(f"tta {tta}: 1, 4 or 8")
         self.tta = int(tta)
@@ -149,6 +173,9 @@ class Translator(nn.Module):
         y = (x * 2.0 - 1.0) * self.scale
         if ph > 0 or pw > 0:
             y = torch.nn.functional.pad(y, [0, pw, 0, ph], mode="reflect")
+        if self.range_channel:  # the image and its range as two channels, turned and flipped together
+            r = range_image(y.shape[-2], y.shape[-1], self.resolution, (h - 1) / 2.0, (w - 1) / 2.0)
+            y = torch.cat([y, r.to(y.device, y.dtype).expand(y.shape[0], 1, y.shape[-2], y.shape[-1])], 1)
         if self.tta == 1:
             out = self._image(self.generator(y))
         elif y.shape[-2] == y.shape[-1]:  # square: the turns (and flips) in one batch
@@ -157,7 +184,7 @@ class Translator(nn.Module):
             if self.tta == 8:
                 views = views + [torch.flip(v, [3]) for v in views]
             g = self._image(self.generator(torch.cat(views, 0)))
-            out = torch.zeros_like(y)
+            out = torch.zeros_like(y[:, :1])
             for i in range(self.tta):
                 gi = g[i * n:(i + 1) * n]
                 if i >= 4:
@@ -165,7 +192,7 @@ class Translator(nn.Module):
                 out = out + torch.rot90(gi, -(i % 4), [2, 3])
             out = out / float(self.tta)
         else:
-            out = torch.zeros_like(y)
+            out = torch.zeros_like(y[:, :1])
             for k in range(4):
                 for flip in range(2 if self.tta == 8 else 1):
                     t = torch.rot90(y, k, [2, 3])
@@ -197,8 +224,9 @@ def layer_table(module: nn.Module, size: int = 256) -> list[tuple[str, tuple, in
         if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d, ResidualBlock)):
             hooks.append(m.register_forward_hook(
                 lambda mod, inp, out, name=name: rows.append((name, tuple(out.shape), parameter_count(mod)))))
+    first = next(m for m in module.modules() if isinstance(m, nn.Conv2d))
     with torch.no_grad():
-        module(torch.zeros(1, 1, size, size))
+        module(torch.zeros(1, first.in_channels, size, size))
     for h in hooks:
         h.remove()
     return rows

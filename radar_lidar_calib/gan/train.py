@@ -34,7 +34,7 @@ import torch
 from torch import nn
 
 from .data import BevDataset
-from .networks import PRESETS, SCALE, Discriminator, Generator, NetworkConfig, init_weights
+from .networks import PRESETS, SCALE, Discriminator, Generator, NetworkConfig, init_weights, range_image
 
 
 @dataclass
@@ -94,9 +94,16 @@ class Generators(nn.Module):
         super().__init__()
         self.G, self.F = Generator(config), Generator(config)
 
-    def forward(self, x, y):
-        fake_y, fake_x = self.G(x), self.F(y)
-        return fake_y, fake_x, self.F(fake_y), self.G(fake_x), self.G(y), self.F(x)
+    def forward(self, x, y, rx=None, ry=None):
+        """x, y: radar and LiDAR crops; rx, ry: their range channels (None without)."""
+        G, F = self.G, self.F
+        fake_y, fake_x = G(_with(x, rx)), F(_with(y, ry))
+        return fake_y, fake_x, F(_with(fake_y, rx)), G(_with(fake_x, ry)), G(_with(y, ry)), F(_with(x, rx))
+
+
+def _with(image: torch.Tensor, channel) -> torch.Tensor:
+    """``image`` with its range channel appended (unchanged when there is none)."""
+    return image if channel is None else torch.cat([image, channel], 1)
 
 
 class Discriminators(nn.Module):
@@ -119,25 +126,34 @@ def gan_loss(mode: str):
     raise ValueError(f"gan_mode {mode!r} is not 'log' or 'lsgan'")
 
 
-def _augment(img: np.ndarray, crop: int, rng: np.random.Generator) -> np.ndarray:
+def _augment(img: np.ndarray, crop: int, rng: np.random.Generator, extra: np.ndarray | None = None):
+    """A random square crop of ``img`` (H, W), turned by a random multiple of 90 degrees and maybe
+    mirrored; and the same of ``extra`` (H, W) when given (else None)."""
     h, w = img.shape
     c = min(crop, h, w) // 4 * 4
     r0, c0 = rng.integers(0, h - c + 1), rng.integers(0, w - c + 1)
-    out = np.rot90(img[r0:r0 + c, c0:c0 + c], rng.integers(4))
-    return out[:, ::-1] if rng.random() < 0.5 else out
+    turns, flip = rng.integers(4), rng.random() < 0.5
+
+    def view(a):
+        out = np.rot90(a[r0:r0 + c, c0:c0 + c], turns)
+        return out[:, ::-1] if flip else out
+
+    return view(img), (None if extra is None else view(extra))
 
 
 def _batch(images: np.ndarray, idx, crop: int, rng, min_structure: float = 0.0, window=(0.0, 1.0),
-           blur: float = 0.0) -> torch.Tensor:
-    """Augmented crops; with ``min_structure``, crops that are nearly empty (a LiDAR BEV's open
-    ground) are drawn again, so that the discriminator sees what LiDAR structure looks like and
-    an all-black output cannot pass for a LiDAR image."""
-    crops = []
+           blur: float = 0.0, ranges: np.ndarray | None = None):
+    """Augmented crops (N, 1, c, c) in [-SCALE, SCALE]; with ``min_structure``, crops that are nearly
+    empty (a LiDAR BEV's open ground) are drawn again, so that the discriminator sees what LiDAR
+    structure looks like and an all-black output cannot pass for a LiDAR image. With ``ranges``
+    (H, W, see :func:`.networks.range_image`) also the same crops of it (else None)."""
+    crops, rcrops = [], []
     for i in idx:
         for _ in range(10):
-            c = _augment(images[i], crop, rng)
+            c, rc = _augment(images[i], crop, rng, ranges)
             if min_structure <= 0 or (c > 0).mean() >= min_structure:
                 break
+        rcrops.append(rc)
         if blur > 0:
             import cv2
 
@@ -148,7 +164,16 @@ def _batch(images: np.ndarray, idx, crop: int, rng, min_structure: float = 0.0, 
     lo, hi = float(window[0]), float(window[1])
     if lo != 0.0 or hi != 1.0:
         arr = np.clip((arr - lo) / (hi - lo), 0.0, 1.0)
-    return (torch.from_numpy(np.ascontiguousarray(arr))[:, None] * 2 - 1) * SCALE
+    out = (torch.from_numpy(np.ascontiguousarray(arr))[:, None] * 2 - 1) * SCALE
+    if ranges is None:
+        return out, None
+    return out, torch.from_numpy(np.ascontiguousarray(np.stack(rcrops), dtype=np.float32))[:, None]
+
+
+def dataset_ranges(dataset: BevDataset) -> np.ndarray:
+    """(H, W) range channel of the dataset's grid, the sensor at the image centre."""
+    rows, cols, res = dataset.grid
+    return range_image(int(rows), int(cols), float(res), (rows - 1) / 2.0, (cols - 1) / 2.0)[0, 0].numpy()
 
 
 def _distributed():
@@ -224,6 +249,7 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
     if n < world:
         raise ValueError(f"the training dataset holds {n} BEV pairs: fewer than the {world} processes")
     per_epoch = config.iterations_per_epoch or math.ceil(n / (config.batch_size * world))
+    ranges = dataset_ranges(dataset) if net_cfg.range_channel else None
     for epoch in range(start_epoch, config.epochs):
         factor = lr_factor(epoch, config.epochs)
         for opt, base in ((opt_g, config.lr), (opt_d, d_lr)):
@@ -241,11 +267,15 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
             bar = tqdm(bar, desc=f"epoch {epoch + 1}/{config.epochs}", unit="it", leave=False)
         for it in bar:
             pick = order[(it * config.batch_size + np.arange(config.batch_size)) % len(order)]
-            x = _batch(dataset.radar, pick, config.crop, rng, window=config.radar_window).to(device)
-            y = _batch(dataset.lidar, rng.integers(0, n, config.batch_size), config.crop, rng,
-                       config.min_structure, blur=config.lidar_blur).to(device)  # unpaired
+            x, rx = _batch(dataset.radar, pick, config.crop, rng, window=config.radar_window, ranges=ranges)
+            y, ry = _batch(dataset.lidar, rng.integers(0, n, config.batch_size), config.crop, rng,
+                           config.min_structure, blur=config.lidar_blur, ranges=ranges)  # unpaired
+            x, y = x.to(device), y.to(device)
+            rx, ry = (None, None) if ranges is None else (rx.to(device), ry.to(device))
             with torch.autocast(device.type, enabled=use_amp):
-                fake_y, fake_x, rec_x, rec_y, idt_y, idt_x = g_step(x, y)
+                fake_y, fake_x, rec_x, rec_y, idt_y, idt_x = g_step(x, y, rx, ry)
+                # the discriminators see each image with the range channel of where it lies
+                fake_x, fake_y = _with(fake_x, ry), _with(fake_y, rx)
                 score_x, score_y = d_step(fake_x, fake_y)
                 loss_gan = criterion(score_y, True) + criterion(score_x, True)
                 loss_cycle = l1(rec_x, x) + l1(rec_y, y)
@@ -259,7 +289,7 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
             opt_d.zero_grad(set_to_none=True)
             with torch.autocast(device.type, enabled=use_amp):
                 px, py = pool_x.query(fake_x), pool_y.query(fake_y)
-                real_x, real_y = d_step(torch.cat([x, px.detach()]), torch.cat([y, py.detach()]))
+                real_x, real_y = d_step(torch.cat([_with(x, rx), px.detach()]), torch.cat([_with(y, ry), py.detach()]))
                 b = x.shape[0]
                 loss_d = 0.5 * (criterion(real_x[:b], True) + criterion(real_x[b:], False)
                                 + criterion(real_y[:b], True) + criterion(real_y[b:], False))
