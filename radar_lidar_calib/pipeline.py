@@ -82,7 +82,8 @@ class Calibrator:
         self.grid = self.frontend.grid
         self.translator = translator or (lambda bev: bev)
         self.method = method
-        self.yaw_window, self.window = _settings(params)["yaw_window"], _settings(params)["window"]
+        settings = _settings(params)
+        self.yaw_window, self.window = settings["yaw_window"], settings["window"]
         self.stats = RunningStatistics(StatisticsConfig(min_score=float(params.get("calibration.min_score", 0.05))))
         self.params = params
         self.modes: dict[str, int] = {}

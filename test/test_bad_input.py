@@ -117,12 +117,18 @@ CASES = [  # sensor, messages (the last one is the bad one), topic, field, value
 ]
 
 
+GOOD = {"lidar": lambda: _cloud(100), "radar": _radar, "imu": lambda: _imu(stamp=STAMP + 1.0),
+        "odom": lambda: _odom(stamp=STAMP + 0.2)}
+
+
 @pytest.mark.parametrize("sensor, messages, topic, field, value", CASES,
                          ids=[f"{c[0]}-{c[3]}-{c[4][:12]}" for c in CASES])
 def test_bad_input_is_one_message_a_counter_and_no_change(node, sensor, messages, topic, field, value):
     before = node.cal.result()
+    taken = node.counts["messages"]
     for make in messages:
         node.callbacks[sensor](make())
+    assert node.counts["messages"] == taken + len(messages) - 1  # the bad one never reached the front end
     assert len(node.lines) == 1, node.lines
     line = node.lines[0]
     assert f"{topic}: {field} = " in line and value in line, line
@@ -132,6 +138,8 @@ def test_bad_input_is_one_message_a_counter_and_no_change(node, sensor, messages
     # the same again: counted, not said again
     node.callbacks[sensor](messages[-1]())
     assert node.bad.counts[key] == 2 and len(node.lines) == 1
+    node.callbacks[sensor](GOOD[sensor]())  # and the topic goes on: the next good message is taken
+    assert node.counts["messages"] == taken + len(messages) and len(node.lines) == 1, node.lines
     time.sleep(0.2)  # the front-end thread has the good messages: nothing changes either
     after = node.cal.result()
     assert (after["x"], after["y"], after["yaw"], after["pairs_used"]) == \

@@ -180,9 +180,13 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
         back = again["extrinsic"]
         assert abs(back["x"] - e["x"]) < 0.03 and abs(back["y"] - e["y"]) < 0.03
         assert abs(back["yaw"] - e["yaw"]) < math.radians(0.1)
-        # and the statistics go on from the saved ones
-        assert again["diagnostics"]["pairs_used"] == str(sum(1 for _ in saved["measurements"])) \
-            or int(again["diagnostics"]["pairs_used"]) >= int(d["pairs_used"]) - 2
+        # and the statistics go on from the saved ones: every pair used before the kill, gated alike
+        from radar_lidar_calib.config import file_params
+
+        offline = Calibrator({**defaults(), **file_params(tmp_path / "rec" / "params.yaml")})
+        offline.restore(saved)
+        assert offline.stats.used >= int(d["pairs_used"]), (offline.stats.used, d)
+        assert int(again["diagnostics"]["pairs_used"]) == offline.stats.used, (again["diagnostics"], offline.stats.used)
     finally:
         _stop(procs)
         if counter.poll() is None:

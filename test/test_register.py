@@ -67,3 +67,19 @@ def test_mutual_information_basics():
     a = rng.uniform(0, 1, (64, 64)).astype(np.float32)
     assert mutual_information(a, a, normalized=True) == pytest.approx(2.0)
     assert mutual_information(a, rng.uniform(0, 1, (64, 64)), normalized=True) < 1.2
+
+
+def test_mutual_information_equals_the_definition_from_numpys_joint_histogram():
+    rng = np.random.default_rng(3)
+    a = rng.uniform(0, 1, (80, 90)).astype(np.float32)
+    b = np.clip(0.7 * a + 0.3 * rng.uniform(0, 1, a.shape), 0, 1).astype(np.float32)
+    b[0, 0], a[0, 1] = 1.0, 0.0  # the edges of the range fall in the last and first bins
+    mask = rng.uniform(size=a.shape) < 0.6
+    for m in (None, mask):
+        aa, bb = (a, b) if m is None else (a[m], b[m])
+        joint = np.histogram2d(np.minimum(aa.ravel() * 16, 15), np.minimum(bb.ravel() * 16, 15), bins=16,
+                               range=[[0, 16], [0, 16]])[0]
+        p = joint / joint.sum()
+        pa, pb = p.sum(1), p.sum(0)
+        want = sum(p[i, j] * np.log(p[i, j] / (pa[i] * pb[j])) for i in range(16) for j in range(16) if p[i, j] > 0)
+        assert mutual_information(a, b, bins=16, mask=m) == pytest.approx(want, rel=1e-9)
