@@ -12,9 +12,12 @@ pair registered from the same CAD-like start (the truth off by 0.3 m, -0.2 m, 1 
 - SimpleITK Mattes-MI: a 2D Euler transform from the start, regular-step gradient descent
   (needs ``pip install SimpleITK``; skipped without it);
 
-with the raw radar BEV and with the shipped CycleGAN's translation. Then ``calibrate``'s whole
-loop (gtsam fusion, pairing, deskew, BEV, translation, registration, statistics) on a bag of the
-same drive: pairs per second and milliseconds per pair.
+with the raw radar BEV and with the shipped CycleGAN's translation. Then **a whole pair in
+steady state**: the ``Calibrator`` fed the drive's samples in memory (gtsam fusion, pairing,
+deskew, BEVs, translation, registration from the running estimate, statistics; no bag reading, the
+mounting known from the start, so no bootstrap), its time per pair: what the 250 ms goal is about.
+Last ``calibrate``'s whole loop on a bag of the same drive (bag reading and the bootstrap's
+full-circle yaw search included): pairs per second and milliseconds per pair.
 """
 from __future__ import annotations
 
@@ -135,6 +138,18 @@ def main() -> int:
             print(f"| {label} | {name} | {1e3 * np.median(times):.1f} | {100 * np.median(e[:, 0]):.1f} "
                   f"| {100 * np.median(e[:, 1]):.1f} | {np.degrees(np.median(e[:, 2])):.3f} | {100 * ok:.0f} % |",
                   flush=True)
+    from radar_lidar_calib.pipeline import Calibrator
+
+    samples = list(simulation_samples(sim, pairable_only=float(params["pairing.t_max"])))
+    for tname in ("none", "cyclegan"):  # a whole pair in steady state: everything the Calibrator does
+        cal = Calibrator({**params, "calibration.initial_guess": [float(v) for v in start]},
+                         make_translator(tname, grid), "mi")
+        t = time.perf_counter()
+        out = [m for sensor, sample in samples for m in cal.add(sensor, sample)] + cal.flush()
+        wall = time.perf_counter() - t
+        print(f"whole pair, steady state, --translator {tname}: {1e3 * wall / len(out):.0f} ms per pair "
+              f"({len(out)} pairs in {wall:.1f} s; fusion, pairing, deskew, BEVs, translation, registration, "
+              "statistics)", flush=True)
     import json
 
     from radar_lidar_calib.cli import main as cli

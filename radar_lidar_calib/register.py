@@ -115,13 +115,20 @@ def phase_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, yaw_cent
 
 def mutual_information(a: np.ndarray, b: np.ndarray, bins: int = 32, normalized: bool = False,
                        mask: np.ndarray | None = None) -> float:
-    """MI (nats) of two images in [0, 1] from their joint histogram (``bins`` <= 256 per axis, by
+    """MI (nats) of two 2-D images in [0, 1] (``mask``: the same shape, nonzero = counted) from their
+    joint histogram (``bins`` <= 256 per axis, by
     OpenCV's calcHist: 5 x faster than numpy's bincount on 300 x 300); ``normalized``:
     (H(a) + H(b)) / H(a, b) (1 for independent images, 2 for identical ones)."""
-    def levels(img):
-        return np.clip(np.asarray(img, np.float32) * bins, 0, bins - 1).astype(np.uint8)
+    if not 2 <= bins <= 256:
+        raise ValueError(f"bins = {bins}: 2 .. 256")
 
-    m = None if mask is None else np.asarray(mask, np.uint8)
+    def levels(img):
+        img = np.asarray(img, np.float32)
+        if img.ndim != 2:
+            raise ValueError(f"mutual_information takes 2-D images, not shape {img.shape}")
+        return np.clip(img * bins, 0, bins - 1).astype(np.uint8)
+
+    m = None if mask is None else (np.asarray(mask) != 0).astype(np.uint8)
     joint = cv2.calcHist([levels(a), levels(b)], [0, 1], m, [bins, bins], [0, bins, 0, bins]).astype(np.float64)
     p = joint / max(joint.sum(), 1.0)
     pa, pb = p.sum(1), p.sum(0)

@@ -43,7 +43,8 @@ def circular_median(angles: np.ndarray, reference_size: int = 256) -> float:
     if len(ref) > reference_size:  # quantiles keep the reference where the mass is
         ref = ref[np.linspace(0, len(ref) - 1, reference_size).round().astype(int)]
     ref = ref[np.argmin(np.abs(wrap(ref[:, None] - ref[None, :])).sum(axis=1))]
-    return float(wrap(ref + np.median(wrap(a - ref))))
+    m = float(wrap(ref + np.median(wrap(a - ref))))
+    return -np.pi if m >= np.pi else m  # wrap's rounding can give +pi
 
 
 @dataclass(slots=True)
@@ -81,7 +82,7 @@ class RunningStatistics:
     grow faster than that."""
 
     config: StatisticsConfig = field(default_factory=StatisticsConfig)
-    measurements: list = field(default_factory=list)
+    measurements: list = field(default_factory=list, init=False)  # every one, in order: only through add()
 
     def __post_init__(self):
         self._values = np.empty((64, 3))  # accepted (x, y, yaw), the first ``used`` rows

@@ -228,6 +228,7 @@ def test_the_range_channel_is_each_cells_distance_and_travels_with_crops_trainin
         np.hypot(20, 20) / 50 - 1)
     # the crops of an image and of its range channel are the same crop, turned and flipped alike
     ds = _toy_dataset(n=2, size=40)
+    ds.grid = (40, 40, 0.4)  # not the 0.5 m/px default of anything: export must pass the grid's own
     ranges = dataset_ranges(ds)
     encoded = np.round((ranges + 1) * 100).astype(np.uint8)  # an image whose pixels are their range
     rng = np.random.default_rng(3)
@@ -240,7 +241,7 @@ def test_the_range_channel_is_each_cells_distance_and_travels_with_crops_trainin
     cfg = TrainConfig(preset="tiny", epochs=1, crop=32, iterations_per_epoch=3, network={"range_channel": True})
     train(ds, tmp_path, cfg, progress=False, log=None)
     model = export_checkpoint(tmp_path / "latest.pt", tmp_path / "model.pt", tta=4)
-    tr = load_translator(model, BevGrid(40, 40, 0.5))
+    tr = load_translator(model, BevGrid(40, 40, 0.4))
     assert tr.metadata["network"]["range_channel"] and "range" in tr.metadata["normalisation"]
     state = load_checkpoint(tmp_path / "latest.pt")
     gen = Generator(NetworkConfig(**{**PRESETS["tiny"].to_dict(), "range_channel": True})).eval()
@@ -248,9 +249,11 @@ def test_the_range_channel_is_each_cells_distance_and_travels_with_crops_trainin
     assert gen.model[1].in_channels == 2
     x = torch.from_numpy(ds.radar[0].astype(np.float32) / 255)[None, None]
     with torch.no_grad():
-        rimg = range_image(40, 40, 0.5, 19.5, 19.5)
-        views = [torch.rot90(Translator(gen)._image(gen(torch.cat([torch.rot90(x * 1.8 - 0.9, k, [2, 3]), rimg], 1))),
+        rimg = range_image(40, 40, 0.4, 19.5, 19.5)
+        views = [torch.rot90(Translator(gen, resolution=0.4)._image(gen(torch.cat([torch.rot90(x * 1.8 - 0.9, k, [2, 3]), rimg], 1))),
                              -k, [2, 3]) for k in range(4)]
     assert np.abs(tr(x[0, 0].numpy()) - torch.stack(views).mean(0)[0, 0].numpy()).max() < 1e-5
     with torch.no_grad():  # other sizes: the channel is made for them
-        assert Translator(gen, tta=4)(torch.rand(1, 1, 36, 42)).shape == (1, 1, 36, 42)
+        assert Translator(gen, tta=4, resolution=0.4)(torch.rand(1, 1, 36, 42)).shape == (1, 1, 36, 42)
+    with pytest.raises(ValueError, match="resolution"):
+        Translator(gen)

@@ -48,7 +48,7 @@ PRESETS = {
 RANGE_SCALE = 100.0
 
 
-def range_image(h: int, w: int, resolution: float, row: float, col: float, scale: float = 100.0) -> torch.Tensor:
+def range_image(h: int, w: int, resolution: float, row: float, col: float, scale: float = RANGE_SCALE) -> torch.Tensor:
     """(1, 1, h, w): each cell's distance (m) from the sensor at pixel (``row``, ``col``), mapped
     linearly from [0, ``scale``] m (:data:`RANGE_SCALE`) to [-1, 1]; ``resolution`` m per pixel."""
     i = torch.arange(h, dtype=torch.float32)[:, None] - row
@@ -144,6 +144,8 @@ class Translator(nn.Module):
     ``window`` (lo, hi) (default (0, 1): off): the input is first levelled to clip((x - lo) / (hi - lo), 0, 1),
     the radar normalisation the generator was trained with (``TrainConfig.radar_window``).
 
+    ``resolution`` (m per pixel): the grid's, for a generator with a range channel (required then).
+
     ``tta`` (default 1: off): 4 averages the outputs of the four 90-degree turns of the input (turned
     back), 8 also of their mirror images (the turns and flips the generator was trained on). What
     the generator draws from radar-only returns changes with the turn and averages down; what the
@@ -151,9 +153,11 @@ class Translator(nn.Module):
     """
 
     def __init__(self, generator: Generator, scale: float = SCALE, floor: float = 0.0,
-                 window: tuple[float, float] = (0.0, 1.0), tta: int = 1, resolution: float = 0.5):
+                 window: tuple[float, float] = (0.0, 1.0), tta: int = 1, resolution: float = 0.0):
         super().__init__()
         self.range_channel = generator.range_channel
+        if self.range_channel and not resolution > 0:
+            raise ValueError("a generator with a range channel needs the grid's resolution (m per pixel)")
         self.resolution = float(resolution)  # m per pixel, for the range channel (the sensor at the image centre)
         if tta not in (1, 4, 8):
             raise ValueError(f"tta {tta}: 1, 4 or 8")

@@ -213,7 +213,7 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
     start_epoch, history = 0, []
     if resume:
         state = load_checkpoint(resume)
-        if json.loads(state["network"]) != net_cfg.to_dict():
+        if NetworkConfig(**json.loads(state["network"])).to_dict() != net_cfg.to_dict():  # older files: defaults
             raise ValueError(f"--resume {resume}: trained with network {json.loads(state['network'])}, "
                              f"not the {net_cfg.to_dict()} of --preset {config.preset}")
         gens.load_state_dict(state["generators"])
