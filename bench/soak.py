@@ -6,7 +6,8 @@ a 4 Hz radar, a 100 Hz IMU and 10 Hz odometry, for MINUTES; memory and latency o
 The stream is a parked vehicle in the simulated street canyon (the same scans again with new
 stamps, so every pair is a real registration): LiDAR clouds are two OS1-64 turns (131 072
 points) with their times squeezed into 0.05 s. Every 10 s it samples each node's resident memory
-(/proc/PID/status VmRSS, the registration worker included) and the calibration node's
+(/proc/PID/status VmRSS, the registration worker included; the calibration node also without it)
+and the calibration node's
 /diagnostics (latency, pairs processed and dropped); at the end it prints the resident memory
 after warm-up (the first 2 minutes) against the end, and the latency's median and maximum.
 """
@@ -29,10 +30,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 NODES = ("trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node")
 
 
-def rss_mb(pid: int) -> float:
-    """Resident memory (MB) of ``pid`` and its children (the registration worker)."""
+def rss_mb(pid: int, with_children: bool = True) -> float:
+    """Resident memory (MB) of ``pid`` and (``with_children``) its children (the registration worker)."""
     total = 0.0
-    for p in [pid] + children(pid):
+    for p in [pid] + (children(pid) if with_children else []):
         try:
             for line in Path(f"/proc/{p}/status").read_text().splitlines():
                 if line.startswith("VmRSS:"):
@@ -146,6 +147,7 @@ def main() -> int:
                 row = {"t_s": round(time.monotonic() - start, 1), "dead": " ".join(dead),
                        "feed_lag_s": round(feed_lag[0], 2),
                        **{f"rss_mb {n}": round(rss_mb(p.pid), 1) for n, p in procs.items()},
+                       "rss_mb calibration_node alone": round(rss_mb(procs["calibration_node"].pid, False), 1),
                        **{k: diag.get(k, "") for k in ("latency_ms_mean", "latency_ms_max", "pairs_processed",
                                                        "pairs_dropped", "pairs_used", "inbox", "inbox_dropped")}}
                 rows.append(row)

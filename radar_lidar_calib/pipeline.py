@@ -206,8 +206,11 @@ def init_registration_worker(params: dict) -> None:
 
     import torch
 
+    from .nodes.common import fixed_mmap_threshold
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the node, which stops this process
     torch.set_num_threads(1)
+    fixed_mmap_threshold()
     _WORKER = Registrar(params)
 
 

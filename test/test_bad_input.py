@@ -380,3 +380,34 @@ def test_a_parameter_file_with_an_unknown_name_or_a_wrong_type_stops_the_node(tm
         out = subprocess.run([str(exe), "--ros-args", "--params-file", str(f)], capture_output=True, text=True,
                              timeout=120)
         assert out.returncode == 2 and say in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def test_a_registration_worker_that_cannot_start_is_not_made_again_for_every_pair(node):
+    """A worker that dies at once (e.g. a broken install) costs pairs, counted, and the node backs
+    off before making another: not one process per pair, and the estimate stays."""
+    from concurrent.futures.process import BrokenProcessPool
+    from types import SimpleNamespace
+
+    class Broken:
+        def submit(self, *args, **kwargs):
+            raise BrokenProcessPool("A child process terminated abruptly")
+
+    made = []
+
+    def pool():
+        if node.pool is None:
+            node.pool, node.pool_started = Broken(), time.monotonic()
+            made.append(time.monotonic())
+        return node.pool
+
+    node._stop_pool()  # the real worker goes; from now on every one made dies at once
+    node._pool, node._stop_pool = pool, lambda: setattr(node, "pool", None)
+    before = node.cal.result()
+    image = np.zeros(node.grid.shape, np.float32)
+    t0 = time.monotonic()
+    for k in range(30):  # 3 s of pairs at 10 Hz
+        node._enqueue(SimpleNamespace(radar_bev=image, lidar_bev=image, stamp=STAMP + k, mode="imu+odometry"))
+        time.sleep(0.1)
+    assert 2 <= len(made) <= 4, [round(t - t0, 2) for t in made]  # 1 s, then 2 s between tries
+    assert node.bad.counts["registration BrokenProcessPool"] >= 2 and node.worker.is_alive()
+    assert node.cal.result()["pairs_used"] == before["pairs_used"] == 25

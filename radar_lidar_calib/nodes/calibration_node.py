@@ -126,6 +126,7 @@ class CalibrationNode(Node):
         if self.state_path:  # its own thread: a YAML dump and an fsync never hold up the executor
             self._schedule_save()
         self.pool = None
+        self.pool_started, self.pool_backoff = 0.0, 0.0  # s: when the worker was made; wait before the next
         self._pool()
         self.front = threading.Thread(target=self._front, name="front_end", daemon=True)
         self.worker = threading.Thread(target=self._work, name="registration", daemon=True)
@@ -241,7 +242,16 @@ class CalibrationNode(Node):
                     return
                 self.bad.report(exc, "registration")
                 if isinstance(exc, (BrokenProcessPool, TimeoutError)):
+                    lived = time.monotonic() - self.pool_started
                     self._stop_pool()
+                    if lived < 10.0:  # a worker that cannot even start: do not spawn one per pair
+                        self.pool_backoff = min(2.0 * self.pool_backoff or 1.0, 30.0)
+                        until = time.monotonic() + self.pool_backoff
+                        with self.wake:  # new pairs wake it; only a stop cuts the wait short
+                            while self.running and time.monotonic() < until:
+                                self.wake.wait(until - time.monotonic())
+                    else:
+                        self.pool_backoff = 0.0
                 continue
             try:
                 if pair.mode != self.last_mode:
@@ -269,6 +279,7 @@ class CalibrationNode(Node):
         """The registration worker process: translation and registration run there, so they hold
         no lock the executor and the front end need (the GIL included)."""
         if self.pool is None and self.running:
+            self.pool_started = time.monotonic()
             self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
                                             initializer=init_registration_worker, initargs=(dict(self.params),))
         return self.pool

@@ -127,12 +127,27 @@ def publish_node_diagnostics(node, publisher, values: dict, bad: "BadInput", war
     publisher.publish(arr)
 
 
+def fixed_mmap_threshold(size: int = 128 * 1024) -> bool:
+    """glibc only: serve every allocation of ``size`` bytes or more (BEV images, clouds, scans) by
+    its own mmap, returned to the system when freed. By default glibc raises that threshold to
+    the largest block freed so far, after which such blocks come from the heap, which then grows
+    by fragmentation with every message (the calibration node's resident memory rose 0.65 MB/min
+    in the 30-minute soak that way). True when set; elsewhere nothing happens."""
+    import ctypes
+
+    try:
+        return bool(ctypes.CDLL(None).mallopt(-3, int(size)))  # -3: M_MMAP_THRESHOLD (malloc.h)
+    except (OSError, AttributeError):
+        return False
+
+
 def main_for(node_class, argv=None, name: str | None = None) -> int:
     """Init rclpy with ``argv`` (ROS args included), spin ``node_class``; 0 on a clean stop,
     2 on a configuration error (one line on stderr)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
+    fixed_mmap_threshold()
     rclpy.init(args=sys.argv if argv is None else argv)  # rclpy's own SIGINT / SIGTERM handlers shut it down
     nodes = []
     try:
