@@ -175,6 +175,10 @@ def test_commands_refuse_bad_inputs_with_one_line(tmp_path, capsys):
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     assert main(["export", str(tmp_path / "junk.pt"), "--out", str(tmp_path / "m.pt")]) == 1
     assert "not a radar_lidar_calib training checkpoint" in capsys.readouterr().err
+    partial = {k: v for k, v in load_checkpoint(tmp_path / "t" / "latest.pt").items() if k != "data"}
+    torch.save(partial, tmp_path / "partial.pt")  # tensors and numbers, but no data summary
+    assert main(["export", str(tmp_path / "partial.pt"), "--out", str(tmp_path / "m.pt")]) == 1
+    assert "not a radar_lidar_calib training checkpoint (no data)" in capsys.readouterr().err
     with pytest.raises(ValueError, match="not the .* of --preset small"):
         train(ds, tmp_path / "t2", TrainConfig(preset="small", epochs=2, crop=32, iterations_per_epoch=2),
               resume=str(tmp_path / "t" / "latest.pt"), progress=False, log=None)

@@ -346,6 +346,8 @@ def _cpu(v):
 def load_checkpoint(path: str | Path) -> dict:
     """A checkpoint with plain types only (``weights_only=True``: nothing arbitrary is unpickled)."""
     state = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(state, dict) or not {"generators", "network", "epoch"} <= set(state):
-        raise ValueError(f"{path}: not a radar_lidar_calib training checkpoint")
+    need = {"generators", "network", "epoch", "config", "data"}  # what train writes and export reads
+    if not isinstance(state, dict) or not need <= set(state):
+        missing = sorted(need - set(state)) if isinstance(state, dict) else ["everything"]
+        raise ValueError(f"{path}: not a radar_lidar_calib training checkpoint (no {', '.join(missing)})")
     return state
