@@ -34,8 +34,8 @@ def circular_mean(angles: np.ndarray) -> float:
 def circular_median(angles: np.ndarray, reference_size: int = 256) -> float:
     """The angle (rad, wrapped to [-pi, pi)) that minimises the summed absolute angular distance
     to ``angles`` (rad): the median of the deviations from a reference angle, the sample medoid of
-    at most ``reference_size`` quantiles of them. O(n) in time and memory (a full medoid would be
-    O(n^2): 1.6 GB of temporaries after an hour of 4 Hz pairs)."""
+    at most ``reference_size`` quantiles of them. O(n log n) in time (a sort), O(n) in memory (a full
+    medoid would be O(n^2): 1.6 GB of temporaries after an hour of 4 Hz pairs)."""
     a = wrap(np.ravel(angles))
     if not len(a):
         return float("nan")
@@ -77,9 +77,9 @@ class StatisticsConfig:
 
 @dataclass
 class RunningStatistics:
-    """Every measurement taken in (about 250 bytes each), the accepted (x, y, yaw) in one array,
-    and the last ``stable_pairs`` robust estimates: O(n) per pair, no per-pair temporaries that
-    grow faster than that."""
+    """Every measurement taken in (a few hundred bytes each), the accepted (x, y, yaw) in one
+    array, and the last ``stable_pairs`` robust estimates: O(n log n) per accepted pair (the
+    medians), with temporaries of O(n)."""
 
     config: StatisticsConfig = field(default_factory=StatisticsConfig)
     measurements: list = field(default_factory=list, init=False)  # every one, in order: only through add()

@@ -130,9 +130,9 @@ def publish_node_diagnostics(node, publisher, values: dict, bad: "BadInput", war
 def fixed_mmap_threshold(size: int = 128 * 1024) -> bool:
     """glibc only: serve every allocation of ``size`` bytes or more (BEV images, clouds, scans) by
     its own mmap, returned to the system when freed. By default glibc raises that threshold to
-    the largest block freed so far, after which such blocks come from the heap, which then grows
-    by fragmentation with every message (the calibration node's resident memory rose 0.65 MB/min
-    in the 30-minute soak that way). True when set; elsewhere nothing happens."""
+    the largest block freed so far, after which such blocks come from the heap, where they can
+    fragment it (in the 30-minute soaks the calibration node grew 0.65 MB/min before this and
+    0.26 after, in runs under different load). True when set; elsewhere nothing happens."""
     import ctypes
 
     try:
