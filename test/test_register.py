@@ -83,3 +83,43 @@ def test_mutual_information_equals_the_definition_from_numpys_joint_histogram():
         pa, pb = p.sum(1), p.sum(0)
         want = sum(p[i, j] * np.log(p[i, j] / (pa[i] * pb[j])) for i in range(16) for j in range(16) if p[i, j] > 0)
         assert mutual_information(a, b, bins=16, mask=m) == pytest.approx(want, rel=1e-9)
+
+
+def test_mi_on_simulated_translated_pairs_is_not_pulled_to_whole_pixels():
+    """The street canyon's x (0.204 m = 0.41 px past a whole pixel) through the shipped CycleGAN:
+    on the sharp images the MI of the interpolated radar peaks at whole-pixel shifts and the pairs
+    split between the pixels either side (a -13 cm median); the slight blur of the last pass
+    removes the pull."""
+    from radar_lidar_calib.config import defaults
+    from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
+    from radar_lidar_calib.datasets.sources import simulation_samples
+    from radar_lidar_calib.pipeline import Calibrator
+    from radar_lidar_calib.transforms import planar
+    from radar_lidar_calib.translate import make_translator
+
+    sim = Simulation(SimConfig(scene="street_canyon", duration=6.0, seed=21))
+    truth = np.array(planar(sim.rig.T_lidar_radar))
+    params = {**defaults(), **sim.parameters(), "calibration.initial_guess": truth.tolist()}
+    grid = BevGrid.from_params(params)
+    translator = make_translator("cyclegan", grid)
+    cal = Calibrator(params, translator, "mi", keep_pairs=100)
+    cal.process = lambda pair: cal.take(pair, *truth, 1.0)  # only the deskewed BEV pairs are wanted here
+    for sensor, sample in simulation_samples(sim, pairable_only=0.05):
+        cal.add(sensor, sample)
+    cal.flush()
+    assert len(cal.last_pairs) >= 18
+    start = truth + [0.3, -0.2, np.radians(1.0)]
+    errors = {}
+    for blur in ((1.5, 0.75), (1.5, 0.0)):
+        found = [mi_register(translator(p.radar_bev), p.lidar_bev, grid, start=start, window=(1.5, 1.5, 0.05),
+                             blur=blur) for p, _ in cal.last_pairs]
+        errors[blur] = np.array([[r.x, r.y] for r in found]) - truth[:2]
+
+    def on_whole_pixels(e):  # the share of pairs whose x lies within an eighth of a pixel of a whole pixel
+        frac = (e[:, 0] + truth[0]) / grid.resolution % 1.0
+        return np.mean(np.minimum(frac, 1 - frac) < 0.125)
+
+    new, sharp = errors[(1.5, 0.75)], errors[(1.5, 0.0)]
+    assert on_whole_pixels(sharp) > 0.35 and on_whole_pixels(new) < 0.2, (on_whole_pixels(sharp), on_whole_pixels(new))
+    assert abs(np.median(new[:, 0])) < 0.05 < abs(np.median(sharp[:, 0])), (np.median(new, 0), np.median(sharp, 0))
+    assert np.std(new[:, 0]) < 0.129  # below the paper's per-pair std in x
