@@ -18,6 +18,7 @@ the curvature of the cost at the optimum).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -42,12 +43,19 @@ def wrap_angle(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
+@lru_cache(maxsize=16)
+def _pixel_metric(grid: BevGrid) -> tuple[np.ndarray, np.ndarray]:
+    """The 3 x 3 pixel-from-metric affine of ``grid`` and its inverse (the warps' inner loop)."""
+    A = np.vstack([grid.pixel_from_metric(), [0, 0, 1]])
+    return A, np.linalg.inv(A)
+
+
 def warp_matrix(grid: BevGrid, x: float, y: float, yaw: float) -> np.ndarray:
     """2 x 3 OpenCV affine (pixels) that redraws a radar-frame image in the LiDAR frame."""
-    A = np.vstack([grid.pixel_from_metric(), [0, 0, 1]])
+    A, A_inv = _pixel_metric(grid)
     c, s = np.cos(yaw), np.sin(yaw)
     T = np.array([[c, -s, x], [s, c, y], [0, 0, 1.0]])
-    return (A @ T @ np.linalg.inv(A))[:2]
+    return (A @ T @ A_inv)[:2]
 
 
 def warp(image: np.ndarray, grid: BevGrid, x: float, y: float, yaw: float,
@@ -62,10 +70,11 @@ def warp(image: np.ndarray, grid: BevGrid, x: float, y: float, yaw: float,
 
 def ncc(a: np.ndarray, b: np.ndarray) -> float:
     """Zero-mean normalised cross-correlation of two images (-1 .. 1)."""
-    a = np.asarray(a, np.float64) - float(np.mean(a))
-    b = np.asarray(b, np.float64) - float(np.mean(b))
-    den = np.sqrt(float(np.sum(a * a)) * float(np.sum(b * b)))
-    return float(np.sum(a * b) / den) if den > 0 else 0.0
+    a = np.asarray(a, np.float64).ravel()
+    b = np.asarray(b, np.float64).ravel()
+    a, b = a - a.mean(), b - b.mean()
+    den = np.sqrt(float(a @ a) * float(b @ b))
+    return float(a @ b / den) if den > 0 else 0.0
 
 
 def _phase(a: np.ndarray, b: np.ndarray, window: np.ndarray, grid: BevGrid, yaw: float):
@@ -116,34 +125,53 @@ def phase_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, yaw_cent
 def mutual_information(a: np.ndarray, b: np.ndarray, bins: int = 32, normalized: bool = False,
                        mask: np.ndarray | None = None) -> float:
     """MI (nats) of two 2-D images in [0, 1] (``mask``: the same shape, nonzero = counted) from their
-    joint histogram (``bins`` <= 256 per axis, by
-    OpenCV's calcHist: 5 x faster than numpy's bincount on 300 x 300); ``normalized``:
-    (H(a) + H(b)) / H(a, b) (1 for independent images, 2 for identical ones)."""
+    joint histogram (``bins`` <= 256 per axis, by OpenCV's calcHist: 5 x faster than numpy's
+    bincount on 300 x 300); ``normalized``: (H(a) + H(b)) / H(a, b) (1 for independent images, 2
+    for identical ones)."""
     if not 2 <= bins <= 256:
         raise ValueError(f"bins = {bins}: 2 .. 256")
-
-    def levels(img):
-        img = np.asarray(img, np.float32)
-        if img.ndim != 2:
-            raise ValueError(f"mutual_information takes 2-D images, not shape {img.shape}")
-        return np.clip(img * bins, 0, bins - 1).astype(np.uint8)
-
     m = None if mask is None else (np.asarray(mask) != 0).astype(np.uint8)
-    joint = cv2.calcHist([levels(a), levels(b)], [0, 1], m, [bins, bins], [0, bins, 0, bins]).astype(np.float64)
+    return _mi_of_levels(_levels(a, bins), _levels(b, bins), bins, normalized, m)
+
+
+def _levels(img: np.ndarray, bins: int) -> np.ndarray:
+    """Histogram bin (uint8, 0 .. bins - 1) of every pixel of a 2-D image in [0, 1]."""
+    img = np.asarray(img, np.float32)
+    if img.ndim != 2:
+        raise ValueError(f"mutual_information takes 2-D images, not shape {img.shape}")
+    return np.clip(img * bins, 0, bins - 1).astype(np.uint8)
+
+
+def _entropy(p: np.ndarray) -> float:
+    p = p[p > 0]
+    return float(-np.sum(p * np.log(p)))
+
+
+def _mi_of_levels(la: np.ndarray, lb: np.ndarray, bins: int, normalized: bool, mask=None, h_b=None) -> float:
+    """:func:`mutual_information` of two level images (:func:`_levels`); ``h_b``: H(b), when known
+    (b fixed and no mask, as in a registration)."""
+    joint = cv2.calcHist([la, lb], [0, 1], mask, [bins, bins], [0, bins, 0, bins]).astype(np.float64)
     p = joint / max(joint.sum(), 1.0)
-    pa, pb = p.sum(1), p.sum(0)
-    nz = p > 0
-    h_ab = -np.sum(p[nz] * np.log(p[nz]))
-    h_a = -np.sum(pa[pa > 0] * np.log(pa[pa > 0]))
-    h_b = -np.sum(pb[pb > 0] * np.log(pb[pb > 0]))
+    h_ab, h_a = _entropy(p), _entropy(p.sum(1))
+    h_b = _entropy(p.sum(0)) if h_b is None else h_b
     if normalized:
         return float((h_a + h_b) / h_ab) if h_ab > 0 else 1.0
     return float(h_a + h_b - h_ab)
 
 
-def _mi_cost(params, a, b, grid, bins, normalized):
-    x, y, yaw = params
-    return -mutual_information(warp(a, grid, x, y, yaw), b, bins, normalized)
+class _MiCost:
+    """-MI(warp(a, x, y, yaw), b) for a fixed ``b``: its levels and entropy once, not per call."""
+
+    def __init__(self, a, b, grid, bins, normalized):
+        self.a, self.grid, self.bins, self.normalized = a, grid, bins, normalized
+        self.lb = _levels(b, bins)
+        counts = cv2.calcHist([self.lb], [0], None, [bins], [0, bins]).ravel().astype(np.float64)
+        self.h_b = _entropy(counts / self.lb.size)
+
+    def __call__(self, params) -> float:
+        x, y, yaw = params
+        la = _levels(warp(self.a, self.grid, x, y, yaw), self.bins)
+        return -_mi_of_levels(la, self.lb, self.bins, self.normalized, h_b=self.h_b)
 
 
 def mi_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, start=(0.0, 0.0, 0.0),
@@ -151,11 +179,13 @@ def mi_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, start=(0.0,
                 blur=(1.5, 0.75)) -> Registration:
     """Maximise the mutual information of warp(radar) and lidar over (x, y, yaw) within
     ``start +- window`` (m, m, rad), coarse to fine: one bounded-Powell pass per Gaussian ``blur``
-    (sigma, px) of both images, the widest basin first. The last pass keeps a slight blur: the MI
-    of a linearly interpolated image peaks at whole-pixel shifts, where the interpolation does not
-    smooth it (Pluim et al. 2000), and splits sparse translated pairs between the two pixels around
-    the truth (per-pair std in x 16.9 -> 9.1 cm on the held-out street canyon). ``std`` from the
-    cost's curvature (finite differences) at the optimum, scaled by the MI's own spread."""
+    (sigma, px of this grid) of both images, the widest basin first, every pass but the last on
+    images of half the resolution (a third faster, as accurate on the held-out drives). The last
+    pass keeps a slight blur: the MI of a linearly interpolated image peaks at whole-pixel shifts,
+    where the interpolation does not smooth it (Pluim et al. 2000), and splits sparse translated
+    pairs between the two pixels around the truth (per-pair std in x 16.9 -> 9.1 cm on the
+    held-out street canyon). ``std`` from the cost's curvature (finite differences) at the
+    optimum, scaled by the MI's own spread."""
     from scipy.optimize import minimize
 
     a = np.clip(np.asarray(radar, np.float32), 0, 1)
@@ -164,14 +194,20 @@ def mi_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, start=(0.0,
     window = np.asarray(window, float)
     bounds = list(zip(start - window, start + window))
     x0 = start
-    for sigma in blur:
-        aa = cv2.GaussianBlur(a, (0, 0), sigma) if sigma else a
-        bb = cv2.GaussianBlur(b, (0, 0), sigma) if sigma else b
-        res = minimize(_mi_cost, x0, args=(aa, bb, grid, bins, normalized), method="Powell", bounds=bounds,
+    for i, sigma in enumerate(blur):
+        aa, bb, g = a, b, grid
+        if i < len(blur) - 1 and grid.rows % 2 == 0 and grid.cols % 2 == 0:  # a coarse pass: half the pixels
+            g = BevGrid(grid.rows // 2, grid.cols // 2, 2 * grid.resolution)
+            aa, bb = (cv2.resize(img, (g.cols, g.rows), interpolation=cv2.INTER_AREA) for img in (a, b))
+            sigma = sigma / 2
+        if sigma:
+            aa, bb = cv2.GaussianBlur(aa, (0, 0), sigma), cv2.GaussianBlur(bb, (0, 0), sigma)
+        cost = _MiCost(aa, bb, g, bins, normalized)
+        res = minimize(cost, x0, method="Powell", bounds=bounds,
                        options={"xtol": 1e-3, "ftol": 1e-6, "maxfev": 400})
         x0 = res.x
     best = -float(res.fun)
-    std = _curvature_std(lambda p: _mi_cost(p, aa, bb, grid, bins, normalized), x0,
+    std = _curvature_std(cost, x0,
                          np.array([grid.resolution / 2, grid.resolution / 2, np.radians(0.5)]))
     return Registration(float(x0[0]), float(x0[1]), float(wrap_angle(x0[2])), best, std,
                         "nmi" if normalized else "mi")

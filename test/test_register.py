@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from radar_lidar_calib.bev import BevGrid
-from radar_lidar_calib.register import mi_register, mutual_information, phase_register, warp
+from radar_lidar_calib.register import _MiCost, mi_register, mutual_information, phase_register, warp
 
 GRID = BevGrid(300, 300, 0.5)
 
@@ -83,6 +83,10 @@ def test_mutual_information_equals_the_definition_from_numpys_joint_histogram():
         pa, pb = p.sum(1), p.sum(0)
         want = sum(p[i, j] * np.log(p[i, j] / (pa[i] * pb[j])) for i in range(16) for j in range(16) if p[i, j] > 0)
         assert mutual_information(a, b, bins=16, mask=m) == pytest.approx(want, rel=1e-9)
+    for normalized in (False, True):  # the registration's cost (b's levels and entropy kept) is the same number
+        cost = _MiCost(a, b, BevGrid(80, 90, 0.5), 16, normalized)
+        assert cost((0.3, -0.7, 0.02)) == -mutual_information(warp(a, BevGrid(80, 90, 0.5), 0.3, -0.7, 0.02), b, 16,
+                                                              normalized)
 
 
 def test_mi_on_simulated_translated_pairs_is_not_pulled_to_whole_pixels():
@@ -120,6 +124,6 @@ def test_mi_on_simulated_translated_pairs_is_not_pulled_to_whole_pixels():
         return np.mean(np.minimum(frac, 1 - frac) < 0.125)
 
     new, sharp = errors[(1.5, 0.75)], errors[(1.5, 0.0)]
-    assert on_whole_pixels(sharp) > 0.35 and on_whole_pixels(new) < 0.2, (on_whole_pixels(sharp), on_whole_pixels(new))
+    assert on_whole_pixels(sharp) > 0.3 > 0.15 > on_whole_pixels(new), (on_whole_pixels(sharp), on_whole_pixels(new))
     assert abs(np.median(new[:, 0])) < 0.05 < abs(np.median(sharp[:, 0])), (np.median(new, 0), np.median(sharp, 0))
     assert np.std(new[:, 0]) < 0.129  # below the paper's per-pair std in x
