@@ -31,6 +31,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=6.0)
     ap.add_argument("--trace", action="store_true", help="tracemalloc: the allocations that grew most")
+    ap.add_argument("--trim", type=float, default=0.0,
+                    help="call glibc's malloc_trim(0) every TRIM s (0: never): growth that it takes back is "
+                         "free memory the heap kept (fragmentation), what stays is held")
     args = ap.parse_args()
     import rclpy
 
@@ -50,7 +53,8 @@ def main() -> int:
     radar = np.roll(lidar, 2, 0) * 0.8 + 0.05 * rng.random(lidar.shape).astype(np.float32)
     if args.trace:
         tracemalloc.start(25)
-    base, start, k = None, time.time(), 0
+    base, start, k, trimmed = None, time.time(), 0, time.time()
+    import ctypes
     try:
         while time.time() - start < args.minutes * 60:
             t = 1.6e9 + 0.01 * k  # 100 Hz poses, 20 Hz LiDAR BEVs, 4 Hz radar BEVs
@@ -61,6 +65,9 @@ def main() -> int:
                 node.callbacks["radar_bev"](image_message(radar, t, "radar", T))
             if k % 100 == 0:
                 time.sleep(0.1)
+                if args.trim and time.time() - trimmed > args.trim:
+                    ctypes.CDLL(None).malloc_trim(0)
+                    trimmed = time.time()
             if k % 3000 == 0:
                 traced = tracemalloc.get_traced_memory()[0] / 1e6 if args.trace else float("nan")
                 print(f"{(time.time() - start) / 60:.1f} min: pairs {node.counts['pairs_processed']}, dropped "

@@ -321,3 +321,23 @@ def test_when_registration_is_slower_the_oldest_waiting_pair_is_dropped_and_coun
     finally:
         node.close()
         node.destroy_node()
+
+
+def test_release_free_memory_hands_a_fragmented_heap_back():
+    """What the nodes' trim timer does: blocks freed between kept ones stay resident until
+    malloc_trim (glibc, as on every ROS 2 Jazzy tier-1 platform)."""
+    code = """
+import sys
+from pathlib import Path
+from radar_lidar_calib.nodes.common import release_free_memory
+def rss():
+    return next(int(l.split()[1]) for l in Path("/proc/self/status").read_text().splitlines() if l.startswith("VmRSS"))
+blocks = [bytearray(60_000) for _ in range(3000)]  # 180 MB from the heap (under the mmap threshold)
+kept = blocks[::20]  # every 20th kept: the heap cannot shrink from its top
+del blocks
+before = rss()
+print(release_free_memory(), before, rss())
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    released, before, after = out.stdout.split()
+    assert released == "True" and int(before) - int(after) > 100_000, out.stdout  # kB: over 100 MB back

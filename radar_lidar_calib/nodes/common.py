@@ -141,6 +141,23 @@ def fixed_mmap_threshold(size: int = 128 * 1024) -> bool:
         return False
 
 
+def release_free_memory() -> bool:
+    """glibc only: hand the heap's free pages back to the system (malloc_trim(0), every arena, the
+    middle of the heap too). A long-running node frees and reallocates messages from several
+    executor threads, each with its own arena; what they keep free counts as resident until
+    trimmed. True when something was released; elsewhere nothing happens."""
+    import ctypes
+
+    try:
+        return bool(ctypes.CDLL(None).malloc_trim(0))
+    except (OSError, AttributeError):
+        return False
+
+
+#: s between :func:`release_free_memory` calls in every node process
+TRIM_PERIOD = 30.0
+
+
 def main_for(node_class, argv=None, name: str | None = None) -> int:
     """Init rclpy with ``argv`` (ROS args included), spin ``node_class``; 0 on a clean stop,
     2 on a configuration error (one line on stderr)."""
@@ -153,6 +170,7 @@ def main_for(node_class, argv=None, name: str | None = None) -> int:
     try:
         classes = node_class if isinstance(node_class, (list, tuple)) else [node_class]
         nodes = [c() for c in classes]
+        trim = steady_timer(nodes[0], TRIM_PERIOD, release_free_memory)  # noqa: F841 -- kept for the spin
         executor = MultiThreadedExecutor()
         for n in nodes:
             executor.add_node(n)
