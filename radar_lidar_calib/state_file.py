@@ -70,7 +70,7 @@ def read_state(path: str | Path) -> dict | None:
         if doc.get("version") != VERSION or not isinstance(state.get("measurements", []), list):
             raise ValueError(f"version {doc.get('version')!r}")
         for row in state.get("measurements", []):
-            if len(row) != 5:
+            if len(row) not in (5, 6):  # stamp, x, y, yaw, score[, accepted] (accepted since stop 13)
                 raise ValueError(f"measurement {row!r}")
         state["measurements"] = [[np.nan if v is None else float(v) for v in row] for row in state.get("measurements", [])]
         return state

@@ -119,6 +119,31 @@ class RunningStatistics:
             self._history.append(self._estimate)
         return m
 
+    def load(self, measurements) -> None:
+        """Take in ``measurements`` whose ``accepted`` was decided before (a state file), without
+        gating them again: O(n log n) in all, where :meth:`add` one by one is O(n^2 log n) (minutes
+        for a day of 4 Hz pairs). The estimate and the convergence history come out as they would
+        from adding them one by one with the gating that accepted them."""
+        ms = list(measurements)
+        for m in ms:
+            m.yaw = float(wrap(m.yaw))
+        self.measurements.extend(ms)
+        new = np.array([(m.x, m.y, m.yaw) for m in ms if m.accepted], float).reshape(-1, 3)
+        if not len(new):
+            return
+        n = self._used + len(new)
+        if n > len(self._values):
+            grown = np.empty((max(n, 2 * len(self._values)), 3))
+            grown[: self._used] = self._values[: self._used]
+            self._values = grown
+        self._values[self._used: n] = new
+        first = max(self._used + 1, n - self._history.maxlen + 1)  # the estimates the history keeps
+        self._used = n
+        for k in range(first, n + 1):
+            a = self._values[:k]
+            self._estimate = np.array([np.median(a[:, 0]), np.median(a[:, 1]), circular_median(a[:, 2])])
+            self._history.append(self._estimate)
+
     def _accepted(self) -> np.ndarray:
         return self._values[: self._used]
 

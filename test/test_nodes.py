@@ -95,19 +95,27 @@ def test_state_file_round_trip_restores_the_statistics(tmp_path):
     params = defaults()
     cal = Calibrator(params)
     rng = np.random.default_rng(0)
-    for k in range(30):
-        cal.stats.add(Measurement(float(k), 0.2 + 0.01 * rng.normal(), 0.02 + 0.01 * rng.normal(),
+    for k in range(60):
+        wild = k in (12, 30, 31)  # outside the gate: rejected online, and must stay rejected
+        cal.stats.add(Measurement(float(k), 0.2 + 0.01 * rng.normal() + 3.0 * wild, 0.02 + 0.01 * rng.normal(),
                                   -3.12 + 0.001 * rng.normal(), 0.3))
     path = write_state(tmp_path / "state.yaml", cal.result(), cal.state())
     r = cal.result()
     line = next(t for t in path.read_text().splitlines() if t.startswith("static_transform_publisher:"))
     assert line.endswith(f"--x {r['x']:.6f} --y {r['y']:.6f} --z 0 --yaw {r['yaw']:.8f} --pitch 0 --roll 0 "
                          "--frame-id lidar --child-frame-id radar")
+    saved = read_state(path)
     again = Calibrator(params)
-    again.restore(read_state(path))
-    a, b = cal.result(), again.result()
-    assert a["pairs_used"] == b["pairs_used"] == 30
-    assert b["x"] == a["x"] and b["yaw"] == a["yaw"] and b["std"] == a["std"]
+    again.restore(saved)
+    replayed = Calibrator(params)  # a state file from before the decisions were saved: gated again
+    replayed.restore({**saved, "measurements": [row[:5] for row in saved["measurements"]]})
+    a = cal.result()
+    for b in (again.result(), replayed.result()):
+        assert a["pairs_used"] == b["pairs_used"] == 57 and b["pairs_total"] == 60
+        assert b["x"] == a["x"] and b["yaw"] == a["yaw"] and b["std"] == a["std"]
+        assert b["covariance"] == a["covariance"] and b["converged"] == a["converged"] is True
+    assert [m.accepted for m in again.stats.measurements] == [m.accepted for m in cal.stats.measurements]
+    assert np.array_equal(np.array(again.stats._history), np.array(cal.stats._history))  # the convergence rule's input
     assert again.frontend.estimate == tuple(a[k] for k in ("x", "y", "yaw"))  # the radar deskews at once
     assert again.bootstrap is None
     (tmp_path / "junk.yaml").write_text("hello: [1, 2\n")
