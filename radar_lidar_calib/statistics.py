@@ -47,6 +47,11 @@ def circular_median(angles: np.ndarray, reference_size: int = 256) -> float:
     return -np.pi if m >= np.pi else m  # wrap's rounding can give +pi
 
 
+def robust_estimate(values: np.ndarray) -> np.ndarray:
+    """(x, y, yaw) of n x 3 accepted values (m, m, rad): the medians, circular for yaw."""
+    return np.array([np.median(values[:, 0]), np.median(values[:, 1]), circular_median(values[:, 2])])
+
+
 @dataclass(slots=True)
 class Measurement:
     """One pair's estimate of T_lidar_radar: stamp (s), x, y (m), yaw (rad), score; whether it
@@ -114,14 +119,13 @@ class RunningStatistics:
                 self._values = np.concatenate([self._values, np.empty_like(self._values)])
             self._values[self._used] = (m.x, m.y, m.yaw)
             self._used += 1
-            a = self._values[: self._used]
-            self._estimate = np.array([np.median(a[:, 0]), np.median(a[:, 1]), circular_median(a[:, 2])])
+            self._estimate = robust_estimate(self._values[: self._used])
             self._history.append(self._estimate)
         return m
 
     def load(self, measurements) -> None:
         """Take in ``measurements`` whose ``accepted`` was decided before (a state file), without
-        gating them again: O(n log n) in all, where :meth:`add` one by one is O(n^2 log n) (minutes
+        gating them again: O(n log n) in all, where :meth:`add` one by one is O(n^2 log n) (hours
         for a day of 4 Hz pairs). The estimate and the convergence history come out as they would
         from adding them one by one with the gating that accepted them."""
         ms = list(measurements)
@@ -140,8 +144,7 @@ class RunningStatistics:
         first = max(self._used + 1, n - self._history.maxlen + 1)  # the estimates the history keeps
         self._used = n
         for k in range(first, n + 1):
-            a = self._values[:k]
-            self._estimate = np.array([np.median(a[:, 0]), np.median(a[:, 1]), circular_median(a[:, 2])])
+            self._estimate = robust_estimate(self._values[:k])
             self._history.append(self._estimate)
 
     def _accepted(self) -> np.ndarray:
