@@ -92,25 +92,34 @@ def phase_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, yaw_cent
     """Rotation search with phase correlation for the translation (see the module docstring).
 
     ``yaw_window`` (rad): search ``yaw_center +- yaw_window`` (pi: any yaw, e.g. MulRan's
-    backwards LiDAR); the best coarse candidate is refined at a tenth of ``yaw_step``.
+    backwards LiDAR); the best candidate is refined twice, each time at the vertex of the
+    parabola through it and its neighbours at +- half and +- an eighth of ``yaw_step`` (6 phase
+    correlations, where a scan at a tenth of the step took 21).
     """
     a = np.asarray(radar, np.float32)
     b = np.asarray(lidar, np.float32)
     window = cv2.createHanningWindow((grid.cols, grid.rows), cv2.CV_32F)
     best = (-1.0, 0.0, 0.0, 0.0)
 
-    def scan(yaws):
+    scores: dict[float, float] = {}
+
+    def score(yaw: float) -> float:
         nonlocal best
-        for yaw in yaws:
-            rotated = warp(a, grid, 0.0, 0.0, yaw)
-            du, dv, response = _phase(rotated, b, window, grid, yaw)
-            if response > best[0]:
-                best = (response, yaw, du, dv)
+        if yaw not in scores:
+            du, dv, scores[yaw] = _phase(warp(a, grid, 0.0, 0.0, yaw), b, window, grid, yaw)
+            if scores[yaw] > best[0]:
+                best = (scores[yaw], yaw, du, dv)
+        return scores[yaw]
 
     n = max(1, int(np.ceil(2 * yaw_window / yaw_step)))
-    scan(yaw_center + np.linspace(-yaw_window, yaw_window, n, endpoint=yaw_window < np.pi))
-    coarse = best[1]
-    scan(coarse + np.linspace(-yaw_step, yaw_step, 21))
+    for yaw in yaw_center + np.linspace(-yaw_window, yaw_window, n, endpoint=yaw_window < np.pi):
+        score(float(yaw))
+    for d in (yaw_step / 2, yaw_step / 8):  # refine: the vertex of the parabola through the best and +- d
+        c = best[1]
+        f0, fm, fp = score(c), score(c - d), score(c + d)
+        curvature = fm - 2 * f0 + fp
+        if curvature < 0:
+            score(float(np.clip(c + 0.5 * d * (fm - fp) / curvature, c - d, c + d)))
     response, yaw, du, dv = best
     # the LiDAR image is the rotated radar image shifted by (du, dv) px: back to metres (REP 103 BEV)
     x, y = -dv * grid.resolution, -du * grid.resolution
