@@ -170,7 +170,7 @@ def main_for(node_class, argv=None, name: str | None = None) -> int:
     try:
         classes = node_class if isinstance(node_class, (list, tuple)) else [node_class]
         nodes = [c() for c in classes]
-        trim = steady_timer(nodes[0], TRIM_PERIOD, release_free_memory)  # noqa: F841 -- kept for the spin
+        steady_timer(nodes[0], TRIM_PERIOD, release_free_memory)  # the node keeps its timers
         executor = MultiThreadedExecutor()
         for n in nodes:
             executor.add_node(n)

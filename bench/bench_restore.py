@@ -1,0 +1,44 @@
+"""Restoring the calibration node's state: ``Calibrator.restore`` of N saved measurements, with the
+accept decisions the state file keeps (loaded as they are) and without them (a state file from
+before stop 13: every measurement gated again, with a fresh robust estimate after each).
+
+    .venv/bin/python bench/bench_restore.py [--n 20000]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=20000, help="measurements (20 000: 83 minutes of 4 Hz pairs)")
+    args = ap.parse_args()
+    from radar_lidar_calib.config import defaults
+    from radar_lidar_calib.pipeline import Calibrator
+
+    rng = np.random.default_rng(0)
+    rows = [[float(k), 0.2 + 0.05 * rng.normal(), 0.02 + 0.05 * rng.normal(), -3.12 + 0.002 * rng.normal(), 0.3]
+            for k in range(args.n)]
+    saved = Calibrator(defaults())
+    saved.restore({"measurements": rows})  # gated once, as online
+    state = saved.state()
+    for label, st in (("with the decisions (state file since stop 13)", state),
+                      ("gated again (older state files)", {**state, "measurements": [r[:5] for r in state["measurements"]]})):
+        cal = Calibrator(defaults())
+        t = time.perf_counter()
+        cal.restore(st)
+        wall = time.perf_counter() - t
+        assert cal.result()["x"] == saved.result()["x"]
+        print(f"restore {args.n} measurements, {label}: {wall:.2f} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
