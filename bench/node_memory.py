@@ -39,7 +39,7 @@ def main() -> int:
 
     from radar_lidar_calib.messages import image_message, message_types
     from radar_lidar_calib.nodes.calibration_node import CalibrationNode
-    from radar_lidar_calib.nodes.common import fixed_mmap_threshold
+    from radar_lidar_calib.nodes.common import fixed_mmap_threshold, release_free_memory
     from radar_lidar_calib.odometry import OdometrySample, odometry_message
 
     fixed_mmap_threshold()  # as the executables do
@@ -54,7 +54,6 @@ def main() -> int:
     if args.trace:
         tracemalloc.start(25)
     base, start, k, trimmed = None, time.time(), 0, time.time()
-    import ctypes
     try:
         while time.time() - start < args.minutes * 60:
             t = 1.6e9 + 0.01 * k  # 100 Hz poses, 20 Hz LiDAR BEVs, 4 Hz radar BEVs
@@ -66,7 +65,7 @@ def main() -> int:
             if k % 100 == 0:
                 time.sleep(0.1)
                 if args.trim and time.time() - trimmed > args.trim:
-                    ctypes.CDLL(None).malloc_trim(0)
+                    release_free_memory()  # as the nodes' trim timer does
                     trimmed = time.time()
             if k % 3000 == 0:
                 traced = tracemalloc.get_traced_memory()[0] / 1e6 if args.trace else float("nan")

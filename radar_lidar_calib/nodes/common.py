@@ -133,12 +133,7 @@ def fixed_mmap_threshold(size: int = 128 * 1024) -> bool:
     the largest block freed so far, after which such blocks come from the heap, where they can
     fragment it (in the 30-minute soaks the calibration node grew 0.65 MB/min before this and
     0.26 after, in runs under different load). True when set; elsewhere nothing happens."""
-    import ctypes
-
-    try:
-        return bool(ctypes.CDLL(None).mallopt(-3, int(size)))  # -3: M_MMAP_THRESHOLD (malloc.h)
-    except (OSError, AttributeError):
-        return False
+    return _glibc("mallopt", -3, int(size))  # -3: M_MMAP_THRESHOLD (malloc.h)
 
 
 def release_free_memory() -> bool:
@@ -146,10 +141,16 @@ def release_free_memory() -> bool:
     middle of the heap too). A long-running node frees and reallocates messages from several
     executor threads, each with its own arena; what they keep free counts as resident until
     trimmed. True when something was released; elsewhere nothing happens."""
+    return _glibc("malloc_trim", 0)
+
+
+def _glibc(name: str, *args: int) -> bool:
+    """glibc's malloc function ``name`` called with ``args``: whether it returned nonzero; False
+    where the C library has no such function."""
     import ctypes
 
     try:
-        return bool(ctypes.CDLL(None).malloc_trim(0))
+        return bool(getattr(ctypes.CDLL(None), name)(*args))
     except (OSError, AttributeError):
         return False
 
