@@ -126,6 +126,7 @@ class CalibrationNode(Node):
         if self.state_path:  # its own thread: a YAML dump and an fsync never hold up the executor
             self._schedule_save()
         self.pool = None
+        self.registering = 0  # the pair in the worker now: pending as much as the queued ones
         self.pool_started, self.pool_backoff = 0.0, 0.0  # s: when the worker was made; wait before the next
         self._pool()
         self.front = threading.Thread(target=self._front, name="front_end", daemon=True)
@@ -228,6 +229,7 @@ class CalibrationNode(Node):
                 if not self.running:
                     return
                 ready, pair = self.queue.popleft()
+                self.registering = 1
             try:
                 with self.lock:
                     start = self.cal.start()
@@ -237,7 +239,9 @@ class CalibrationNode(Node):
                     m = self.cal.take(pair, x, y, yaw, score, radar)
                     self.counts["pairs_processed"] += 1
                     self.last_stamp = pair.stamp
+                    self.registering = 0
             except Exception as exc:  # a failed registration (or a lost worker, made again) costs one pair
+                self.registering = 0
                 if not self.running:
                     return
                 self.bad.report(exc, "registration")
@@ -403,7 +407,7 @@ class CalibrationNode(Node):
             "std_x": std[0], "std_y": std[1], "std_yaw_deg": math.degrees(std[2]) if np.isfinite(std[2]) else float("nan"),
             "pairs_used": s["pairs_used"], "pairs_rejected": s["pairs_rejected"], "pairs_bootstrap": boot,
             "converged": s["converged"], "pairs_processed": self.counts["pairs_processed"],
-            "pairs_dropped": self.counts["pairs_dropped"], "pairs_pending": len(self.queue),
+            "pairs_dropped": self.counts["pairs_dropped"], "pairs_pending": len(self.queue) + self.registering,
             "latency_ms_mean": 1e3 * float(lat.mean()), "latency_ms_max": 1e3 * float(lat.max()),
             "deskew_modes": modes, "messages": self.counts["messages"], "inbox": self.inbox.qsize(),
             "inbox_dropped": self.counts["inbox_dropped"],
