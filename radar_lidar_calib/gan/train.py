@@ -316,7 +316,17 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
                                                                        if k not in ("epoch",)))
     if world > 1:
         _check_in_sync(gens)
+        _leave_process_group()
     return {"history": history, "rank": rank, "world": world}
+
+
+def _leave_process_group() -> None:
+    """Wait for every rank, then tear the process group down: left to the interpreter's exit, gloo's
+    threads can be killed mid-flight ("terminate called without an active exception")."""
+    import torch.distributed as dist
+
+    dist.barrier()
+    dist.destroy_process_group()
 
 
 def _check_in_sync(module: nn.Module) -> None:
