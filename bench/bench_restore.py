@@ -1,6 +1,7 @@
-"""Restoring the calibration node's state: ``Calibrator.restore`` of N saved measurements, with the
-accept decisions the state file keeps (loaded as they are) and without them (a state file from
-before stop 13: every measurement gated again, with a fresh robust estimate after each).
+"""The calibration node's state with N measurements: writing and reading the state file (time and
+Python's peak traced memory) and ``Calibrator.restore``, with the accept decisions the state file
+keeps (loaded as they are) and without them (a state file from before stop 13: every measurement
+gated again, with a fresh robust estimate after each).
 
     .venv/bin/python bench/bench_restore.py [--n 20000]
 """
@@ -8,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +25,7 @@ def main() -> int:
     args = ap.parse_args()
     from radar_lidar_calib.config import defaults
     from radar_lidar_calib.pipeline import Calibrator
+    from radar_lidar_calib.state_file import read_state, write_state
 
     rng = np.random.default_rng(0)
     rows = [[float(k), 0.2 + 0.05 * rng.normal(), 0.02 + 0.05 * rng.normal(), -3.12 + 0.002 * rng.normal(), 0.3]
@@ -29,6 +33,19 @@ def main() -> int:
     saved = Calibrator(defaults())
     saved.restore({"measurements": rows})  # gated once, as online
     state = saved.state()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "state.yaml"
+        for label, run in (("write", lambda: write_state(path, saved.result(with_pairs=False), saved.state())),
+                           ("read", lambda: read_state(path))):
+            t = time.perf_counter()
+            run()
+            wall = time.perf_counter() - t
+            tracemalloc.start()
+            run()
+            peak = tracemalloc.get_traced_memory()[1] / 1e6
+            tracemalloc.stop()
+            print(f"{label} the state file of {args.n} measurements ({path.stat().st_size / 1e6:.1f} MB): "
+                  f"{wall:.2f} s, peak traced {peak:.1f} MB", flush=True)
     for label, st in (("with the decisions (state file since stop 13)", state),
                       ("gated again (older state files)", {**state, "measurements": [r[:5] for r in state["measurements"]]})):
         cal = Calibrator(defaults())

@@ -154,21 +154,21 @@ class Calibrator:
         """What a restart needs to lose nothing: the estimate and every measurement taken in."""
         return {"estimate": [float(v) for v in self.stats.estimate],
                 "bootstrap_estimate": None if self.boot_estimate is None else [float(v) for v in self.boot_estimate],
-                "measurements": [[m.stamp, m.x, m.y, m.yaw, m.score, int(m.accepted)] for m in self.stats.measurements],
+                "measurements": self.stats.table(),  # (n, 6): stamp, x, y, yaw, score, accepted
                 "bootstrap_pairs": len(self.skipped) + self.restored_bootstrap_pairs}  # every pair outside the statistics
 
     def restore(self, state: dict) -> None:
         """Take back :meth:`state`: the measurements with the decisions taken on them (a state file
         from before those were saved: through the gating again), the radar's mounting is the
         restored estimate (no bootstrap)."""
-        rows = state.get("measurements", [])
-        if all(len(r) == 6 for r in rows):
-            self.stats.load(Measurement(float(t), float(x), float(y), float(yaw), float(score), bool(ok),
-                                        "" if ok else "rejected before the restart")
-                            for t, x, y, yaw, score, ok in rows)
+        rows = np.asarray(state.get("measurements", []), float)
+        rows = rows.reshape(-1, rows.shape[-1] if rows.size else 6)
+        if rows.shape[1] == 6:
+            self.stats.load(Measurement(t, x, y, yaw, score, bool(ok), "" if ok else "rejected before the restart")
+                            for t, x, y, yaw, score, ok in rows.tolist())
         else:
-            for stamp, x, y, yaw, score, *_ in rows:
-                self.stats.add(Measurement(float(stamp), float(x), float(y), float(yaw), float(score)))
+            for stamp, x, y, yaw, score, *_ in rows.tolist():
+                self.stats.add(Measurement(stamp, x, y, yaw, score))
         est = self.stats.estimate if self.stats.used else np.asarray(state.get("estimate", [np.nan] * 3), float)
         if np.all(np.isfinite(est)):
             self.boot_estimate = np.asarray(est, float)

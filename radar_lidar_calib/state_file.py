@@ -3,9 +3,15 @@
 Written atomically (a temporary file in the same folder, fsync, rename), so a reader -- or a
 restart after SIGKILL -- sees the previous file or the whole new one, never half of one. It also
 holds the equivalent ``static_transform_publisher`` command. Read back by :func:`read_state`.
+
+The measurements (version 2) are one block of comma-separated rows under ``measurements``, the
+columns named by ``measurement_columns``: written by one format operation per 4096 rows and read by
+numpy, so a day of 4 Hz pairs saves in about a second, where YAML lists of Python numbers
+(version 1, still read) took seconds per 20 000 rows and a Python object per number.
 """
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 
@@ -14,8 +20,11 @@ import yaml
 
 from .config import write_text_atomic
 from .errors import ConfigError
+from .statistics import TABLE_COLUMNS
 
-VERSION = 1
+VERSION = 2
+_ROW = ",".join(["%r"] * (len(TABLE_COLUMNS) - 1) + ["%d"]) + "\n"  # repr: the shortest exact text of a float
+_ROWS_PER_FORMAT = 4096
 
 
 # libyaml when PyYAML has it (4x faster than the pure-Python one: 0.4 s for 20 000 measurements), same text
@@ -43,36 +52,70 @@ def _clean(value):
     return value
 
 
+def measurement_text(table: np.ndarray, indent: str = "  ") -> str:
+    """The rows of ``table`` ((n, 6), :data:`~.statistics.TABLE_COLUMNS`) as comma-separated lines,
+    each float exact (its repr), ``accepted`` as 0 / 1."""
+    table = np.asarray(table, float).reshape(-1, len(TABLE_COLUMNS))
+    row = indent + _ROW
+    return "".join((row * len(block)) % tuple(block.ravel().tolist())
+                   for block in (table[k: k + _ROWS_PER_FORMAT] for k in range(0, len(table), _ROWS_PER_FORMAT)))
+
+
 def write_state(path: str | Path, result: dict, state: dict) -> Path:
-    """Write the state (``Calibrator.result()`` without its pair list, plus ``Calibrator.state()``)."""
+    """Write the state (``Calibrator.result()`` without its pair list, plus ``Calibrator.state()``,
+    whose ``measurements`` is the (n, 6) table)."""
     summary = {k: v for k, v in result.items() if k != "pairs"}
     cmd = None
     if all(result.get(k) is not None and math.isfinite(result[k]) for k in ("x", "y", "yaw")):
         cmd = static_transform_command(result["x"], result["y"], result["yaw"], result["parent_frame"],
                                        result["child_frame"])
+    rest = {k: v for k, v in state.items() if k != "measurements"}
     doc = {"version": VERSION, "T_lidar_radar": _clean(summary), "static_transform_publisher": cmd,
-           "state": _clean(state)}
-    text = "# radar_lidar_calib calibration state (written atomically; restored at start)\n" + yaml.dump(
-        doc, Dumper=_DUMPER, sort_keys=False, default_flow_style=None, width=10_000)
+           "state": _clean(rest), "measurement_columns": list(TABLE_COLUMNS)}
+    text = ("# radar_lidar_calib calibration state (written atomically; restored at start)\n"
+            + yaml.dump(doc, Dumper=_DUMPER, sort_keys=False, default_flow_style=None, width=10_000)
+            + "measurements: |\n" + measurement_text(state.get("measurements", np.zeros((0, len(TABLE_COLUMNS))))))
     write_text_atomic(path, text)
     return Path(path)
 
 
+def _measurement_table(doc: dict) -> np.ndarray:
+    """The (n, 5 or 6) measurements of a state file of either version."""
+    if doc.get("version") == 1:  # YAML lists: stamp, x, y, yaw, score[, accepted] (accepted since stop 13)
+        rows = doc["state"].get("measurements", [])
+        if not isinstance(rows, list):
+            raise ValueError(f"measurements {type(rows).__name__}")
+        for row in rows:
+            if not isinstance(row, list) or len(row) not in (5, 6) or len(row) != len(rows[0]):
+                raise ValueError(f"measurement {row!r}")
+        return np.array([[np.nan if v is None else float(v) for v in row] for row in rows], float).reshape(
+            -1, len(rows[0]) if rows else len(TABLE_COLUMNS))
+    if doc.get("version") != VERSION:
+        raise ValueError(f"version {doc.get('version')!r}")
+    if tuple(doc.get("measurement_columns", ())) != TABLE_COLUMNS:
+        raise ValueError(f"measurement_columns {doc.get('measurement_columns')!r}, not {list(TABLE_COLUMNS)}")
+    text = doc.get("measurements") or ""
+    if not isinstance(text, str):
+        raise ValueError(f"measurements {type(text).__name__}, not comma-separated rows")
+    if not text.strip():
+        return np.zeros((0, len(TABLE_COLUMNS)))
+    table = np.loadtxt(io.StringIO(text), delimiter=",", ndmin=2, dtype=float)
+    if table.shape[1] != len(TABLE_COLUMNS):
+        raise ValueError(f"measurements with {table.shape[1]} columns, not {len(TABLE_COLUMNS)}")
+    return table
+
+
 def read_state(path: str | Path) -> dict | None:
-    """The saved ``Calibrator.state()`` (None when the file does not exist); a file that is not a
-    state file is a :class:`~.errors.ConfigError` naming it."""
+    """The saved ``Calibrator.state()`` (None when the file does not exist), its ``measurements``
+    an (n, 6) array (n, 5 from files before stop 13); a file that is not a state file is a
+    :class:`~.errors.ConfigError` naming it."""
     path = Path(path)
     if not path.exists():
         return None
     try:
         doc = yaml.load(path.read_text(), Loader=_LOADER)
-        state = doc["state"]
-        if doc.get("version") != VERSION or not isinstance(state.get("measurements", []), list):
-            raise ValueError(f"version {doc.get('version')!r}")
-        for row in state.get("measurements", []):
-            if len(row) not in (5, 6):  # stamp, x, y, yaw, score[, accepted] (accepted since stop 13)
-                raise ValueError(f"measurement {row!r}")
-        state["measurements"] = [[np.nan if v is None else float(v) for v in row] for row in state.get("measurements", [])]
+        state = dict(doc["state"])
+        state["measurements"] = _measurement_table(doc)
         return state
     except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, ValueError) as exc:
         raise ConfigError(f"{path}: not a radar_lidar_calib state file ({type(exc).__name__}: {exc})") from exc

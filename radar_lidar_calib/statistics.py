@@ -80,6 +80,10 @@ class StatisticsConfig:
     stable_pairs: int = 10
 
 
+#: the columns of :meth:`RunningStatistics.table` (and of the state file's measurements)
+TABLE_COLUMNS = ("stamp", "x", "y", "yaw", "score", "accepted")
+
+
 @dataclass
 class RunningStatistics:
     """Every measurement taken in (a few hundred bytes each), the accepted (x, y, yaw) in one
@@ -92,6 +96,7 @@ class RunningStatistics:
     def __post_init__(self):
         self._values = np.empty((64, 3))  # accepted (x, y, yaw), the first ``used`` rows
         self._used = 0
+        self._table = np.empty((64, len(TABLE_COLUMNS)))  # every measurement's row, the first len(measurements)
         self._history = deque(maxlen=max(int(self.config.stable_pairs), 1))  # estimates after accepted pairs
         self._estimate = np.full(3, np.nan)
 
@@ -113,6 +118,7 @@ class RunningStatistics:
         else:
             m.accepted = True
         m.yaw = float(wrap(m.yaw))
+        self._append_rows([m])
         self.measurements.append(m)
         if m.accepted:
             if self._used == len(self._values):
@@ -131,6 +137,7 @@ class RunningStatistics:
         ms = list(measurements)
         for m in ms:
             m.yaw = float(wrap(m.yaw))
+        self._append_rows(ms)
         self.measurements.extend(ms)
         new = np.array([(m.x, m.y, m.yaw) for m in ms if m.accepted], float).reshape(-1, 3)
         if not len(new):
@@ -146,6 +153,19 @@ class RunningStatistics:
         for k in range(first, n + 1):
             self._estimate = robust_estimate(self._values[:k])
             self._history.append(self._estimate)
+
+    def _append_rows(self, ms: list) -> None:
+        n, k = len(self.measurements), len(ms)
+        if n + k > len(self._table):
+            grown = np.empty((max(n + k, 2 * len(self._table)), self._table.shape[1]))
+            grown[:n] = self._table[:n]
+            self._table = grown
+        self._table[n: n + k] = [(m.stamp, m.x, m.y, m.yaw, m.score, float(m.accepted)) for m in ms]
+
+    def table(self) -> np.ndarray:
+        """Every measurement as a row of :data:`TABLE_COLUMNS` (stamp s, x m, y m, yaw rad, score,
+        accepted 1/0), in order: a copy, O(n) with no Python object per row (the state file's)."""
+        return self._table[: len(self.measurements)].copy()
 
     def _accepted(self) -> np.ndarray:
         return self._values[: self._used]

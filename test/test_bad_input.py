@@ -215,7 +215,7 @@ def test_a_full_disk_keeps_the_old_state_file_and_the_estimate(node, monkeypatch
     monkeypatch.setattr(_os, "fsync", full)  # the real writer: its data never reaches the disk
     node.save_state()
     monkeypatch.undo()
-    assert open(path).read() == old and read_state(path)["measurements"]
+    assert open(path).read() == old and len(read_state(path)["measurements"])
     from pathlib import Path as _P
 
     assert not list(_P(path).parent.glob(f".{_P(path).name}.*"))  # no temporary file left behind

@@ -123,8 +123,10 @@ class CalibrationNode(Node):
         steady_timer(self, float(p["node.diagnostics_period"]), self.publish_diagnostics)
         self.save_lock = threading.Lock()
         self.saver = None
+        self.stopped = threading.Event()  # set by close(): the saver's wait ends
         if self.state_path:  # its own thread: a YAML dump and an fsync never hold up the executor
-            self._schedule_save()
+            self.saver = threading.Thread(target=self._save_periodically, name="state_saver", daemon=True)
+            self.saver.start()
         self.pool = None
         self.registering = 0  # the pair in the worker now: pending as much as the queued ones
         self.pool_started, self.pool_backoff = 0.0, 0.0  # s: when the worker was made; wait before the next
@@ -446,19 +448,15 @@ class CalibrationNode(Node):
         arr.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(arr)
 
-    def _schedule_save(self) -> None:
-        def periodic():
+    def _save_periodically(self) -> None:
+        """The saver thread: the state file every ``node.state_period`` s until :meth:`close` (one
+        thread for the node's life, not one per save)."""
+        period = float(self.params["node.state_period"])
+        while not self.stopped.wait(period):
             try:
                 self.save_state()
-            except Exception as exc:  # noqa: BLE001 -- the next save is scheduled whatever happened
+            except Exception as exc:  # noqa: BLE001 -- the next save comes whatever happened
                 self.bad.report(exc, f"state file {self.state_path}")
-            finally:
-                if self.running:
-                    self._schedule_save()
-
-        self.saver = threading.Timer(float(self.params["node.state_period"]), periodic)
-        self.saver.daemon = True
-        self.saver.start()
 
     def save_state(self) -> None:
         """Write the state file (atomically); one writer at a time, each with a fresh snapshot."""
@@ -480,8 +478,9 @@ class CalibrationNode(Node):
         self._stop_pool()  # a pair in flight is given up: the statistics stay as they are
         self.front.join(timeout=30)
         self.worker.join(timeout=30)
+        self.stopped.set()
         if self.saver is not None:
-            self.saver.cancel()
+            self.saver.join(timeout=30)
         self.save_state()
 
 
