@@ -43,6 +43,14 @@ def rss_mb(pid: int, with_children: bool = True) -> float:
     return total
 
 
+def rss_slope(rows: list[dict], node: str) -> float:
+    """Least-squares slope (MB/min) of ``node``'s resident memory over the samples ``rows``."""
+    if len(rows) < 3:
+        return float("nan")
+    t = np.array([r["t_s"] for r in rows]) / 60.0
+    return float(np.polyfit(t, np.array([r[f"rss_mb {node}"] for r in rows]), 1)[0])
+
+
 def children(pid: int) -> list[int]:
     out = []
     for task in Path("/proc").glob("[0-9]*"):
@@ -171,8 +179,11 @@ def main() -> int:
         w.writerows(rows)
     warm = [r for r in rows if r["t_s"] >= 120] or rows
     print(f"\n{args.minutes:g} min; resident memory after warm-up (2 min) -> end, MB:")
-    for n in NODES:
-        print(f"  {n}: {warm[0][f'rss_mb {n}']} -> {rows[-1][f'rss_mb {n}']} (max {max(r[f'rss_mb {n}'] for r in warm)})")
+    for n in [*NODES, "calibration_node alone"]:
+        at = {m: next((r[f"rss_mb {n}"] for r in rows if r["t_s"] >= 60 * m), None) for m in (2, 10, 20, 30)}
+        print(f"  {n}: {warm[0][f'rss_mb {n}']} -> {rows[-1][f'rss_mb {n}']} (max {max(r[f'rss_mb {n}'] for r in warm)}); "
+              f"at 2/10/20/30 min {' / '.join(str(v) for v in at.values())}; slope after warm-up "
+              f"{rss_slope(warm, n):+.2f} MB/min, over the second half {rss_slope(warm[len(warm) // 2:], n):+.2f}")
     lat = [float(r["latency_ms_mean"]) for r in warm if r["latency_ms_mean"] not in ("", "nan")]
     lat_max = [float(r["latency_ms_max"]) for r in warm if r["latency_ms_max"] not in ("", "nan")]
     if lat:

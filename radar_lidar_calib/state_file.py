@@ -27,7 +27,7 @@ _ROW = ",".join(["%r"] * (len(TABLE_COLUMNS) - 1) + ["%d"]) + "\n"  # repr: the 
 _ROWS_PER_FORMAT = 4096
 
 
-# libyaml when PyYAML has it (4x faster than the pure-Python one: 0.4 s for 20 000 measurements), same text
+# libyaml when PyYAML has it (faster than the pure-Python one), same text; the measurements bypass it
 _DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 _LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
