@@ -176,12 +176,13 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
     procs = [_start(n, *ros_args, log=logs[n]) for n in ("trajectory_node", "radar_bev_node", "lidar_bev_node")]
     calib = _start("calibration_node", *calib_args, log=logs["calibration_node"])
     procs.append(calib)
-    counter = subprocess.Popen([sys.executable, str(HERE / "helpers" / "topic_counter.py"), "40"],
+    counter = subprocess.Popen([sys.executable, str(HERE / "helpers" / "topic_counter.py"), "60"],
                                stdout=subprocess.PIPE, stderr=logs["counter"], text=True)
     try:
         time.sleep(3)
+        # half speed: on a loaded 2-core machine the four nodes at full speed formed as few as 7 pairs
         played = subprocess.run([str(BIN / "bag_player"), str(tmp_path / "rec" / "bag"), "--wait-for-subscribers",
-                                 "20", "--quiet"], capture_output=True, text=True, timeout=180)
+                                 "20", "--rate", "0.5", "--quiet"], capture_output=True, text=True, timeout=180)
         assert played.returncode == 0, played.stderr
         got = _listen()  # a separate, late subscriber: the extrinsic is latched
         counts = json.loads(counter.communicate(timeout=120)[0].strip().splitlines()[-1])
@@ -189,7 +190,7 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
         assert e["frame_id"] == "lidar" and e["child_frame_id"] == "radar"
         assert abs(e["x"] - truth["x"]) < 0.15 and abs(e["y"] - truth["y"]) < 0.15, (e, truth, d)
         assert abs(math.degrees(e["yaw"]) - truth["yaw_deg"]) < 0.5, (e, truth)
-        assert int(d["pairs_used"]) >= 8 and d["pairs_dropped"] == "0" and int(d["messages"]) > 500, d
+        assert int(d["pairs_used"]) >= 8 and d["pairs_dropped"] == "0" and int(d["messages"]) > 500, json.dumps(d)
         assert "imu+odometry" in d["deskew_modes"]
         # the other nodes worked too: deskewed BEVs and the fused trajectory reached a subscriber
         assert counts["/radar/bev"] >= 10 and counts["/lidar/bev"] >= 25 and counts["/trajectory"] > 300, counts

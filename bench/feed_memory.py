@@ -1,0 +1,136 @@
+"""Resident memory of one subscriber process fed synthetic BEVs over DDS, to tell the transport from
+the node (issue 8): ``--mode bare`` is a bare rclpy subscriber to the calibration node's topics,
+``--mode node`` the calibration_node executable itself (MI on the raw radar, state file every 10 s).
+
+    .venv/bin/python bench/feed_memory.py --mode bare|node [--minutes 15] [--domain 42]
+
+A thread here publishes, in real time, a 300 x 300 float32 LiDAR BEV at 20 Hz (360 kB), a radar BEV
+at 4 Hz and odometry at 100 Hz (parked: every pair is the same registration, so pairs come fast).
+Every 10 s it prints the subscriber's VmRSS and RssAnon (MB) and the node's pairs_processed.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+TOPICS = ("/lidar/bev", "/radar/bev", "/radar/bev_raw")
+
+
+def status_mb(pid: int, key: str) -> float:
+    """``key`` (VmRSS, RssAnon, ...) of /proc/PID/status in MB."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith(key + ":"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def feed(stop: threading.Event) -> None:
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from radar_lidar_calib.messages import image_message, message_types
+    from radar_lidar_calib.odometry import OdometrySample, odometry_message
+
+    T = message_types("rclpy")
+    node = rclpy.create_node("feed_memory_stream")
+    qos = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
+    rng = np.random.default_rng(0)
+    lidar = np.zeros((300, 300), np.float32)
+    lidar[rng.integers(0, 300, 500), rng.integers(0, 300, 500)] = 1.0
+    radar = np.roll(lidar, 2, 0) * 0.8 + 0.05 * rng.random(lidar.shape).astype(np.float32)
+    pub_lidar, pub_radar = (node.create_publisher(T.Image, t, qos) for t in TOPICS[:2])
+    pub_pose = node.create_publisher(T.msg("nav_msgs/msg/Odometry"), "/trajectory", qos)
+    t0, k = time.time(), 0
+    while not stop.is_set():
+        t = t0 + 0.01 * k
+        if t > time.time():
+            time.sleep(t - time.time())
+        pub_pose.publish(odometry_message(OdometrySample(t, np.eye(4)), T))
+        if k % 5 == 0:
+            pub_lidar.publish(image_message(lidar, t - 0.05, "lidar", T))
+        if k % 25 == 0:
+            pub_radar.publish(image_message(radar, t, "radar", T))
+        k += 1
+    node.destroy_node()
+
+
+def bare_subscriber() -> None:
+    """A subscriber that takes every message and keeps nothing (the node's QoS, its trim timer)."""
+    import rclpy
+
+    from radar_lidar_calib.messages import message_types
+    from radar_lidar_calib.nodes.common import fixed_mmap_threshold, release_free_memory, sensor_qos
+
+    fixed_mmap_threshold()
+    rclpy.init()
+    T = message_types("rclpy")
+    node = rclpy.create_node("feed_memory_bare")
+    qos = {"node.sensor_qos": "reliable"}
+    for topic in TOPICS:
+        node.create_subscription(T.Image, topic, lambda m: np.frombuffer(m.data, np.uint8).sum(), sensor_qos(qos, 20))
+    node.create_subscription(T.msg("nav_msgs/msg/Odometry"), "/trajectory", lambda m: None, sensor_qos(qos, 2000))
+    node.create_timer(30.0, release_free_memory)
+    rclpy.spin(node)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mode", choices=("bare", "node", "_bare_subscriber"), required=True)
+    ap.add_argument("--minutes", type=float, default=15.0)
+    ap.add_argument("--domain", type=int, default=42, help="ROS_DOMAIN_ID, apart from other runs")
+    args = ap.parse_args()
+    if args.mode == "_bare_subscriber":
+        bare_subscriber()
+        return 0
+    os.environ["ROS_DOMAIN_ID"] = str(args.domain)
+    state = Path(tempfile.mkdtemp()) / "state.yaml"
+    cmd = [sys.executable, __file__, "--mode", "_bare_subscriber"] if args.mode == "bare" else [
+        str(Path(sys.executable).parent / "calibration_node"), "--ros-args",
+        "-p", "calibration.initial_guess:=[0.2, 0.0, -3.12]", "-p", "node.sensor_qos:=reliable",
+        "-p", f"node.state_file:={state}", "-p", "node.state_period:=10.0"]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    rclpy.init()
+    diag: dict = {}
+    listener = rclpy.create_node("feed_memory_listener")
+    listener.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diag.update(
+        {kv.key: kv.value for s in m.status for kv in s.values}), 10)
+    threading.Thread(target=rclpy.spin, args=(listener,), daemon=True).start()
+    stop = threading.Event()
+    time.sleep(5)
+    feeder = threading.Thread(target=feed, args=(stop,), daemon=True)
+    feeder.start()
+    start = time.monotonic()
+    try:
+        while time.monotonic() - start < args.minutes * 60 and proc.poll() is None:
+            print(f"{time.monotonic() - start:6.0f} s  RSS {status_mb(proc.pid, 'VmRSS'):6.1f} MB  anon "
+                  f"{status_mb(proc.pid, 'RssAnon'):6.1f} MB  pairs {diag.get('pairs_processed', '-')}", flush=True)
+            time.sleep(10)
+    finally:
+        stop.set()
+        feeder.join(timeout=10)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
