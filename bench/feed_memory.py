@@ -108,7 +108,12 @@ def main() -> int:
     listener = rclpy.create_node("feed_memory_listener")
     listener.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diag.update(
         {kv.key: kv.value for s in m.status for kv in s.values}), 10)
-    threading.Thread(target=rclpy.spin, args=(listener,), daemon=True).start()
+    from rclpy.executors import SingleThreadedExecutor
+
+    executor = SingleThreadedExecutor()
+    executor.add_node(listener)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
     stop = threading.Event()
     time.sleep(5)
     feeder = threading.Thread(target=feed, args=(stop,), daemon=True)
@@ -128,6 +133,9 @@ def main() -> int:
                 proc.wait(timeout=60)
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
+        executor.shutdown()
+        spinner.join(timeout=10)
+        listener.destroy_node()
         rclpy.try_shutdown()
     return 0
 
