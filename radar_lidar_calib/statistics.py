@@ -80,6 +80,16 @@ class StatisticsConfig:
     stable_pairs: int = 10
 
 
+def _with_room(rows: np.ndarray, used: int, n: int) -> np.ndarray:
+    """``rows`` (its first ``used`` rows kept) with room for ``n`` rows: itself when it has it,
+    else a copy at least twice as long (amortised O(1) per row)."""
+    if n <= len(rows):
+        return rows
+    grown = np.empty((max(n, 2 * len(rows)), rows.shape[1]), rows.dtype)
+    grown[:used] = rows[:used]
+    return grown
+
+
 #: the columns of :meth:`RunningStatistics.table` (and of the state file's measurements)
 TABLE_COLUMNS = ("stamp", "x", "y", "yaw", "score", "accepted")
 
@@ -121,8 +131,7 @@ class RunningStatistics:
         self._append_rows([m])
         self.measurements.append(m)
         if m.accepted:
-            if self._used == len(self._values):
-                self._values = np.concatenate([self._values, np.empty_like(self._values)])
+            self._values = _with_room(self._values, self._used, self._used + 1)
             self._values[self._used] = (m.x, m.y, m.yaw)
             self._used += 1
             self._estimate = robust_estimate(self._values[: self._used])
@@ -143,10 +152,7 @@ class RunningStatistics:
         if not len(new):
             return
         n = self._used + len(new)
-        if n > len(self._values):
-            grown = np.empty((max(n, 2 * len(self._values)), 3))
-            grown[: self._used] = self._values[: self._used]
-            self._values = grown
+        self._values = _with_room(self._values, self._used, n)
         self._values[self._used: n] = new
         first = max(self._used + 1, n - self._history.maxlen + 1)  # the estimates the history keeps
         self._used = n
@@ -156,10 +162,7 @@ class RunningStatistics:
 
     def _append_rows(self, ms: list) -> None:
         n, k = len(self.measurements), len(ms)
-        if n + k > len(self._table):
-            grown = np.empty((max(n + k, 2 * len(self._table)), self._table.shape[1]))
-            grown[:n] = self._table[:n]
-            self._table = grown
+        self._table = _with_room(self._table, n, n + k)
         self._table[n: n + k] = [(m.stamp, m.x, m.y, m.yaw, m.score, float(m.accepted)) for m in ms]
 
     def table(self) -> np.ndarray:
