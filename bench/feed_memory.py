@@ -23,16 +23,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from memory_common import status_mb, synthetic_bevs  # noqa: E402 (bench/, the script's folder)
 
 TOPICS = ("/lidar/bev", "/radar/bev", "/radar/bev_raw")
-
-
-def status_mb(pid: int, key: str) -> float:
-    """``key`` (VmRSS, RssAnon, ...) of /proc/PID/status in MB."""
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith(key + ":"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
 
 
 def feed(stop: threading.Event) -> None:
@@ -45,10 +38,7 @@ def feed(stop: threading.Event) -> None:
     T = message_types("rclpy")
     node = rclpy.create_node("feed_memory_stream")
     qos = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
-    rng = np.random.default_rng(0)
-    lidar = np.zeros((300, 300), np.float32)
-    lidar[rng.integers(0, 300, 500), rng.integers(0, 300, 500)] = 1.0
-    radar = np.roll(lidar, 2, 0) * 0.8 + 0.05 * rng.random(lidar.shape).astype(np.float32)
+    lidar, radar = synthetic_bevs((300, 300))
     pub_lidar, pub_radar = (node.create_publisher(T.Image, t, qos) for t in TOPICS[:2])
     pub_pose = node.create_publisher(T.msg("nav_msgs/msg/Odometry"), "/trajectory", qos)
     t0, k = time.time(), 0

@@ -18,13 +18,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-
-def rss_mb() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
+from memory_common import status_mb, synthetic_bevs  # noqa: E402 (bench/, the script's folder)
 
 
 def main() -> int:
@@ -47,10 +41,7 @@ def main() -> int:
     rclpy.init(args=["node_memory", "--ros-args", "-p", "calibration.initial_guess:=[0.2, 0.0, -3.12]",
                      "-p", "calibration.translator:=none", "-p", "calibration.method:=phase"])
     node = CalibrationNode()
-    rng = np.random.default_rng(0)
-    lidar = np.zeros(node.grid.shape, np.float32)
-    lidar[rng.integers(0, lidar.shape[0], 500), rng.integers(0, lidar.shape[1], 500)] = 1.0
-    radar = np.roll(lidar, 2, 0) * 0.8 + 0.05 * rng.random(lidar.shape).astype(np.float32)
+    lidar, radar = synthetic_bevs(node.grid.shape)
     if args.trace:
         tracemalloc.start(25)
     base, start, k, trimmed = None, time.time(), 0, time.time()
@@ -70,7 +61,7 @@ def main() -> int:
             if k % 3000 == 0:
                 traced = tracemalloc.get_traced_memory()[0] / 1e6 if args.trace else float("nan")
                 print(f"{(time.time() - start) / 60:.1f} min: pairs {node.counts['pairs_processed']}, dropped "
-                      f"{node.counts['pairs_dropped']}, RSS {rss_mb():.1f} MB, traced {traced:.2f} MB", flush=True)
+                      f"{node.counts['pairs_dropped']}, RSS {status_mb():.1f} MB, traced {traced:.2f} MB", flush=True)
                 if args.trace and k == 6000:
                     base = tracemalloc.take_snapshot()
             k += 1

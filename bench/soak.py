@@ -26,21 +26,14 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from memory_common import status_mb  # noqa: E402 (bench/, the script's folder)
 
 NODES = ("trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node")
 
 
 def rss_mb(pid: int, with_children: bool = True) -> float:
     """Resident memory (MB) of ``pid`` and (``with_children``) its children (the registration worker)."""
-    total = 0.0
-    for p in [pid] + (children(pid) if with_children else []):
-        try:
-            for line in Path(f"/proc/{p}/status").read_text().splitlines():
-                if line.startswith("VmRSS:"):
-                    total += int(line.split()[1]) / 1024
-        except OSError:
-            pass
-    return total
+    return float(np.nansum([status_mb(p) for p in [pid] + (children(pid) if with_children else [])]))
 
 
 def rss_slope(rows: list[dict], node: str) -> float:

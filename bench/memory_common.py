@@ -1,0 +1,27 @@
+"""What the memory benches share: a process's /proc status in MB, and the synthetic BEV pair they feed."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def status_mb(pid: int | str = "self", key: str = "VmRSS") -> float:
+    """``key`` (VmRSS, RssAnon, ...) of /proc/PID/status in MB; NaN when the process is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith(key + ":"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")
+
+
+def synthetic_bevs(shape: tuple[int, int], seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(LiDAR BEV, radar BEV), float32: 500 lit cells, and the same 2 rows off, dimmer, with noise
+    (a parked vehicle: every pair registers alike, so pairs come fast)."""
+    rng = np.random.default_rng(seed)
+    lidar = np.zeros(shape, np.float32)
+    lidar[rng.integers(0, shape[0], 500), rng.integers(0, shape[1], 500)] = 1.0
+    radar = np.roll(lidar, 2, 0) * 0.8 + 0.05 * rng.random(shape).astype(np.float32)
+    return lidar, radar
