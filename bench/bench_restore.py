@@ -19,6 +19,18 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
+def write_version1(path, result: dict, state: dict) -> None:
+    """The state file as stop 13 wrote it: the whole document, measurements as lists, through PyYAML
+    (``read_state`` still reads it; this writer is here only to measure it)."""
+    import yaml
+
+    from radar_lidar_calib.state_file import _DUMPER, _clean
+
+    doc = {"version": 1, "T_lidar_radar": _clean({k: v for k, v in result.items() if k != "pairs"}),
+           "state": _clean({**state, "measurements": [[*row[:5], int(row[5])] for row in state["measurements"].tolist()]})}
+    Path(path).write_text(yaml.dump(doc, Dumper=_DUMPER, sort_keys=False, default_flow_style=None, width=10_000))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=20000, help="measurements (20 000: 83 minutes of 4 Hz pairs)")
@@ -36,7 +48,10 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "state.yaml"
         for label, run in (("write", lambda: write_state(path, saved.result(with_pairs=False), saved.state())),
-                           ("read", lambda: read_state(path))):
+                           ("read", lambda: read_state(path)),
+                           ("write version 1 (YAML lists, before stop 14)",
+                            lambda: write_version1(path, saved.result(with_pairs=False), saved.state())),
+                           ("read version 1", lambda: read_state(path))):
             t = time.perf_counter()
             run()
             wall = time.perf_counter() - t
