@@ -382,14 +382,20 @@ def test_a_parameter_file_with_an_unknown_name_or_a_wrong_type_stops_the_node(tm
         assert out.returncode == 2 and say in out.stderr and "Traceback" not in out.stderr, out.stderr
 
 
-def test_a_registration_worker_that_cannot_start_is_not_made_again_for_every_pair(node):
-    """A worker that dies at once (e.g. a broken install) costs pairs, counted, and the node backs
-    off before making another: not one process per pair, and the estimate stays."""
+@pytest.mark.parametrize("error", ["BrokenProcessPool", "RuntimeError"])
+def test_a_registration_worker_that_cannot_start_is_not_made_again_for_every_pair(node, error):
+    """A worker that dies at once (e.g. a broken install), or a pool whose submit itself fails
+    (RuntimeError: a process started before the parent finished bootstrapping; such a submit keeps
+    its work item, the pair's images, in the pool), costs pairs, counted: the pool is dropped and
+    the node backs off before making another, not one per pair, and the estimate stays."""
     from concurrent.futures.process import BrokenProcessPool
     from types import SimpleNamespace
 
     class Broken:
         def submit(self, *args, **kwargs):
+            if error == "RuntimeError":
+                raise RuntimeError("An attempt has been made to start a new process before the current process "
+                                   "has finished its bootstrapping phase.")
             raise BrokenProcessPool("A child process terminated abruptly")
 
     made = []
@@ -409,5 +415,5 @@ def test_a_registration_worker_that_cannot_start_is_not_made_again_for_every_pai
         node._enqueue(SimpleNamespace(radar_bev=image, lidar_bev=image, stamp=STAMP + k, mode="imu+odometry"))
         time.sleep(0.1)
     assert 2 <= len(made) <= 4, [round(t - t0, 2) for t in made]  # 1 s, then 2 s between tries
-    assert node.bad.counts["registration BrokenProcessPool"] >= 2 and node.worker.is_alive()
+    assert node.bad.counts[f"registration {error}"] >= 2 and node.worker.is_alive()
     assert node.cal.result()["pairs_used"] == before["pairs_used"] == 25

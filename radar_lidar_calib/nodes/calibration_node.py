@@ -232,11 +232,14 @@ class CalibrationNode(Node):
                     return
                 ready, pair = self.queue.popleft()
                 self.registering = 1
+            submitting = False  # an error while submitting is the pool's, not the registration's
             try:
                 with self.lock:
                     start = self.cal.start()
-                x, y, yaw, score, radar = self._pool().submit(register_in_worker, pair.radar_bev, pair.lidar_bev,
-                                                              start).result(timeout=300)
+                submitting = True
+                future = self._pool().submit(register_in_worker, pair.radar_bev, pair.lidar_bev, start)
+                submitting = False
+                x, y, yaw, score, radar = future.result(timeout=300)
                 with self.lock:
                     m = self.cal.take(pair, x, y, yaw, score, radar)
                     self.counts["pairs_processed"] += 1
@@ -247,7 +250,9 @@ class CalibrationNode(Node):
                 if not self.running:
                     return
                 self.bad.report(exc, "registration")
-                if isinstance(exc, (BrokenProcessPool, TimeoutError)):
+                if submitting or isinstance(exc, (BrokenProcessPool, TimeoutError)):
+                    # a pool that failed may still hold the pair (a submit that raised keeps its
+                    # work item): it goes, and a new one is made (after a wait, if it died young)
                     lived = time.monotonic() - self.pool_started
                     self._stop_pool()
                     if lived < 10.0:  # a worker that cannot even start: do not spawn one per pair
