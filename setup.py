@@ -24,7 +24,7 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.10",
     packages=find_packages(exclude=["test", "test.*"]),
-    package_data={PACKAGE: ["models/*.pt"]},  # the shipped default generator
+    package_data={PACKAGE: ["models/*.pt", "nodes/*.xml"]},  # the default generator, the Fast DDS profile
     include_package_data=False,
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),

@@ -366,3 +366,38 @@ print(release_free_memory(), before, rss())
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     released, before, after = out.stdout.split()
     assert released == "True" and int(before) - int(after) > 100_000, out.stdout  # kB: over 100 MB back
+
+
+def test_fastdds_profile_is_used_only_where_the_user_configured_nothing():
+    from radar_lidar_calib.nodes.common import FASTDDS_USER_SETTINGS, fastdds_profile
+
+    env = {}
+    path = fastdds_profile(env)
+    assert path and Path(path).is_file() and env == {"FASTRTPS_DEFAULT_PROFILES_FILE": path,
+                                                     "RMW_FASTRTPS_USE_QOS_FROM_XML": "1"}
+    assert "<historyMemoryPolicy>DYNAMIC</historyMemoryPolicy>" in Path(path).read_text()
+    for key in FASTDDS_USER_SETTINGS:  # the user's own Fast DDS set-up is left as it is
+        env = {key: "0" if key == "RMW_FASTRTPS_USE_QOS_FROM_XML" else "/their/profiles.xml"}
+        assert fastdds_profile(env) is None and len(env) == 1
+    env = {"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}
+    assert fastdds_profile(env) is None and env == {"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}
+
+
+def test_a_burst_of_images_does_not_stay_resident_under_the_package_profile():
+    """30 images of 1 MB wait in a subscription's history, then are taken: under rmw_fastrtps's own
+    defaults (the user's opt-out, RMW_FASTRTPS_USE_QOS_FROM_XML=0) the reader keeps their payloads
+    for the rest of its life; under the package's profile, which every node process uses, not."""
+    from radar_lidar_calib.nodes.common import FASTDDS_USER_SETTINGS
+
+    kept = {}
+    for case in ("package", "rmw"):
+        env = {k: v for k, v in os.environ.items() if k not in FASTDDS_USER_SETTINGS}
+        if case == "rmw":
+            env["RMW_FASTRTPS_USE_QOS_FROM_XML"] = "0"
+        out = subprocess.run([sys.executable, str(HERE / "helpers" / "reader_pool.py")], env=env,
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr[-2000:]
+        kept[case] = json.loads(out.stdout.strip().splitlines()[-1])
+    assert kept["package"]["taken"] == kept["rmw"]["taken"] == 31, kept
+    assert kept["package"]["profile"] and kept["rmw"]["profile"] is None, kept
+    assert kept["rmw"]["kept_mb"] > 20 and kept["package"]["kept_mb"] < 5, kept

@@ -59,6 +59,9 @@ def test_pip_install_into_a_fresh_venv(tmp_path):
     model = _run([str(py), "-c", "from radar_lidar_calib.translate import default_model_path as p; "
                                  "print(p(), p().stat().st_size)"], env=env, cwd=tmp_path).split()
     assert Path(model[0]).is_relative_to(env_dir) and int(model[1]) > 100_000  # the shipped generator
+    profile = _run([str(py), "-c", "from radar_lidar_calib.nodes.common import fastdds_profile; print(fastdds_profile({}))"],
+                   env=env, cwd=tmp_path).strip()
+    assert Path(profile).is_relative_to(env_dir) and Path(profile).is_file()  # the nodes' Fast DDS profile
 
 
 @pytest.mark.parametrize("symlink", [False, True], ids=["install", "symlink-install"])
@@ -82,9 +85,11 @@ def test_colcon_build_gives_the_ros_layout(tmp_path, symlink):
     player = prefix / "lib" / "radar_lidar_calib" / "bag_player"
     script = (f"source {ws / 'install' / 'setup.bash'} && {exe} --help && {player} --help && {sys.executable} -c "
               "'import radar_lidar_calib as m; from radar_lidar_calib.config import share_dir; "
-              "print(m.__file__); print(share_dir())'")
+              "print(m.__file__); print(share_dir()); from radar_lidar_calib.nodes.common import fastdds_profile; "
+              "print(fastdds_profile({}))'")
     out = _run(["bash", "-c", script], env=env, cwd=tmp_path).strip().splitlines()
-    module, found = out[-2], out[-1]
-    assert "radar-lidar-calib" in "\n".join(out[:-2]) and "bag_player" in "\n".join(out[:-2])
+    module, found, profile = out[-3], out[-2], out[-1]
+    assert Path(profile).is_file() and Path(profile).resolve().is_relative_to(ws)  # the nodes' Fast DDS profile
+    assert "radar-lidar-calib" in "\n".join(out[:-3]) and "bag_player" in "\n".join(out[:-3])
     assert Path(module).resolve().is_relative_to(ws)  # the workspace's copy, not this checkout
     assert Path(found).resolve() == (prefix / "share" / "radar_lidar_calib").resolve()

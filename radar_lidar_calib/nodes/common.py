@@ -155,6 +155,35 @@ def _glibc(name: str, *args: int) -> bool:
         return False
 
 
+#: the environment variables by which a user configures Fast DDS; any of them set: :func:`fastdds_profile` does nothing
+FASTDDS_USER_SETTINGS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE",
+                         "RMW_FASTRTPS_USE_QOS_FROM_XML")
+
+
+def fastdds_profile(environ=None) -> str | None:
+    """Before ``rclpy.init``: point Fast DDS at the package's ``fastdds_profiles.xml`` (rmw_fastrtps's
+    defaults, but DataReader histories that free each sample's payload once it is taken), in
+    ``environ`` (default ``os.environ``). rmw_fastrtps keeps every reader's payloads for reuse,
+    as many as its history depth, each grown to the largest sample seen: a node starved for 3 s
+    kept 10 MB more for the rest of its life (images at 24 Hz), and 30 queued 1 MB images 29 MB.
+    Nothing happens under another RMW or where the user configured Fast DDS (any of
+    :data:`FASTDDS_USER_SETTINGS` set: set ``RMW_FASTRTPS_USE_QOS_FROM_XML=0`` to keep rmw's own
+    defaults). Returns the profile file when it was set, else None."""
+    import os
+    from pathlib import Path
+
+    environ = os.environ if environ is None else environ
+    if environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") not in ("rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp") \
+            or any(k in environ for k in FASTDDS_USER_SETTINGS):
+        return None
+    path = Path(__file__).with_name("fastdds_profiles.xml")
+    if not path.is_file():
+        return None
+    environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(path)
+    environ["RMW_FASTRTPS_USE_QOS_FROM_XML"] = "1"  # else rmw sets its own memory policy over the file's
+    return str(path)
+
+
 #: s between :func:`release_free_memory` calls in every node process
 TRIM_PERIOD = 30.0
 
@@ -166,6 +195,7 @@ def main_for(node_class, argv=None, name: str | None = None) -> int:
     from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
     fixed_mmap_threshold()
+    fastdds_profile()  # before the participant is made
     rclpy.init(args=sys.argv if argv is None else argv)  # rclpy's own SIGINT / SIGTERM handlers shut it down
     nodes = []
     try:

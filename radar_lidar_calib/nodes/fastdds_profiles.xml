@@ -1,0 +1,25 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!-- radar_lidar_calib's Fast DDS defaults for its own node processes (see nodes/common.py,
+     fastdds_profile): rmw_fastrtps's own settings, except that a DataReader's history allocates
+     each sample's payload when it arrives and frees it when the sample is taken (DYNAMIC), so a
+     burst of images or clouds (a node starved for a few seconds) does not stay resident as a
+     grown payload pool for the rest of the run. Used only where Fast DDS is not configured by
+     the user (FASTRTPS_DEFAULT_PROFILES_FILE, FASTDDS_DEFAULT_PROFILES_FILE and
+     RMW_FASTRTPS_USE_QOS_FROM_XML unset). -->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <data_writer profile_name="radar_lidar_calib_writer" is_default_profile="true">
+      <qos>
+        <publishMode><kind>SYNCHRONOUS</kind></publishMode>
+        <data_sharing><kind>OFF</kind></data_sharing>
+      </qos>
+      <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
+    </data_writer>
+    <data_reader profile_name="radar_lidar_calib_reader" is_default_profile="true">
+      <qos>
+        <data_sharing><kind>OFF</kind></data_sharing>
+      </qos>
+      <historyMemoryPolicy>DYNAMIC</historyMemoryPolicy>
+    </data_reader>
+  </profiles>
+</dds>
