@@ -1,6 +1,7 @@
 """Resident memory of one subscriber process fed synthetic BEVs over DDS, to tell the transport from
 the node (issue 8): ``--mode bare`` is a bare rclpy subscriber to the calibration node's topics,
-``--mode node`` the calibration_node executable itself (MI on the raw radar, state file every 10 s).
+``--mode node`` the calibration_node executable itself (MI on the raw radar, state file every 10 s);
+``--stalls N`` stops it N times during warm-up (SIGSTOP), so its bounded queues fill early.
 
     .venv/bin/python bench/feed_memory.py --mode bare|node [--minutes 15] [--domain 42]
 
@@ -23,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from memory_common import status_mb, synthetic_bevs  # noqa: E402 (bench/, the script's folder)
+from memory_common import stall, status_mb, synthetic_bevs  # noqa: E402 (bench/, the script's folder)
 
 TOPICS = ("/lidar/bev", "/radar/bev", "/radar/bev_raw")
 
@@ -79,6 +80,11 @@ def main() -> int:
     ap.add_argument("--mode", choices=("bare", "node", "_bare_subscriber"), required=True)
     ap.add_argument("--minutes", type=float, default=15.0)
     ap.add_argument("--domain", type=int, default=42, help="ROS_DOMAIN_ID, apart from other runs")
+    ap.add_argument("--stalls", type=int, default=0,
+                    help="stop the subscriber (SIGSTOP) for STALL_S this many times, from 60 s on, 30 s apart: "
+                         "its queues and the transport's then fill to their bounds during warm-up, so what "
+                         "grows after is not a high-water mark")
+    ap.add_argument("--stall-s", type=float, default=3.0)
     args = ap.parse_args()
     if args.mode == "_bare_subscriber":
         bare_subscriber()
@@ -109,11 +115,22 @@ def main() -> int:
     feeder = threading.Thread(target=feed, args=(stop,), daemon=True)
     feeder.start()
     start = time.monotonic()
+    stalls = [60.0 + 30.0 * k for k in range(args.stalls)]  # s after the start
+    samples: list[tuple[float, float]] = []  # (s, VmRSS MB)
     try:
         while time.monotonic() - start < args.minutes * 60 and proc.poll() is None:
-            print(f"{time.monotonic() - start:6.0f} s  RSS {status_mb(proc.pid, 'VmRSS'):6.1f} MB  anon "
+            if stalls and time.monotonic() - start >= stalls[0]:
+                stalls.pop(0)
+                stall(proc.pid, args.stall_s)
+            samples.append((time.monotonic() - start, status_mb(proc.pid, "VmRSS")))
+            print(f"{samples[-1][0]:6.0f} s  RSS {samples[-1][1]:6.1f} MB  anon "
                   f"{status_mb(proc.pid, 'RssAnon'):6.1f} MB  pairs {diag.get('pairs_processed', '-')}", flush=True)
             time.sleep(10)
+        warm = max(120.0, 60.0 + 30.0 * args.stalls + 60.0)  # s: 2 min, or a minute after the last stall
+        t, rss = np.array([s for s in samples if s[0] >= warm]).reshape(-1, 2).T
+        if len(t) >= 3:
+            print(f"after {warm:.0f} s: RSS {rss[0]:.1f} -> {rss[-1]:.1f} MB (min {rss.min():.1f}, max "
+                  f"{rss.max():.1f}), slope {np.polyfit(t / 60.0, rss, 1)[0]:+.3f} MB/min", flush=True)
     finally:
         stop.set()
         feeder.join(timeout=10)

@@ -1,6 +1,10 @@
-"""What the memory benches share: a process's /proc status in MB, and the synthetic BEV pair they feed."""
+"""What the memory benches share: a process's /proc status in MB, the synthetic BEV pair they feed,
+and stalling a process."""
 from __future__ import annotations
 
+import os
+import signal
+import time
 from pathlib import Path
 
 import numpy as np
@@ -25,3 +29,15 @@ def synthetic_bevs(shape: tuple[int, int], seed: int = 0) -> tuple[np.ndarray, n
     lidar[rng.integers(0, shape[0], 500), rng.integers(0, shape[1], 500)] = 1.0
     radar = np.roll(lidar, 2, 0) * 0.8 + 0.05 * rng.random(shape).astype(np.float32)
     return lidar, radar
+
+
+def stall(pid: int, seconds: float) -> None:
+    """Stop process ``pid`` (all its threads, its transport's too) for ``seconds``, as a starved
+    node is: its peers keep publishing, and what piles up meets every bound (the transport's
+    histories, the node's queues). Done during warm-up, the high-water marks are reached then,
+    and what grows after them is not one."""
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        time.sleep(seconds)
+    finally:
+        os.kill(pid, signal.SIGCONT)

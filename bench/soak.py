@@ -1,7 +1,7 @@
 """Soak: the four nodes as separate processes under a real-time stream of a 20 Hz, 128k-point LiDAR,
 a 4 Hz radar, a 100 Hz IMU and 10 Hz odometry, for MINUTES; memory and latency over time.
 
-    .venv/bin/python bench/soak.py [--minutes 30] [--out soak.csv]
+    .venv/bin/python bench/soak.py [--minutes 30] [--out soak.csv] [--stalls 8]
 
 The stream is a parked vehicle in the simulated street canyon (the same scans again with new
 stamps, so every pair is a real registration): LiDAR clouds are two OS1-64 turns (131 072
@@ -10,6 +10,8 @@ points) with their times squeezed into 0.05 s. Every 10 s it samples each node's
 and the calibration node's
 /diagnostics (latency, pairs processed and dropped); at the end it prints the resident memory
 after warm-up (the first 2 minutes) against the end, and the latency's median and maximum.
+``--stalls N`` stops the nodes in turn during warm-up (see :func:`memory_common.stall`): every
+bounded queue then reaches its high-water mark before the memory after warm-up is judged.
 """
 from __future__ import annotations
 
@@ -26,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from memory_common import status_mb  # noqa: E402 (bench/, the script's folder)
+from memory_common import stall, status_mb  # noqa: E402 (bench/, the script's folder)
 
 NODES = ("trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node")
 
@@ -117,6 +119,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=30.0)
     ap.add_argument("--out", default="soak.csv")
+    ap.add_argument("--stalls", type=int, default=0,
+                    help="stop one node at a time (SIGSTOP, the nodes in turn) for STALL_S, this many times, "
+                         "from 60 s on, 30 s apart: every node's queues and transport histories fill to their "
+                         "bounds during warm-up, so growth after it is not a high-water mark; warm-up then "
+                         "ends a minute after the last stall")
+    ap.add_argument("--stall-s", type=float, default=3.0)
     args = ap.parse_args()
     bindir = Path(sys.executable).parent
     params = defaults()
@@ -139,9 +147,13 @@ def main() -> int:
     rows = []
     start = time.monotonic()
     next_sample = start
+    stalls = [(60.0 + 30.0 * k, NODES[k % len(NODES)]) for k in range(args.stalls)]  # (s after start, node)
+    warm_s = max(120.0, stalls[-1][0] + 60.0) if stalls else 120.0
     try:
         while time.monotonic() - start < args.minutes * 60:
             rclpy.spin_once(listener, timeout_sec=0.2)
+            if stalls and time.monotonic() - start >= stalls[0][0]:
+                stall(procs[stalls.pop(0)[1]].pid, args.stall_s)
             if time.monotonic() >= next_sample:
                 next_sample += 10.0
                 dead = [n for n, p in procs.items() if p.poll() is not None]
@@ -170,8 +182,9 @@ def main() -> int:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    warm = [r for r in rows if r["t_s"] >= 120] or rows
-    print(f"\n{args.minutes:g} min; resident memory after warm-up (2 min) -> end, MB:")
+    warm = [r for r in rows if r["t_s"] >= warm_s] or rows
+    print(f"\n{args.minutes:g} min, {args.stalls} stalls of {args.stall_s:g} s; resident memory after warm-up "
+          f"({warm_s / 60:.1f} min) -> end, MB:")
     for n in [*NODES, "calibration_node alone"]:
         at = {m: next((r[f"rss_mb {n}"] for r in rows if r["t_s"] >= 60 * m), None) for m in (2, 10, 20, 30)}
         print(f"  {n}: {warm[0][f'rss_mb {n}']} -> {rows[-1][f'rss_mb {n}']} (max {max(r[f'rss_mb {n}'] for r in warm)}); "
