@@ -381,6 +381,8 @@ def test_fastdds_profile_is_used_only_where_the_user_configured_nothing():
         assert fastdds_profile(env) is None and len(env) == 1
     env = {"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}
     assert fastdds_profile(env) is None and env == {"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}
+    env = {"RMW_IMPLEMENTATION": ""}  # empty: the default RMW, Fast DDS
+    assert fastdds_profile(env) == path
 
 
 def test_a_burst_of_images_does_not_stay_resident_under_the_package_profile():

@@ -59,7 +59,7 @@ def test_pip_install_into_a_fresh_venv(tmp_path):
     model = _run([str(py), "-c", "from radar_lidar_calib.translate import default_model_path as p; "
                                  "print(p(), p().stat().st_size)"], env=env, cwd=tmp_path).split()
     assert Path(model[0]).is_relative_to(env_dir) and int(model[1]) > 100_000  # the shipped generator
-    profile = _run([str(py), "-c", "from radar_lidar_calib.nodes.common import fastdds_profile; print(fastdds_profile({}))"],
+    profile = _run([str(py), "-c", "from radar_lidar_calib.nodes.common import fastdds_profile as f; print(f({}))"],
                    env=env, cwd=tmp_path).strip()
     assert Path(profile).is_relative_to(env_dir) and Path(profile).is_file()  # the nodes' Fast DDS profile
 

@@ -173,8 +173,8 @@ def fastdds_profile(environ=None) -> str | None:
     from pathlib import Path
 
     environ = os.environ if environ is None else environ
-    if environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") not in ("rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp") \
-            or any(k in environ for k in FASTDDS_USER_SETTINGS):
+    rmw = environ.get("RMW_IMPLEMENTATION") or "rmw_fastrtps_cpp"  # Jazzy's default
+    if rmw not in ("rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp") or any(k in environ for k in FASTDDS_USER_SETTINGS):
         return None
     path = Path(__file__).with_name("fastdds_profiles.xml")
     if not path.is_file():
