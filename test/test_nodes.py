@@ -398,7 +398,7 @@ def test_a_burst_of_images_does_not_stay_resident_under_the_package_profile():
             env["RMW_FASTRTPS_USE_QOS_FROM_XML"] = "0"
         out = subprocess.run([sys.executable, str(HERE / "helpers" / "reader_pool.py")], env=env,
                              capture_output=True, text=True, timeout=120)
-        assert out.returncode == 0, out.stderr[-2000:]
+        assert out.returncode == 0 and "XMLPARSER" not in out.stderr, out.stderr[-2000:]  # the profile parses
         kept[case] = json.loads(out.stdout.strip().splitlines()[-1])
     assert kept["package"]["taken"] == kept["rmw"]["taken"] == 31, kept
     assert kept["package"]["profile"] and kept["rmw"]["profile"] is None, kept

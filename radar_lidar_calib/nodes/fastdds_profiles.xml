@@ -8,6 +8,14 @@
      RMW_FASTRTPS_USE_QOS_FROM_XML unset). -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
+    <participant profile_name="radar_lidar_calib_participant" is_default_profile="true">
+      <rtps>
+        <builtin>  <!-- as rmw_fastrtps sets them: discovery data over 5000 bytes -->
+          <readerHistoryMemoryPolicy>PREALLOCATED_WITH_REALLOC</readerHistoryMemoryPolicy>
+          <writerHistoryMemoryPolicy>PREALLOCATED_WITH_REALLOC</writerHistoryMemoryPolicy>
+        </builtin>
+      </rtps>
+    </participant>
     <data_writer profile_name="radar_lidar_calib_writer" is_default_profile="true">
       <qos>
         <publishMode><kind>SYNCHRONOUS</kind></publishMode>
