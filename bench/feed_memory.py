@@ -7,7 +7,10 @@ the node (issue 8): ``--mode bare`` is a bare rclpy subscriber to the calibratio
 
 A thread here publishes, in real time, a 300 x 300 float32 LiDAR BEV at 20 Hz (360 kB), a radar BEV
 at 4 Hz and odometry at 100 Hz (parked: every pair is the same registration, so pairs come fast).
-Every 10 s it prints the subscriber's VmRSS and RssAnon (MB) and the node's pairs_processed.
+Every 10 s it prints the subscriber's VmRSS and RssAnon (MB), its CPU seconds so far and the node's
+pairs_processed. ``--lidar-side 1024`` (bare) makes the LiDAR image 4 MB, a 128k-point cloud's
+size: with and without ``RMW_FASTRTPS_USE_QOS_FROM_XML=0`` it gives the CPU the package's Fast
+DDS profile costs (a payload allocated per message, not reused).
 """
 from __future__ import annotations
 
@@ -29,7 +32,7 @@ from memory_common import stall, status_mb, synthetic_bevs  # noqa: E402 (bench/
 TOPICS = ("/lidar/bev", "/radar/bev", "/radar/bev_raw")
 
 
-def feed(stop: threading.Event) -> None:
+def feed(stop: threading.Event, lidar_side: int = 300) -> None:
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -40,6 +43,8 @@ def feed(stop: threading.Event) -> None:
     node = rclpy.create_node("feed_memory_stream")
     qos = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
     lidar, radar = synthetic_bevs((300, 300))
+    if lidar_side != 300:  # a bigger LiDAR image (the bare subscriber only): the transport's cost per MB
+        lidar = np.resize(lidar, (lidar_side, lidar_side))
     pub_lidar, pub_radar = (node.create_publisher(T.Image, t, qos) for t in TOPICS[:2])
     pub_pose = node.create_publisher(T.msg("nav_msgs/msg/Odometry"), "/trajectory", qos)
     t0, k = time.time(), 0
@@ -61,9 +66,10 @@ def bare_subscriber() -> None:
     import rclpy
 
     from radar_lidar_calib.messages import message_types
-    from radar_lidar_calib.nodes.common import fixed_mmap_threshold, release_free_memory, sensor_qos
+    from radar_lidar_calib.nodes.common import fastdds_profile, fixed_mmap_threshold, release_free_memory, sensor_qos
 
     fixed_mmap_threshold()
+    fastdds_profile()  # as the calibration node's process (RMW_FASTRTPS_USE_QOS_FROM_XML=0: rmw's own defaults)
     rclpy.init()
     T = message_types("rclpy")
     node = rclpy.create_node("feed_memory_bare")
@@ -73,6 +79,15 @@ def bare_subscriber() -> None:
     node.create_subscription(T.msg("nav_msgs/msg/Odometry"), "/trajectory", lambda m: None, sensor_qos(qos, 2000))
     node.create_timer(30.0, release_free_memory)
     rclpy.spin(node)
+
+
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds process ``pid`` has used (its own threads, not its children)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
 
 
 def main() -> int:
@@ -85,6 +100,8 @@ def main() -> int:
                          "its queues and the transport's then fill to their bounds during warm-up, so what "
                          "grows after is not a high-water mark")
     ap.add_argument("--stall-s", type=float, default=3.0)
+    ap.add_argument("--lidar-side", type=int, default=300,
+                    help="--mode bare: the LiDAR image's side (1024: 4 MB, a 128k-point cloud's size)")
     args = ap.parse_args()
     if args.mode == "_bare_subscriber":
         bare_subscriber()
@@ -112,7 +129,7 @@ def main() -> int:
     spinner.start()
     stop = threading.Event()
     time.sleep(5)
-    feeder = threading.Thread(target=feed, args=(stop,), daemon=True)
+    feeder = threading.Thread(target=feed, args=(stop, args.lidar_side if args.mode == "bare" else 300), daemon=True)
     feeder.start()
     start = time.monotonic()
     stalls = [60.0 + 30.0 * k for k in range(args.stalls)]  # s after the start
@@ -124,7 +141,8 @@ def main() -> int:
                 stall(proc.pid, args.stall_s)
             samples.append((time.monotonic() - start, status_mb(proc.pid, "VmRSS")))
             print(f"{samples[-1][0]:6.0f} s  RSS {samples[-1][1]:6.1f} MB  anon "
-                  f"{status_mb(proc.pid, 'RssAnon'):6.1f} MB  pairs {diag.get('pairs_processed', '-')}", flush=True)
+                  f"{status_mb(proc.pid, 'RssAnon'):6.1f} MB  CPU {cpu_s(proc.pid):6.1f} s  "
+                  f"pairs {diag.get('pairs_processed', '-')}", flush=True)
             time.sleep(10)
         warm = max(120.0, 60.0 + 30.0 * args.stalls + 60.0)  # s: 2 min, or a minute after the last stall
         t, rss = np.array([s for s in samples if s[0] >= warm]).reshape(-1, 2).T

@@ -403,3 +403,16 @@ def test_a_burst_of_images_does_not_stay_resident_under_the_package_profile():
     assert kept["package"]["taken"] == kept["rmw"]["taken"] == 31, kept
     assert kept["package"]["profile"] and kept["rmw"]["profile"] is None, kept
     assert kept["rmw"]["kept_mb"] > 20 and kept["package"]["kept_mb"] < 5, kept
+
+
+def test_the_processes_that_hold_the_estimate_free_their_payloads(monkeypatch):
+    """calibration_node and calibration_stack start with the profile; the BEV and trajectory nodes
+    (20 Hz clouds: new pages for every 4 MB payload cost CPU) keep rmw_fastrtps's defaults."""
+    from radar_lidar_calib.nodes import (calibration_node, calibration_stack, lidar_bev_node, radar_bev_node,
+                                         trajectory_node)
+
+    for module, frees in ((calibration_node, True), (calibration_stack, True), (lidar_bev_node, False),
+                          (radar_bev_node, False), (trajectory_node, False)):
+        seen = {}
+        monkeypatch.setattr(module, "main_for", lambda *a, **k: seen.update(k) or 0)
+        assert module.main([]) == 0 and seen.get("free_payloads", False) is frees, module.__name__

@@ -490,4 +490,4 @@ class CalibrationNode(Node):
 
 
 def main(argv=None) -> int:
-    return main_for(CalibrationNode, argv, NAME)
+    return main_for(CalibrationNode, argv, NAME, free_payloads=True)

@@ -13,4 +13,4 @@ NODES = (TrajectoryNode, RadarBevNode, LidarBevNode, CalibrationNode)
 
 
 def main(argv=None) -> int:
-    return main_for(list(NODES), argv, "calibration_stack")
+    return main_for(list(NODES), argv, "calibration_stack", free_payloads=True)

@@ -166,7 +166,9 @@ def fastdds_profile(environ=None) -> str | None:
     ``environ`` (default ``os.environ``). rmw_fastrtps keeps every reader's payloads for reuse,
     as many as its history depth, each grown to the largest sample seen: a node starved for 3 s
     kept 10 MB more for the rest of its life (images at 24 Hz), and 30 queued 1 MB images 29 MB.
-    Nothing happens under another RMW or where the user configured Fast DDS (any of
+    The price: each payload's pages are new, about 3.7 ms of CPU per 4 MB message here (pro
+    rata 0.3 ms per 360 kB BEV), so the calibration node and the stack use it, the BEV nodes
+    (20 Hz clouds) not. Nothing happens under another RMW or where the user configured Fast DDS (any of
     :data:`FASTDDS_USER_SETTINGS` set: set ``RMW_FASTRTPS_USE_QOS_FROM_XML=0`` to keep rmw's own
     defaults). Returns the profile file when it was set, else None."""
     import os
@@ -188,14 +190,16 @@ def fastdds_profile(environ=None) -> str | None:
 TRIM_PERIOD = 30.0
 
 
-def main_for(node_class, argv=None, name: str | None = None) -> int:
+def main_for(node_class, argv=None, name: str | None = None, free_payloads: bool = False) -> int:
     """Init rclpy with ``argv`` (ROS args included), spin ``node_class``; 0 on a clean stop,
-    2 on a configuration error (one line on stderr)."""
+    2 on a configuration error (one line on stderr). ``free_payloads``: :func:`fastdds_profile`
+    first (the processes that hold the estimate for hours: their memory stays flat)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
     fixed_mmap_threshold()
-    fastdds_profile()  # before the participant is made
+    if free_payloads:
+        fastdds_profile()  # before the participant is made
     rclpy.init(args=sys.argv if argv is None else argv)  # rclpy's own SIGINT / SIGTERM handlers shut it down
     nodes = []
     try:
