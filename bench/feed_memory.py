@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from memory_common import stall, status_mb, synthetic_bevs  # noqa: E402 (bench/, the script's folder)
+from memory_common import (stall, stall_times, status_mb, synthetic_bevs,  # noqa: E402 (bench/, the script's folder)
+                           warm_up_s)
 
 TOPICS = ("/lidar/bev", "/radar/bev", "/radar/bev_raw")
 
@@ -132,7 +133,7 @@ def main() -> int:
     feeder = threading.Thread(target=feed, args=(stop, args.lidar_side if args.mode == "bare" else 300), daemon=True)
     feeder.start()
     start = time.monotonic()
-    stalls = [60.0 + 30.0 * k for k in range(args.stalls)]  # s after the start
+    stalls = stall_times(args.stalls)
     samples: list[tuple[float, float]] = []  # (s, VmRSS MB)
     try:
         while time.monotonic() - start < args.minutes * 60 and proc.poll() is None:
@@ -144,7 +145,7 @@ def main() -> int:
                   f"{status_mb(proc.pid, 'RssAnon'):6.1f} MB  CPU {cpu_s(proc.pid):6.1f} s  "
                   f"pairs {diag.get('pairs_processed', '-')}", flush=True)
             time.sleep(10)
-        warm = max(120.0, 60.0 + 30.0 * args.stalls + 60.0)  # s: 2 min, or a minute after the last stall
+        warm = warm_up_s(args.stalls)
         t, rss = np.array([s for s in samples if s[0] >= warm]).reshape(-1, 2).T
         if len(t) >= 3:
             print(f"after {warm:.0f} s: RSS {rss[0]:.1f} -> {rss[-1]:.1f} MB (min {rss.min():.1f}, max "

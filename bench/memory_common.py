@@ -41,3 +41,13 @@ def stall(pid: int, seconds: float) -> None:
         time.sleep(seconds)
     finally:
         os.kill(pid, signal.SIGCONT)
+
+
+def stall_times(n: int) -> list[float]:
+    """s after the start of the ``n`` stalls of ``--stalls n``: from 60 s on, 30 s apart."""
+    return [60.0 + 30.0 * k for k in range(n)]
+
+
+def warm_up_s(n: int) -> float:
+    """s of warm-up with ``n`` stalls: 2 minutes, or a minute after the last stall."""
+    return max([120.0] + [t + 60.0 for t in stall_times(n)])

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from memory_common import stall, status_mb  # noqa: E402 (bench/, the script's folder)
+from memory_common import stall, stall_times, status_mb, warm_up_s  # noqa: E402 (bench/, the script's folder)
 
 NODES = ("trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node")
 
@@ -147,8 +147,8 @@ def main() -> int:
     rows = []
     start = time.monotonic()
     next_sample = start
-    stalls = [(60.0 + 30.0 * k, NODES[k % len(NODES)]) for k in range(args.stalls)]  # (s after start, node)
-    warm_s = max(120.0, stalls[-1][0] + 60.0) if stalls else 120.0
+    stalls = [(t, NODES[k % len(NODES)]) for k, t in enumerate(stall_times(args.stalls))]  # (s after start, node)
+    warm_s = warm_up_s(args.stalls)
     try:
         while time.monotonic() - start < args.minutes * 60:
             rclpy.spin_once(listener, timeout_sec=0.2)
