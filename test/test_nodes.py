@@ -416,3 +416,26 @@ def test_the_processes_that_hold_the_estimate_free_their_payloads(monkeypatch):
         seen = {}
         monkeypatch.setattr(module, "main_for", lambda *a, **k: seen.update(k) or 0)
         assert module.main([]) == 0 and seen.get("free_payloads", False) is frees, module.__name__
+
+
+@pytest.mark.parametrize("free_payloads", [True, False])
+def test_main_for_sets_the_profile_before_rclpy_init_only_when_asked(monkeypatch, free_payloads):
+    """What rclpy.init (where the participant is made) sees: the package's profile, or no Fast DDS
+    setting at all."""
+    from radar_lidar_calib.nodes import common
+
+    for key in common.FASTDDS_USER_SETTINGS:  # none set by the user; restored after the test
+        monkeypatch.setenv(key, "x")
+        monkeypatch.delenv(key)
+    seen = {}
+    monkeypatch.setattr(rclpy, "init", lambda args=None: seen.update(
+        {k: os.environ.get(k) for k in common.FASTDDS_USER_SETTINGS}))
+
+    class Refuses:
+        def __init__(self):
+            raise ConfigError("stop here")
+
+    assert common.main_for(Refuses, ["x"], "test", free_payloads=free_payloads) == 2
+    profile = seen["FASTRTPS_DEFAULT_PROFILES_FILE"]
+    assert (profile is not None and Path(profile).name == "fastdds_profiles.xml"
+            and seen["RMW_FASTRTPS_USE_QOS_FROM_XML"] == "1") if free_payloads else not any(seen.values()), seen
