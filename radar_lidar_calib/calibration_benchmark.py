@@ -52,11 +52,9 @@ def drive_samples(drive: str, params: dict) -> tuple[list, dict, tuple]:
 
     if drive.startswith("sim:"):
         from .datasets.simulator import SimConfig, Simulation
-        from .gan.data import parse_simulation_spec
         from .transforms import planar
 
-        scene, seed, duration, rig = parse_simulation_spec(drive)
-        sim = Simulation(SimConfig(scene=scene, seed=seed, duration=duration, rig=rig))
+        sim = Simulation(SimConfig.from_spec(drive))
         p = {**params, **sim.parameters()}
         samples = list(simulation_samples(sim, pairable_only=float(p["pairing.t_max"])))
         return samples, p, tuple(float(v) for v in planar(sim.rig.T_lidar_radar))

@@ -68,11 +68,11 @@ def _write_bag(sim: Simulation, path: Path, storage: str, progress: bool) -> Pat
         for log_ns, sensor, k in events:
             if sensor == "lidar":
                 msg = pointcloud2_message(sim.lidar_scan(k), types, "t", point_step=24, organised=organised)
-                topic, msgtype, stamp_ns = TOPICS["lidar"], "sensor_msgs/msg/PointCloud2", sim.stamp_ns(sim.lidar_start(k))
+                topic, msgtype, stamp_ns = TOPICS["lidar"], "sensor_msgs/msg/PointCloud2", sim.lidar_stamp_ns(k)
             elif sensor == "radar":
                 scan = sim.radar_scan(k)
                 msg = image_message(polar_image(scan, sim.layout, time_unit=time_unit), scan.stamp, FRAMES["radar"], types)
-                topic, msgtype, stamp_ns = TOPICS["radar"], "sensor_msgs/msg/Image", sim.stamp_ns(sim.radar_stamp(k))
+                topic, msgtype, stamp_ns = TOPICS["radar"], "sensor_msgs/msg/Image", sim.radar_stamp_ns(k)
             elif sensor == "imu":
                 msg = imu_message(sim.imu_sample(k), types, *imu_var)
                 topic, msgtype, stamp_ns = TOPICS["imu"], "sensor_msgs/msg/Imu", sim.stamp_ns(sim.imu().times[k])
@@ -100,12 +100,12 @@ def _write_mulran(sim: Simulation, out: Path, progress: bool) -> Path:
         for _, sensor, k in events:
             if sensor == "lidar":
                 scan = sim.lidar_scan(k)
-                ns = sim.stamp_ns(sim.lidar_start(k))
+                ns = sim.lidar_stamp_ns(k)
                 ouster_array(scan, sim.config.lidar.beams, sim.config.lidar.columns).tofile(ouster_dir / f"{ns}.bin")
                 stamps.append((ns, "ouster"))
             elif sensor == "radar":
                 scan = sim.radar_scan(k)
-                ns = sim.stamp_ns(sim.radar_stamp(k))
+                ns = sim.radar_stamp_ns(k)
                 write_radar_png(radar_dir / f"{ns}.png", scan)
                 stamps.append((ns, "radar"))
             elif sensor == "imu":

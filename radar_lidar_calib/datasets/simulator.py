@@ -4,7 +4,13 @@
 paper's platform (MulRan: Navtech CIR204-H radar, Ouster OS1-64 LiDAR, Xsens IMU) with known
 ground truth. Times inside are seconds from the drive's start; every stamp handed out is absolute
 (``start_ns`` + t, integer ns). A LiDAR cloud is stamped at the start of its turn (the Ouster
-``t`` field counts from there); a radar image where ``radar.stamp`` of its layout says.
+``t`` field counts from there); a radar image where ``radar.stamp`` of its layout says. A sensor
+whose clock or driver is late (``radar_time_offset``, ``lidar_time_offset``: its stamps minus the
+true times, s) stamps every measurement, per-azimuth times included, that much later, and its
+messages arrive that much later; the IMU and the odometry keep the true clock.
+
+A drive can also be written as a spec, ``sim:SCENE:SEED:DURATION[:RIG][:KEY=VALUE...]``
+(:meth:`SimConfig.from_spec`), e.g. ``sim:street_canyon:7:30:mulran:radar_latency=0.04:speed=8``.
 """
 from __future__ import annotations
 
@@ -76,6 +82,41 @@ class SimConfig:
     imu: ImuModel = field(default_factory=ImuModel)
     odometry: OdometryModel = field(default_factory=OdometryModel)
     drive: DriveProfile = field(default_factory=DriveProfile)
+    radar_time_offset: float = 0.0  # s, the radar's stamps minus the true times of its data
+    lidar_time_offset: float = 0.0  # s, the LiDAR's
+
+    #: the KEY=VALUE options of a spec: the SimConfig or DriveProfile field each sets
+    SPEC_KEYS = {"radar_latency": "radar_time_offset", "lidar_latency": "lidar_time_offset",
+                 "speed": "drive.cruise_speed", "start_speed": "drive.start_speed", "max_speed": "drive.max_speed",
+                 "stops": "drive.stops_per_minute", "accel": "drive.max_accel", "start": "drive.start_s"}
+
+    @classmethod
+    def from_spec(cls, spec: str) -> "SimConfig":
+        """``sim:SCENE:SEED:DURATION[:RIG][:KEY=VALUE...]``; KEYs are :data:`SPEC_KEYS` (s, m/s, stops
+        per minute, m/s^2, m along the route). ``speed`` alone drives at that constant speed
+        (start and top speed the same)."""
+        parts = spec.split(":")
+        if parts[0] != "sim" or len(parts) < 4:
+            raise ValueError(f"{spec!r} is not sim:SCENE:SEED:DURATION[:RIG][:KEY=VALUE...]")
+        rig = parts[4] if len(parts) > 4 and "=" not in parts[4] else "mulran"
+        options = [p for p in parts[4:] if "=" in p]
+        if any("=" not in p for p in parts[5:]):
+            raise ValueError(f"{spec!r}: options after the rig are KEY=VALUE")
+        top, drive = {}, {}
+        for item in options:
+            key, _, value = item.partition("=")
+            if key not in cls.SPEC_KEYS:
+                raise ValueError(f"{spec!r}: option {key!r} is not one of {sorted(cls.SPEC_KEYS)}")
+            target = cls.SPEC_KEYS[key]
+            (drive if target.startswith("drive.") else top)[target.removeprefix("drive.")] = float(value)
+        if "cruise_speed" in drive:
+            drive.setdefault("start_speed", drive["cruise_speed"])
+            drive.setdefault("max_speed", max(drive["cruise_speed"], 0.1))
+        try:
+            scene, seed, duration = parts[1], int(parts[2]), float(parts[3])
+        except ValueError as exc:
+            raise ValueError(f"{spec!r}: SEED is an integer and DURATION seconds ({exc})") from exc
+        return cls(scene=scene, seed=seed, duration=duration, rig=rig, drive=DriveProfile(**drive), **top)
 
     def __post_init__(self):
         if self.scene not in SCENES:
@@ -127,9 +168,17 @@ class Simulation:
         return k * self.config.lidar.scan_period
 
     def radar_stamp(self, k: int) -> float:
-        """Drive time (s) of radar sweep ``k``'s stamp (sweep k spans [k T, (k + 1) T])."""
+        """Drive time (s) of radar sweep ``k``'s stamp (sweep k spans [k T, (k + 1) T]), on the true clock."""
         T = self.config.radar.scan_period
         return (k + {"start": 0.0, "middle": 0.5, "end": 1.0}[self.layout.stamp]) * T
+
+    def radar_stamp_ns(self, k: int) -> int:
+        """The header stamp (ns) of radar sweep ``k``: on the radar's clock (``radar_time_offset``)."""
+        return self.stamp_ns(self.radar_stamp(k) + self.config.radar_time_offset)
+
+    def lidar_stamp_ns(self, k: int) -> int:
+        """The header stamp (ns) of LiDAR turn ``k`` (its start): on the LiDAR's clock."""
+        return self.stamp_ns(self.lidar_start(k) + self.config.lidar_time_offset)
 
     # ------------------------------------------------------------------ measurements
 
@@ -143,7 +192,7 @@ class Simulation:
         (row-major; no return = NaN), stamped at the turn's start."""
         sweep = sweep or self.lidar_sweep(k)
         B, C = sweep.intensity.shape
-        stamp = ns_seconds(self.stamp_ns(sweep.start))
+        stamp = ns_seconds(self.lidar_stamp_ns(k))
         times = np.broadcast_to(stamp + (sweep.times - sweep.start)[None, :], (B, C)).ravel()
         return LidarScan(sweep.xyz.reshape(-1, 3), sweep.intensity.ravel(), times, stamp, FRAMES["lidar"])
 
@@ -152,7 +201,7 @@ class Simulation:
         scan = radar_sweep(self.world, self.drive, self.rig.T_base("radar"), self.config.radar, self.layout,
                            self.radar_stamp(k), self._rng(2, k))
         if absolute:
-            stamp = ns_seconds(self.stamp_ns(scan.stamp))
+            stamp = ns_seconds(self.radar_stamp_ns(k))
             scan.times = stamp + (scan.times - scan.stamp)
             scan.stamp = stamp
         scan.frame_id = FRAMES["radar"]
@@ -183,11 +232,12 @@ class Simulation:
 
     def events(self) -> list[tuple[int, str, int]]:
         """Every measurement as (arrival ns, sensor, index), in arrival order: a scan arrives when
-        its sweep is complete, plus a small latency."""
+        its sweep is complete, plus a small latency (and a late sensor's lateness)."""
         c = self.config
-        ev = [(self.stamp_ns(self.lidar_start(k) + c.lidar.scan_period) + LATENCY_NS["lidar"], "lidar", k)
+        late = {s: max(int(round(getattr(c, f"{s}_time_offset") * 1e9)), 0) for s in ("radar", "lidar")}
+        ev = [(self.stamp_ns(self.lidar_start(k) + c.lidar.scan_period) + LATENCY_NS["lidar"] + late["lidar"], "lidar", k)
               for k in range(self.lidar_count)]
-        ev += [(self.stamp_ns((k + 1) * c.radar.scan_period) + LATENCY_NS["radar"], "radar", k)
+        ev += [(self.stamp_ns((k + 1) * c.radar.scan_period) + LATENCY_NS["radar"] + late["radar"], "radar", k)
                for k in range(self.radar_count)]
         ev += [(self.stamp_ns(t) + LATENCY_NS["imu"], "imu", i) for i, t in enumerate(self.imu().times)]
         ev += [(self.stamp_ns(t) + LATENCY_NS["odom"], "odom", i) for i, t in enumerate(self.odometry().times)]
@@ -213,6 +263,8 @@ class Simulation:
             "frames": dict(FRAMES), "topics": dict(TOPICS),
             "T_lidar_radar": {"x": float(x), "y": float(y), "yaw": float(yaw), "yaw_deg": float(np.degrees(yaw)),
                               "matrix": np.round(T, 12).tolist()},
+            # the radar's stamp minus the true time of its data, on the LiDAR's clock (ARCHITECTURE.md)
+            "time_offset": float(self.config.radar_time_offset - self.config.lidar_time_offset),
             "mounts": {s: [float(v) for v in getattr(self.rig, s)] for s in ("lidar", "radar", "imu")},
             "T_world_odom": np.round(self.odometry().T_world_odom, 12).tolist(),
             "radar_layout": self.layout.to_params(),

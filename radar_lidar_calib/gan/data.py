@@ -99,16 +99,16 @@ def dataset_from_pairs(pairs, grid: BevGrid, name: str, extrinsic=None) -> BevDa
                       np.zeros(len(pairs), np.int64), [name], (grid.rows, grid.cols, grid.resolution))
 
 
-def simulation_dataset(scene: str, seed: int, duration: float, params: dict | None = None, rig: str = "mulran",
-                       progress: bool = False) -> BevDataset:
-    """BEV pairs of a simulated drive (extrinsic: the ground truth)."""
+def simulation_dataset(spec: str, params: dict | None = None, progress: bool = False) -> BevDataset:
+    """BEV pairs of the simulated drive ``sim:SCENE:SEED:DURATION[:RIG][:KEY=VALUE...]`` (extrinsic: the
+    ground truth)."""
     from ..config import defaults
     from ..frontend import MotionFrontEnd
     from ..transforms import planar
     from ..datasets.simulator import SimConfig, Simulation
     from ..datasets.sources import feed, simulation_samples
 
-    sim = Simulation(SimConfig(scene=scene, duration=duration, seed=seed, rig=rig))
+    sim = Simulation(SimConfig.from_spec(spec))
     params = {**defaults(), **(params or {}), **sim.parameters()}
     truth = tuple(float(v) for v in planar(sim.rig.T_lidar_radar))
     fe = MotionFrontEnd(params, truth)
@@ -116,8 +116,8 @@ def simulation_dataset(scene: str, seed: int, duration: float, params: dict | No
     if progress:
         from tqdm import tqdm
 
-        samples = tqdm(samples, desc=f"{scene} seed {seed}", unit="msg", leave=False)
-    return dataset_from_pairs(feed(fe, samples), fe.grid, f"sim:{scene}:{seed}:{duration:g}:{rig}", truth)
+        samples = tqdm(samples, desc=spec, unit="msg", leave=False)
+    return dataset_from_pairs(feed(fe, samples), fe.grid, spec, truth)
 
 
 def recording_dataset(path: str | Path, params: dict, topics: dict | None = None, extrinsic=None,
@@ -149,22 +149,13 @@ def recording_dataset(path: str | Path, params: dict, topics: dict | None = None
     return dataset_from_pairs(feed(fe, samples), fe.grid, str(path), extrinsic)
 
 
-def parse_simulation_spec(spec: str) -> tuple[str, int, float, str]:
-    """``sim:SCENE:SEED:DURATION[:RIG]`` -> (scene, seed, duration, rig)."""
-    parts = spec.split(":")
-    if parts[0] != "sim" or len(parts) not in (4, 5):
-        raise ValueError(f"{spec!r} is not sim:SCENE:SEED:DURATION[:RIG]")
-    return parts[1], int(parts[2]), float(parts[3]), parts[4] if len(parts) == 5 else "mulran"
-
-
 def load_inputs(inputs, params: dict, progress: bool = False) -> BevDataset:
     """One dataset from ``.npz`` datasets, ``sim:...`` specs, bags and MulRan folders."""
     parts = []
     for item in inputs:
         item = str(item)
         if item.startswith("sim:"):
-            scene, seed, duration, rig = parse_simulation_spec(item)
-            parts.append(simulation_dataset(scene, seed, duration, params, rig, progress))
+            parts.append(simulation_dataset(item, params, progress))
         elif item.endswith(".npz"):
             parts.append(BevDataset.load(item))
         else:
