@@ -23,6 +23,9 @@
       yaw_window: 3.14159265     # rad, yaw search half-width around the initial guess
       search_window: 1.5         # m, (x, y) search half-width around each pair's start
       min_score: 0.05            # pairs with a lower registration score (NCC) are rejected
+      estimate_time_offset: true # estimate the radar's stamp lateness with x, y, yaw
+      time_offset: 0.0           # s, radar stamp minus the true time of its data (start, or fixed value)
+      time_offset_window: 0.1    # s, believed within +- this of time_offset (outside: reported, not clamped)
       translator: none           # cyclegan | none | median | gaussian | cnn | cfar (radar BEV before registration)
       model: ""                  # TorchScript translator; "" with cyclegan = the shipped generator
       method: mi                 # mi (phase correlation, then mutual information) | phase
@@ -37,8 +40,11 @@
       accel_bias_walk: 0.0002    # m/s^3/sqrt(Hz)
       gravity: 9.80665           # m/s^2, along -z of the odometry frame
     odometry:
+      source: topic              # topic (lidar if none within 1 s) | lidar (KISS-ICP) | none
       rotation_sigma: 0.01       # rad, prior on each odometry pose
       translation_sigma: 0.05    # m
+      lidar_max_range: 100.0     # m, LiDAR odometry: farther points unused
+      lidar_voxel_size: 0.0      # m, LiDAR odometry's voxel (0: lidar_max_range / 100)
     deskew:
       enabled: true              # false: use the scans as they are
       time_resolution: 0.0001    # s, point-time bins for deskewing

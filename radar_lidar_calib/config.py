@@ -80,6 +80,17 @@ PARAMETERS = {p.name: p for p in [
     _p("calibration.yaw_window", math.pi, "rad, yaw search half-width around the initial guess (pi: any yaw)"),
     _p("calibration.search_window", 1.5, "m, half-width of the (x, y) search around the start of each pair"),
     _p("calibration.min_score", 0.05, "pairs whose registration score (NCC) is lower are rejected"),
+    _p("calibration.estimate_time_offset", True, "estimate the radar's time offset (its stamps minus the true "
+       "times of its data, on the LiDAR's clock) with x, y, yaw"),
+    _p("calibration.time_offset", 0.0, "s, the radar's time offset: the start of the estimate, or its fixed value"),
+    _p("calibration.time_offset_window", 0.1, "s, the time offset is believed within +- this of "
+       "calibration.time_offset (the estimate's prior standard deviation; outside it is reported, never clamped)",
+       range=(1e-3, 10.0)),
+    _p("odometry.source", "topic", "ego-motion: topic (the odometry topic; lidar when none arrives within 1 s of "
+       "the first LiDAR scan), lidar (KISS-ICP on the LiDAR scans) or none", ("topic", "lidar", "none")),
+    _p("odometry.lidar_max_range", 100.0, "m, LiDAR odometry: farther points are not used", range=(5.0, 1000.0)),
+    _p("odometry.lidar_voxel_size", 0.0, "m, LiDAR odometry's map voxel (0: lidar_max_range / 100)",
+       range=(0.0, 10.0)),
     _p("base_frame", "base_link", "the body frame the odometry describes"),
     _p("lidar_frame", "lidar", "frame of the LiDAR clouds: parent of the published extrinsic"),
     _p("radar_frame", "radar", "frame of the radar images: child of the published extrinsic"),

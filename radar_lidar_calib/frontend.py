@@ -1,15 +1,23 @@
 """The motion front end: decoded scans, IMU and odometry in; deskewed, time-matched BEV pairs out.
 
 It composes the trajectory (gtsam fusion), the pairing under ``t_max`` and the deskewing of both
-scans of a pair to one common time (the radar's stamp), then draws both BEVs: the radar's in the
-radar frame (forward propagation of the deskewed samples), the LiDAR's in the LiDAR frame. The
-calibration pipeline, the GAN's dataset builder and the nodes all use it. A pair is drawn once
-the trajectory covers it (IMU or odometry newer than its scans), or at once when the recording
-has neither (then nothing is deskewed, and the pair says ``none``).
+scans of a pair to one common time, then draws both BEVs: the radar's in the radar frame (forward
+propagation of the deskewed samples, at its stamp), the LiDAR's in the LiDAR frame at the radar
+data's true time, ``stamp - time_offset`` (the radar's stamps are ``time_offset`` s late: once it
+is estimated, the pair is compensated for it). Each pair carries the LiDAR's planar twist there,
+which the statistics need to tell the time offset from the translation. The calibration
+pipeline, the GAN's dataset builder and the nodes all use it. A pair is drawn once the trajectory
+covers it (IMU or odometry newer than its scans), or at once when the recording has neither (then
+nothing is deskewed, and the pair says ``none``).
+
+The odometry (``odometry.source``): ``topic`` (the recording's, falling back to ``lidar`` when
+none has come within 1 s of the first LiDAR scan), ``lidar`` (KISS-ICP on the LiDAR scans,
+:mod:`.lidar_odometry`) or ``none``; the IMU is fused with it wherever there is one.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import sys
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -17,6 +25,7 @@ from .bev import BevGrid
 from .deskew import deskew_lidar, deskew_radar_bev, radar_mount
 from .imu import ImuSample
 from .lidar import LidarBevStyle, LidarScan, scan_bev
+from .lidar_odometry import EgoMotion
 from .odometry import OdometrySample
 from .pairing import ApproximateTimePairer, Pair
 from .radar import RadarScan, polar_to_bev
@@ -25,6 +34,8 @@ from .transforms import matrix_from_xyzrpy
 
 #: s: how long a pair waits for the trajectory to cover it before it is drawn with what there is
 COVER_TIMEOUT = 1.0
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr)
 
 
 @dataclass
@@ -40,6 +51,10 @@ class BevPair:
     radar_scan: RadarScan | None = None
     lidar_scan: LidarScan | None = None
     radar_deskewed: bool = False  # False with a trajectory means: drawn before the radar's mounting was known
+    lidar_twist: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))  # vx, vy m/s, wz rad/s (LiDAR frame)
+    time_offset: float = 0.0  # s: the radar's lateness this pair was compensated for
+    source: Pair | None = None  # the scans it was drawn from (kept while they may be drawn again)
+    radar_lag: float = 0.0  # s: a radar BEV drawn as it is shows the radar this long before the pair's time
 
 
 class MotionFrontEnd:
@@ -47,13 +62,16 @@ class MotionFrontEnd:
     (each returns the pairs that became ready) and :meth:`flush` at the end."""
 
     def __init__(self, params: dict, estimate: tuple[float, float, float] | None = (0.0, 0.0, 0.0),
-                 keep_scans: bool = False):
+                 keep_scans: bool = False, say=_stderr):
         self.params = params
         self.grid = BevGrid.from_params(params)
         self.style = LidarBevStyle.from_params(params)
         self.T_body_lidar = matrix_from_xyzrpy(params.get("lidar.mount", [0.0] * 6))
         self.trajectory = TrajectoryEstimator(matrix_from_xyzrpy(params.get("imu.mount", [0.0] * 6)),
                                               TrajectoryParams.from_params(params))
+        self.ego = EgoMotion(params, self.trajectory, self.T_body_lidar, say)  # which odometry
+        self.time_offset = float(params.get("calibration.time_offset", 0.0))  # s, compensated in each pair
+        self.keep_sources = False  # keep each pair's scans on it (to draw it again)
         self.pairer = ApproximateTimePairer.from_params(params)
         self.deskew = bool(params.get("deskew.enabled", True))
         self.resolution = float(params.get("deskew.time_resolution", 1e-4))
@@ -73,8 +91,7 @@ class MotionFrontEnd:
         return self._motion(sample.stamp)
 
     def add_odometry(self, sample: OdometrySample) -> list[BevPair]:
-        self.trajectory.add_odometry(sample)
-        return self._motion(sample.stamp)
+        return [p for t in self.ego.odometry(sample) for p in self._motion(t)]
 
     def _motion(self, stamp: float) -> list[BevPair]:
         self.has_motion = True
@@ -88,7 +105,8 @@ class MotionFrontEnd:
 
     def add_lidar(self, scan: LidarScan) -> list[BevPair]:
         times = scan.times[np.isfinite(scan.times)]
-        return self._scan("lidar", scan, scan.stamp, float(times.max()) if len(times) else scan.stamp)
+        motion = [p for t in self.ego.lidar(scan) for p in self._motion(t)]
+        return motion + self._scan("lidar", scan, scan.stamp, float(times.max()) if len(times) else scan.stamp)
 
     def _scan(self, sensor: str, scan, stamp: float, end: float) -> list[BevPair]:
         self._newest_scan = max(self._newest_scan, end) if end >= self._newest_scan - 1.0 else end
@@ -101,6 +119,12 @@ class MotionFrontEnd:
 
     # ------------------------------------------------------------------ pairs
 
+    @property
+    def _motion_expected(self) -> bool:
+        """Whether a trajectory may still come to cover waiting pairs (IMU or odometry seen, the LiDAR
+        odometry running, or the odometry topic still awaited)."""
+        return self.has_motion or self.ego.waiting
+
     def _end(self, pair: Pair) -> float:
         r, lid = pair.radar, pair.lidar
         lt = lid.times[np.isfinite(lid.times)]
@@ -111,7 +135,7 @@ class MotionFrontEnd:
         for pair in self._waiting:
             end = self._end(pair)
             covered = self._newest_motion >= end + 0.02
-            if final or not self.has_motion or covered or self._newest_scan > end + COVER_TIMEOUT:
+            if final or not self._motion_expected or covered or self._newest_scan > end + COVER_TIMEOUT:
                 out.append(self.draw(pair))
             else:
                 keep.append(pair)
@@ -119,26 +143,37 @@ class MotionFrontEnd:
         return out
 
     def draw(self, pair: Pair) -> BevPair:
-        """Deskew both scans of ``pair`` to the radar's stamp and draw their BEVs."""
-        radar, lidar = pair.radar, pair.lidar
+        """Deskew both scans of ``pair`` to the radar data's true time (its stamp minus
+        :attr:`time_offset`: the radar's azimuth times are moved onto the trajectory's clock by it),
+        and draw their BEVs."""
+        import dataclasses
+
+        lidar = pair.lidar
         t_c = pair.radar_stamp
+        t_true = t_c - self.time_offset
+        radar = dataclasses.replace(pair.radar, times=pair.radar.times - self.time_offset) if self.time_offset \
+            else pair.radar
         lt = lidar.times[np.isfinite(lidar.times)]
-        t0 = min(float(radar.times.min()), float(lt.min()) if len(lt) else lidar.stamp, t_c)
+        t0 = min(float(radar.times.min()), float(lt.min()) if len(lt) else lidar.stamp, t_true)
         t1 = max(self._end(pair), t_c)
         window = self.trajectory.window(t0, t1) if self.deskew else Window(None, "none")
         radar_deskewed = window.spline is not None and self.estimate is not None
+        lag = 0.0
         if not radar_deskewed:
             radar_bev = polar_to_bev(radar, self.grid, "forward")
+            lag = t_true - float(radar.times.mean())  # a raw sweep sits about where the radar was at its mean time
         else:
             T_body_radar = radar_mount(self.T_body_lidar, *self.estimate)
-            radar_bev = deskew_radar_bev(radar, window, T_body_radar, self.grid, t_ref=t_c)
+            radar_bev = deskew_radar_bev(radar, window, T_body_radar, self.grid, t_ref=t_true)
         if window.spline is None:
             lidar_bev = scan_bev(lidar, self.grid, self.style)
         else:
-            lidar_bev = scan_bev(deskew_lidar(lidar, window, self.T_body_lidar, t_ref=t_c, resolution=self.resolution),
-                                 self.grid, self.style)
+            lidar_bev = scan_bev(deskew_lidar(lidar, window, self.T_body_lidar, t_ref=t_true,
+                                              resolution=self.resolution), self.grid, self.style)
         return BevPair(t_c, radar_bev, lidar_bev, pair.radar_stamp, pair.lidar_stamp, window.mode,
-                       radar if self.keep_scans else None, lidar if self.keep_scans else None, radar_deskewed)
+                       pair.radar if self.keep_scans else None, lidar if self.keep_scans else None, radar_deskewed,
+                       window.twist(self.T_body_lidar, t_true), self.time_offset,
+                       pair if self.keep_sources else None, lag)
 
 
 class BevFrontEnd:
@@ -158,6 +193,11 @@ class BevFrontEnd:
         self.pairer = ApproximateTimePairer.from_params(params)
         self.poses = PoseBuffer()
         self.estimate = None  # unused here: the radar's mounting lives in radar_bev_node
+        self.time_offset = float(params.get("calibration.time_offset", 0.0))  # s, compensated in each pair
+        self.keep_sources = False  # keep each pair's BEVs on it (to draw it again)
+        period = float(params.get("radar.scan_period", 0.25))
+        # a raw sweep's mean time before its stamp (radar_bev_node's raw BEVs are not deskewed)
+        self.raw_lag = {"start": -0.5, "middle": 0.0, "end": 0.5}[str(params.get("radar.stamp", "end"))] * period
         self._waiting: list[Pair] = []
         self._newest = -np.inf
 
@@ -184,7 +224,8 @@ class BevFrontEnd:
     def _ready(self, final: bool = False) -> list[BevPair]:
         out, keep = [], []
         for pair in self._waiting:
-            lo, hi = min(pair.radar_stamp, pair.lidar_stamp), max(pair.radar_stamp, pair.lidar_stamp)
+            stamps = (pair.radar_stamp, pair.radar_stamp - self.time_offset, pair.lidar_stamp)
+            lo, hi = min(stamps), max(stamps)
             covered = self.poses.covers(lo - 0.01, hi + 0.01)
             if final or covered or self._newest > hi + COVER_TIMEOUT:
                 out.append(self.draw(pair, covered))
@@ -199,12 +240,20 @@ class BevFrontEnd:
 
         (radar_bev, deskewed), lidar_bev = pair.radar, pair.lidar
         t_r, t_l = pair.radar_stamp, pair.lidar_stamp
-        mode = "none"
+        t_true = t_r - self.time_offset  # the radar data's true time
+        mode, twist = "none", np.full(3, np.nan)
         if covered:
-            window = self.poses.window(min(t_r, t_l) - 0.01, max(t_r, t_l) + 0.01)
+            window = self.poses.window(min(t_true, t_l) - 0.01, max(t_true, t_l) + 0.01)
             if window.spline is not None:
-                # T_lidar(t_r)_lidar(t_l): the LiDAR image redrawn where the LiDAR was at the radar's stamp
-                x, y, yaw = planar(window.motion(self.T_body_lidar, t_r, np.array([t_l]))[0])
+                # T_lidar(t_true)_lidar(t_l): the LiDAR image redrawn where the LiDAR was at the radar data's time
+                x, y, yaw = planar(window.motion(self.T_body_lidar, t_true, np.array([t_l]))[0])
                 lidar_bev = warp(lidar_bev, self.grid, x, y, yaw)
-                mode = window.mode
-        return BevPair(t_r, radar_bev, lidar_bev, t_r, t_l, mode, None, None, deskewed)
+                mode, twist = window.mode, window.twist(self.T_body_lidar, t_true)
+        return BevPair(t_r, radar_bev, lidar_bev, t_r, t_l, mode, None, None, deskewed, twist, self.time_offset,
+                       pair if self.keep_sources else None, 0.0 if deskewed else self.raw_lag)
+
+    def redraw(self, source: Pair, radar_bev: np.ndarray) -> BevPair:
+        """A pair drawn before the radar's mounting was known (``source``, kept on it), again with
+        its radar BEV as radar_bev_node deskewed it since."""
+        return self.draw(Pair((np.asarray(radar_bev, np.float32), True), source.lidar, source.radar_stamp,
+                              source.lidar_stamp), True)

@@ -9,9 +9,16 @@ compensated to the pair's time: a raw sweep sits at its mean pose, about v T / 2
 ``calibration.initial_guess``) are registered with the radar as it is, searching every yaw; their
 robust estimate becomes the radar's mounting for deskewing (a mounting error of e m moves a point
 by only about e x yaw rate x sweep time), the statistics start again, and from then on every
-pair is deskewed with the running estimate. Each pair: phase correlation (a yaw search, the full
-circle at first, then +- 10 deg around the estimate) for a start, mutual information from there
-inside ``calibration.search_window``. The CLI, the bag replay and the nodes drive the same object.
+pair is deskewed with the running estimate. **Every pair counts**: the bootstrap's pairs (and any
+drawn before the mounting was known, at most ``KEEP_SOURCES``) are drawn again, deskewed, and
+registered like the rest. Each pair: phase correlation (a yaw search, the full circle at first,
+then +- 10 deg around the pair's predicted registration) for a start, mutual information from
+there inside ``calibration.search_window``.
+
+**Time offset.** The statistics estimate the radar's time offset with x, y and yaw
+(:mod:`.statistics`); once it is known to a quarter of its window, the front end compensates the
+pairs with it (the LiDAR is drawn at the radar data's true time). The CLI, the bag replay and the
+nodes drive the same object.
 """
 from __future__ import annotations
 
@@ -22,9 +29,30 @@ import numpy as np
 from .bev import BevGrid
 from .frontend import BevPair, MotionFrontEnd
 from .register import mi_register, phase_register
-from .statistics import Measurement, RunningStatistics, StatisticsConfig
+from .statistics import Measurement, RunningStatistics, StatisticsConfig, padded_table
 
 METHODS = ("mi", "phase")
+#: pairs drawn before the radar's mounting was known whose scans are kept, to be drawn again deskewed
+KEEP_SOURCES = 16
+REDRAWN = "; drawn again deskewed"
+#: the standard errors' floor, per axis, in pixels of the BEV grid (x, y) and degrees per 0.5 m
+#: pixel (yaw): the registration's own bias, which no number of pairs averages away. Measured on
+#: held-out simulated drives (bench/honesty.py, docs/validation.md): up to 0.09 px and 0.07 deg on
+#: 12 s drives, 0.07 px and 0.05 deg on 30 s ones.
+SE_FLOOR_PX = (0.03, 0.03, 0.025)
+#: s: the compensated time offset follows the estimate when they differ by more than this
+COMPENSATION_STEP = 0.002
+
+
+def statistics_config(params: dict, time_offset: bool = True) -> StatisticsConfig:
+    """The statistics' settings from the parameters (``time_offset`` False: held at its value)."""
+    res = float(params.get("bev.resolution", 0.5))
+    floor = (SE_FLOOR_PX[0] * res, SE_FLOOR_PX[1] * res, np.radians(SE_FLOOR_PX[2]) * res / 0.5)
+    return StatisticsConfig(min_score=float(params.get("calibration.min_score", 0.05)),
+                            estimate_time_offset=bool(time_offset and params.get("calibration.estimate_time_offset", True)),
+                            time_offset=float(params.get("calibration.time_offset", 0.0)),
+                            time_offset_window=float(params.get("calibration.time_offset_window", 0.1)),
+                            floor=floor, require_motion=True)
 
 
 def register_pair(translator, grid, method: str, window, yaw_window: float, radar_bev, lidar_bev, start):
@@ -77,19 +105,21 @@ class Calibrator:
         self.initial = np.array(guess, float) if len(guess) == 3 else None
         self.frontend = MotionFrontEnd(params, tuple(self.initial) if self.initial is not None else None)
         self.bootstrap_pairs = 0 if self.initial is not None else int(bootstrap_pairs)
-        self.bootstrap = RunningStatistics(StatisticsConfig(min_score=float(params.get("calibration.min_score", 0.05)))) \
-            if self.bootstrap_pairs else None
+        self.bootstrap = RunningStatistics(statistics_config(params, time_offset=False)) if self.bootstrap_pairs else None
+        self.frontend.keep_sources = self.bootstrap is not None  # the bootstrap's pairs are drawn again
         self.grid = self.frontend.grid
         self.translator = translator or (lambda bev: bev)
         self.method = method
         settings = _settings(params)
         self.yaw_window, self.window = settings["yaw_window"], settings["window"]
-        self.stats = RunningStatistics(StatisticsConfig(min_score=float(params.get("calibration.min_score", 0.05))))
+        self.stats = RunningStatistics(statistics_config(params))
         self.params = params
         self.modes: dict[str, int] = {}
         self.keep_pairs = keep_pairs
         self.last_pairs: list[tuple[BevPair, np.ndarray]] = []
         self.skipped: list[Measurement] = []  # the bootstrap pairs
+        self.sources: list = []  # (measurement, scans) of pairs drawn before the mounting was known
+        self.redo: list = []  # their scans, to be drawn again (deskewed) and registered
         self.boot_estimate = None
         self.restored_bootstrap_pairs = 0
         self.last_translated = None
@@ -100,102 +130,172 @@ class Calibrator:
     def add(self, sensor: str, sample) -> list[Measurement]:
         fe = self.frontend
         pairs = {"radar": fe.add_radar, "lidar": fe.add_lidar, "imu": fe.add_imu, "odom": fe.add_odometry}[sensor](sample)
-        return [self.process(p) for p in pairs]
+        return self._process_all(pairs)
 
     def flush(self) -> list[Measurement]:
-        return [self.process(p) for p in self.frontend.flush()]
+        return self._process_all(self.frontend.flush())
+
+    def _process_all(self, pairs) -> list[Measurement]:
+        out = [self.process(p) for p in pairs]
+        while self.redo:
+            out += [self.process(p) for p in self.redrawn()]
+        return out
+
+    def redrawn(self) -> list[BevPair]:
+        """The pairs waiting in :attr:`redo`, drawn again with the radar's mounting (and emptied)."""
+        sources, self.redo = self.redo, []
+        return [self.frontend.draw(src) for src in sources]
 
     # ------------------------------------------------------------------ one pair
 
     def process(self, pair: BevPair) -> Measurement:
         """Translate, register and take in one pair."""
         x, y, yaw, score, radar = register_pair(self.translator, self.grid, self.method, self.window, self.yaw_window,
-                                                pair.radar_bev, pair.lidar_bev, self.start())
+                                                pair.radar_bev, pair.lidar_bev, self.start(pair))
         return self.take(pair, x, y, yaw, score, radar)
 
-    def start(self):
-        """Where the next pair's registration starts: the running estimate (after 3 pairs), the
-        bootstrap's or the initial guess; None: search every yaw."""
-        est = self.stats.estimate if self.stats.used >= 3 else (
-            self.boot_estimate if self.boot_estimate is not None else self.initial)
+    def start(self, pair: BevPair | None = None):
+        """Where a pair's registration starts: the running estimate's prediction for the pair's
+        motion (after 3 pairs), the bootstrap's estimate or the initial guess; None: search every yaw."""
+        if self.stats.used >= 3:
+            est = self.stats.estimate
+            if pair is not None and self.bootstrap is None:
+                est = self.stats.predict(self._measurement(pair, *est, 1.0))
+        else:
+            est = self.boot_estimate if self.boot_estimate is not None else self.initial
         return None if est is None or not np.all(np.isfinite(est)) else tuple(float(v) for v in est)
+
+    @staticmethod
+    def _measurement(pair: BevPair, x, y, yaw, score) -> Measurement:
+        vx, vy, wz = (float(v) for v in pair.lidar_twist)
+        # a raw sweep is the radar radar_lag s before the pair's time: as if compensated that much less
+        return Measurement(pair.stamp, x, y, yaw, score, vx=vx, vy=vy, wz=wz,
+                           offset=float(pair.time_offset - pair.radar_lag))
 
     def take(self, pair: BevPair, x: float, y: float, yaw: float, score: float, radar=None) -> Measurement:
         """Take in one pair's registration (from :func:`register_pair`, here or in a worker process)."""
         self.modes[pair.mode] = self.modes.get(pair.mode, 0) + 1
         self.last_translated = radar
         lidar = pair.lidar_bev
-        m = Measurement(pair.stamp, x, y, yaw, score)
+        m = self._measurement(pair, x, y, yaw, score)
         if self.bootstrap is not None:  # the radar not yet deskewed: these pairs only find the mounting
             self.bootstrap.add(dataclasses.replace(m))
             m.accepted, m.reason = False, "bootstrap (radar not deskewed yet)"
+            self._keep_source(m, pair)
             if self.bootstrap.used >= self.bootstrap_pairs:
                 self.frontend.estimate = tuple(float(v) for v in self.bootstrap.estimate)
                 self.boot_estimate = self.bootstrap.estimate
                 self.bootstrap = None
+                self.frontend.keep_sources = False
+                self._redo_sources()
             self.skipped.append(m)
         elif pair.mode != "none" and not pair.radar_deskewed:
             # drawn before the bootstrap gave the radar's mounting (a queue of pairs): it lags v T / 2
             m.accepted, m.reason = False, "radar not deskewed (drawn before its mounting was known)"
+            self._keep_source(m, pair)
+            self._redo_sources()
             self.skipped.append(m)
         else:
             self.stats.add(m)
             if self.stats.used >= 5:
                 self.frontend.estimate = tuple(float(v) for v in self.stats.estimate)  # the radar mount for deskew
+                self._compensate()
         if m.accepted and (self.best_pair is None or m.score > self.best_pair[2]):
             self.best_pair = (lidar, radar, m.score)
         if self.keep_pairs:
             self.last_pairs = (self.last_pairs + [(pair, radar)])[-self.keep_pairs:]
         return m
 
+    def _outside(self) -> int:
+        """The pairs registered only outside the statistics (not drawn again deskewed)."""
+        return sum(not m.reason.endswith(REDRAWN) for m in self.skipped)
+
+    def _keep_source(self, m: Measurement, pair: BevPair) -> None:
+        if pair.source is not None and pair.mode != "none":
+            self.sources = (self.sources + [(m, pair.source, pair.mode)])[-KEEP_SOURCES:]
+
+    def _redo_sources(self) -> None:
+        """Once the mounting is known: the kept scans go to :attr:`redo`; their first registration
+        is marked as drawn again."""
+        if self.frontend.estimate is None:
+            return
+        for m, source, mode in self.sources:
+            m.reason += REDRAWN
+            self.modes[mode] -= 1  # counted again when it is registered again
+            self.redo.append(source)
+        self.sources = []
+
+    def _compensate(self) -> None:
+        """The front end compensates the pairs with the estimated time offset once it is known to a
+        quarter of its window (before that, the prior's centre)."""
+        c = self.stats.config
+        if not c.estimate_time_offset or self.stats.used < 10:
+            return
+        s = self.stats.summary()
+        if s["time_offset_observable"] and s["time_offset_std"] < 0.25 * c.time_offset_window \
+                and s["time_offset_in_window"] and abs(s["time_offset"] - self.frontend.time_offset) > COMPENSATION_STEP:
+            self.frontend.time_offset = float(s["time_offset"])
+
     # ------------------------------------------------------------------ state
 
     def state(self) -> dict:
-        """What a restart needs to lose nothing: the estimate and every measurement taken in."""
+        """What a restart needs to lose nothing: the estimate, the time offset compensated and every
+        measurement taken in."""
         return {"estimate": [float(v) for v in self.stats.estimate],
+                "time_offset": self.stats.time_offset, "time_offset_compensated": float(self.frontend.time_offset),
                 "bootstrap_estimate": None if self.boot_estimate is None else [float(v) for v in self.boot_estimate],
-                "measurements": self.stats.table(),  # (n, 6): stamp, x, y, yaw, score, accepted
-                "bootstrap_pairs": len(self.skipped) + self.restored_bootstrap_pairs}  # every pair outside the statistics
+                "measurements": self.stats.table(),  # (n, 10): TABLE_COLUMNS
+                "bootstrap_pairs": self._outside() + self.restored_bootstrap_pairs}  # every pair outside the statistics
 
     def restore(self, state: dict) -> None:
         """Take back :meth:`state`: the measurements with the decisions taken on them (a state file
         from before those were saved: through the gating again), the radar's mounting is the
-        restored estimate (no bootstrap)."""
-        rows = np.asarray(state.get("measurements", []), float)
-        rows = rows.reshape(-1, rows.shape[-1] if rows.size else 6)
-        if rows.shape[1] == 6:
-            self.stats.load(Measurement(t, x, y, yaw, score, bool(ok), "" if ok else "rejected before the restart")
-                            for t, x, y, yaw, score, ok in rows.tolist())
-        else:
-            for stamp, x, y, yaw, score, *_ in rows.tolist():
-                self.stats.add(Measurement(stamp, x, y, yaw, score))
+        restored estimate (no bootstrap), the front end compensates the saved time offset."""
+        rows = padded_table(state.get("measurements", []))
+        decided = np.isfinite(rows[:, 5])
+        ms = [Measurement(t, x, y, yaw, score, bool(ok) if known else False,
+                          "" if ok or not known else "rejected before the restart", vx, vy, wz, offset)
+              for (t, x, y, yaw, score, ok, vx, vy, wz, offset), known in zip(rows.tolist(), decided)]
+        if decided.all():
+            self.stats.load(ms)
+        else:  # a file without the decisions: gated again, one by one
+            for m in ms:
+                self.stats.add(m)
         est = self.stats.estimate if self.stats.used else np.asarray(state.get("estimate", [np.nan] * 3), float)
         if np.all(np.isfinite(est)):
             self.boot_estimate = np.asarray(est, float)
             self.frontend.estimate = tuple(float(v) for v in est)
             self.bootstrap = None
+            self.frontend.keep_sources = False
+        self.frontend.time_offset = float(state.get("time_offset_compensated", self.frontend.time_offset) or 0.0)
         self.restored_bootstrap_pairs = int(state.get("bootstrap_pairs", 0))
 
     # ------------------------------------------------------------------ output
 
     def result(self, with_pairs: bool = True) -> dict:
-        """The result JSON (a contract): T_lidar_radar as x, y, yaw with its statistics and every
-        pair (``with_pairs``; the state file keeps them in :meth:`state` instead)."""
+        """The result JSON (a contract): T_lidar_radar as x, y, yaw with its statistics, the time
+        offset with its std and the 4 x 4 covariance, and every pair (``with_pairs``; the state file
+        keeps them in :meth:`state` instead)."""
         s = self.stats.summary()
         est = s["estimate"]
         return {
             "x": est[0], "y": est[1], "yaw": est[2],
             "std": dict(zip(("x", "y", "yaw"), s["std"])),
             "covariance": s["covariance"],
+            "time_offset": s["time_offset"], "time_offset_std": s["time_offset_std"],
+            "covariance_with_time_offset": s["covariance_with_time_offset"],
+            "time_offset_estimated": s["time_offset_estimated"], "time_offset_in_window": s["time_offset_in_window"],
             "pairs_used": s["pairs_used"],
-            "pairs_total": s["pairs_total"] + len(self.skipped) + self.restored_bootstrap_pairs,
+            "pairs_total": s["pairs_total"] + self._outside() + self.restored_bootstrap_pairs,
             "converged": s["converged"],
+            "advice": s["advice"],
             "parent_frame": str(self.params.get("lidar_frame", "lidar")),
             "child_frame": str(self.params.get("radar_frame", "radar")),
             "mean": dict(zip(("x", "y", "yaw"), s["mean"])),
             "standard_error": dict(zip(("x", "y", "yaw"), s["standard_error"])),
             "method": self.method, "deskew_modes": dict(self.modes),
             "bootstrap_pairs": sum(m.reason.startswith("bootstrap") for m in self.skipped),
+            "pairs_redrawn": len(self.skipped) - self._outside(),
             **({"pairs": [m.to_dict() for m in sorted(self.skipped + self.stats.measurements, key=lambda m: m.stamp)]}
                if with_pairs else {}),
         }

@@ -4,10 +4,11 @@ Written atomically (a temporary file in the same folder, fsync, rename), so a re
 restart after SIGKILL -- sees the previous file or the whole new one, never half of one. It also
 holds the equivalent ``static_transform_publisher`` command. Read back by :func:`read_state`.
 
-The measurements (version 2) are one block of comma-separated rows under ``measurements``, the
-columns named by ``measurement_columns``: written by one format operation per 4096 rows and read by
-numpy, so a day of 4 Hz pairs saves in about a second, where YAML lists of Python numbers
-(version 1, still read) took seconds per 20 000 rows and a Python object per number.
+The measurements are one block of comma-separated rows under ``measurements``, the columns named
+by ``measurement_columns``: written by one format operation per 4096 rows and read by numpy, so a
+day of 4 Hz pairs saves in about a second, where YAML lists of Python numbers (version 1, still
+read) took seconds per 20 000 rows and a Python object per number. Version 3 added each pair's
+twist and compensated time offset; files of versions 1 and 2 read without them (0: no time-offset term).
 """
 from __future__ import annotations
 
@@ -20,10 +21,11 @@ import yaml
 
 from .config import write_text_atomic
 from .errors import ConfigError
-from .statistics import TABLE_COLUMNS
+from .statistics import TABLE_COLUMNS, padded_table
 
-VERSION = 2
-_ROW = ",".join(["%r"] * (len(TABLE_COLUMNS) - 1) + ["%d"]) + "\n"  # repr: the shortest exact text of a float
+VERSION = 3
+_ACCEPTED = TABLE_COLUMNS.index("accepted")
+_ROW = ",".join(["%d" if k == _ACCEPTED else "%r" for k in range(len(TABLE_COLUMNS))]) + "\n"  # repr: exact
 _ROWS_PER_FORMAT = 4096
 
 
@@ -53,7 +55,7 @@ def _clean(value):
 
 
 def measurement_text(table: np.ndarray, indent: str = "  ") -> str:
-    """The rows of ``table`` ((n, 6), :data:`~.statistics.TABLE_COLUMNS`) as comma-separated lines,
+    """The rows of ``table`` ((n, 10), :data:`~.statistics.TABLE_COLUMNS`) as comma-separated lines,
     each float exact (its repr), ``accepted`` as 0 / 1."""
     table = np.asarray(table, float).reshape(-1, len(TABLE_COLUMNS))
     row = indent + _ROW
@@ -63,7 +65,7 @@ def measurement_text(table: np.ndarray, indent: str = "  ") -> str:
 
 def write_state(path: str | Path, result: dict, state: dict) -> Path:
     """Write the state (``Calibrator.result()`` without its pair list, plus ``Calibrator.state()``,
-    whose ``measurements`` is the (n, 6) table)."""
+    whose ``measurements`` is the (n, 10) table)."""
     summary = {k: v for k, v in result.items() if k != "pairs"}
     cmd = None
     if all(result.get(k) is not None and math.isfinite(result[k]) for k in ("x", "y", "yaw")):
@@ -80,34 +82,35 @@ def write_state(path: str | Path, result: dict, state: dict) -> Path:
 
 
 def _measurement_table(doc: dict) -> np.ndarray:
-    """The (n, 5 or 6) measurements of a state file of either version."""
-    if doc.get("version") == 1:  # YAML lists: stamp, x, y, yaw, score[, accepted] (accepted since stop 13)
+    """The (n, 10) measurements of a state file of any version."""
+    if doc.get("version") == 1:  # YAML lists: stamp, x, y, yaw, score[, accepted]
         rows = doc["state"].get("measurements", [])
         if not isinstance(rows, list):
             raise ValueError(f"measurements {type(rows).__name__}")
         for row in rows:
             if not isinstance(row, list) or len(row) not in (5, 6) or len(row) != len(rows[0]):
                 raise ValueError(f"measurement {row!r}")
-        return np.array([[np.nan if v is None else float(v) for v in row] for row in rows], float).reshape(
-            -1, len(rows[0]) if rows else len(TABLE_COLUMNS))
-    if doc.get("version") != VERSION:
+        return padded_table(np.array([[np.nan if v is None else float(v) for v in row] for row in rows], float).reshape(
+            -1, len(rows[0]) if rows else 6))
+    columns = {2: TABLE_COLUMNS[:6], VERSION: TABLE_COLUMNS}.get(doc.get("version"))
+    if columns is None:
         raise ValueError(f"version {doc.get('version')!r}")
-    if tuple(doc.get("measurement_columns", ())) != TABLE_COLUMNS:
-        raise ValueError(f"measurement_columns {doc.get('measurement_columns')!r}, not {list(TABLE_COLUMNS)}")
+    if tuple(doc.get("measurement_columns", ())) != columns:
+        raise ValueError(f"measurement_columns {doc.get('measurement_columns')!r}, not {list(columns)}")
     text = doc.get("measurements") or ""
     if not isinstance(text, str):
         raise ValueError(f"measurements {type(text).__name__}, not comma-separated rows")
     if not text.strip():
         return np.zeros((0, len(TABLE_COLUMNS)))
     table = np.loadtxt(io.StringIO(text), delimiter=",", ndmin=2, dtype=float)
-    if table.shape[1] != len(TABLE_COLUMNS):
-        raise ValueError(f"measurements with {table.shape[1]} columns, not {len(TABLE_COLUMNS)}")
-    return table
+    if table.shape[1] != len(columns):
+        raise ValueError(f"measurements with {table.shape[1]} columns, not {len(columns)}")
+    return table if len(columns) == len(TABLE_COLUMNS) else padded_table(table)
 
 
 def read_state(path: str | Path) -> dict | None:
     """The saved ``Calibrator.state()`` (None when the file does not exist), its ``measurements``
-    an (n, 6) array (n, 5 from files before stop 13); a file that is not a state file is a
+    an (n, 10) array of :data:`~.statistics.TABLE_COLUMNS`; a file that is not a state file is a
     :class:`~.errors.ConfigError` naming it."""
     path = Path(path)
     if not path.exists():

@@ -1,18 +1,33 @@
-"""Running statistics of the per-pair estimates (Table 4, plus what an online user needs).
+"""Running statistics of the per-pair estimates: T_lidar_radar and the radar's time offset, jointly.
 
-Each registered pair gives a measurement of T_lidar_radar = (x, y, yaw) with a score. A
-measurement is **accepted** when its score reaches ``min_score`` and, once ``gate_after`` pairs
-are in, when it lies within ``gate`` (m, m, rad) of the running robust estimate (yaw compared on
-the circle). Over the accepted ones:
+Each registered pair gives a measurement ``m_i`` of T_lidar_radar = (x, y, yaw) with a score, the
+LiDAR's planar twist at the pair's time (``vx``, ``vy`` m/s in the LiDAR frame, ``wz`` rad/s) and
+the time offset ``o_i`` (s) the front end compensated the pair with. If the radar's stamps are
+``tau`` late (``time_offset``, ARCHITECTURE.md), the radar image is where the radar was
+``d_i = tau - o_i`` earlier than the pair assumes, so (to first order in ``d_i``)::
 
-- the robust estimate: the median of x and y, and the circular median of yaw (the angle that
-  minimises the summed absolute angular distance), so a few wrong pairs do not move it;
-- mean and std of x, y and yaw (yaw: circular mean, and the std of the deviations from it), as
-  Table 4; standard errors (std / sqrt(n)); the 3 x 3 covariance of (x, y, yaw deviations) /
-  n, i.e. of the mean;
-- **converged** (documented rule): at least ``min_pairs`` accepted and the standard errors
-  below ``converge_se`` (default 2 cm, 2 cm, 0.1 deg), and the robust estimate moved less than
-  those over the last ``stable_pairs`` accepted pairs.
+    x_i   = x   + d_i (wz y - vx)
+    y_i   = y   - d_i (wz x + vy)          (the LiDAR's motion over d_i, lever arm included)
+    yaw_i = yaw - d_i wz
+
+A robust regression over the pairs (Huber-weighted Gauss-Newton on the residuals, each axis
+scaled by its median absolute deviation) gives ``theta = (x, y, yaw, tau)`` wherever the speed or
+the turn rate varies; with ``estimate_time_offset`` off, ``tau`` stays at ``time_offset`` and this
+is a robust (Huber) location estimate. ``tau`` has a prior of ``time_offset +- time_offset_window``
+(one standard deviation), so a drive that cannot tell it apart -- straight, at one speed --
+shows it as a large along-track variance instead of a number it does not have.
+
+- A measurement is **accepted** when its score reaches ``min_score`` and, once ``gate_after``
+  pairs are in, when it lies within ``gate`` (m, m, rad) of the prediction for its own motion.
+- **Covariance** (4 x 4 over x, y, yaw, tau; ``covariance`` is its 3 x 3 marginal): the robust
+  sandwich ``H^-1 M H^-1`` with the score's serial correlation (Newey-West, Bartlett weights over
+  ``hac_lags`` neighbours, or the usual n^(2/9) rule): consecutive pairs see the same scene, and
+  their errors are not independent. A per-axis ``floor`` (m, m, rad) is added in quadrature: the
+  registration's bias that no number of pairs averages away.
+- ``mean`` / ``std`` (Table 4): of the accepted measurements moved to the estimated ``tau``.
+- **converged** (documented rule): at least ``min_pairs`` accepted, the standard errors below
+  ``converge_se`` (2 cm, 2 cm, 0.1 deg), the estimate steady over the last ``stable_pairs``
+  accepted pairs, the time offset inside its window, and the motion of most pairs known.
 """
 from __future__ import annotations
 
@@ -48,14 +63,15 @@ def circular_median(angles: np.ndarray, reference_size: int = 256) -> float:
 
 
 def robust_estimate(values: np.ndarray) -> np.ndarray:
-    """(x, y, yaw) of n x 3 accepted values (m, m, rad): the medians, circular for yaw."""
+    """(x, y, yaw) of n x 3 values (m, m, rad): the medians, circular for yaw."""
     return np.array([np.median(values[:, 0]), np.median(values[:, 1]), circular_median(values[:, 2])])
 
 
 @dataclass(slots=True)
 class Measurement:
-    """One pair's estimate of T_lidar_radar: stamp (s), x, y (m), yaw (rad), score; whether it
-    was accepted, and why not."""
+    """One pair's estimate of T_lidar_radar: stamp (s), x, y (m), yaw (rad), score; the LiDAR's
+    planar twist at the pair's time (vx, vy m/s in the LiDAR frame, wz rad/s; nan: unknown) and the
+    time offset (s) the pair was compensated with; whether it was accepted, and why not."""
 
     stamp: float
     x: float
@@ -64,10 +80,16 @@ class Measurement:
     score: float
     accepted: bool = False
     reason: str = ""
+    vx: float = float("nan")
+    vy: float = float("nan")
+    wz: float = float("nan")
+    offset: float = 0.0
 
     def to_dict(self) -> dict:
+        twist = {k: getattr(self, k) for k in ("vx", "vy", "wz") if np.isfinite(getattr(self, k))}
         return {"stamp": self.stamp, "x": self.x, "y": self.y, "yaw": self.yaw, "score": self.score,
-                "accepted": self.accepted, **({"reason": self.reason} if self.reason else {})}
+                "accepted": self.accepted, **({"reason": self.reason} if self.reason else {}), **twist,
+                **({"time_offset": self.offset} if self.offset else {})}
 
 
 @dataclass
@@ -78,6 +100,13 @@ class StatisticsConfig:
     min_pairs: int = 20
     converge_se: tuple = (0.02, 0.02, np.radians(0.1))
     stable_pairs: int = 10
+    estimate_time_offset: bool = False
+    time_offset: float = 0.0          # s: the prior's centre, or the fixed value
+    time_offset_window: float = 0.1   # s: the prior's standard deviation, and the range believed
+    floor: tuple = (0.0, 0.0, 0.0)    # m, m, rad: added in quadrature to the standard errors
+    hac_lags: int = 0                 # neighbours in the Newey-West covariance (0: 4 (n / 100)^(2/9))
+    huber: float = 2.0                # the Huber threshold on a measurement's RMS standardised residual
+    require_motion: bool = False      # converged only when most pairs' motion (twist) is known
 
 
 def _with_room(rows: np.ndarray, used: int, n: int) -> np.ndarray:
@@ -91,24 +120,187 @@ def _with_room(rows: np.ndarray, used: int, n: int) -> np.ndarray:
 
 
 #: the columns of :meth:`RunningStatistics.table` (and of the state file's measurements)
-TABLE_COLUMNS = ("stamp", "x", "y", "yaw", "score", "accepted")
+TABLE_COLUMNS = ("stamp", "x", "y", "yaw", "score", "accepted", "vx", "vy", "wz", "offset")
+_ACCEPTED_COLUMNS = ("x", "y", "yaw", "vx", "vy", "wz", "offset")
+
+
+def padded_table(rows) -> np.ndarray:
+    """Measurement rows with fewer columns (older state files: 5 without the decisions, 6 without the
+    twist) as :data:`TABLE_COLUMNS` rows: ``accepted`` nan when missing (to be gated again), the
+    twist and offset 0 (such a measurement carries no time-offset term, as it was taken)."""
+    rows = np.asarray(rows, float)
+    k = rows.shape[-1] if rows.size else len(TABLE_COLUMNS)
+    rows = rows.reshape(-1, k)
+    out = np.zeros((len(rows), len(TABLE_COLUMNS)))
+    out[:, :k] = rows
+    if k < 6:
+        out[:, 5] = np.nan
+    return out
+_SCALE_FLOOR = np.array([1e-3, 1e-3, np.radians(0.01)])  # m, m, rad: the smallest residual scale believed
+
+
+@dataclass
+class Fit:
+    """The regression's result: ``theta`` (x, y, yaw, tau: m, m, rad, s), the per-axis residual
+    scale (m, m, rad), each measurement's Huber weight, and whether tau was estimated."""
+
+    theta: np.ndarray
+    scale: np.ndarray
+    weights: np.ndarray
+    time_offset_observable: bool = False  # estimated (else held at the prior's centre)
+
+
+def predict(theta: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The measurements (n, 3) that ``theta`` = (x, y, yaw, tau) predicts for pairs with
+    :data:`_ACCEPTED_COLUMNS` ``rows`` (n, 7; unknown twists count as none)."""
+    x, y, yaw, tau = theta
+    vx, vy, wz = (np.nan_to_num(rows[:, k]) for k in (3, 4, 5))
+    d = tau - rows[:, 6]
+    return np.column_stack([x + d * (wz * y - vx), y - d * (wz * x + vy), yaw - d * wz])
+
+
+def _jacobian(theta: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """d predict / d theta, (n, 3, 4)."""
+    x, y, _, tau = theta
+    vx, vy, wz = (np.nan_to_num(rows[:, k]) for k in (3, 4, 5))
+    d = tau - rows[:, 6]
+    J = np.zeros((len(rows), 3, 4))
+    J[:, 0, 0] = J[:, 1, 1] = J[:, 2, 2] = 1.0
+    J[:, 0, 1], J[:, 1, 0] = d * wz, -d * wz
+    J[:, 0, 3], J[:, 1, 3], J[:, 2, 3] = wz * y - vx, -(wz * x + vy), -wz
+    return J
+
+
+def _residuals(theta: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    r = rows[:, :3] - predict(theta, rows)
+    r[:, 2] = wrap(r[:, 2])
+    return r
+
+
+def _hac_meat(u: np.ndarray, lags: int) -> np.ndarray:
+    """Newey-West sum of the score contributions ``u`` (n, p) in time order, Bartlett weights."""
+    M = u.T @ u
+    for lag in range(1, min(lags, len(u) - 1) + 1):
+        G = u[lag:].T @ u[:-lag]
+        M += (1.0 - lag / (lags + 1.0)) * (G + G.T)
+    return M
+
+
+def _normal_equations(theta, rows, r, w, scale, free):
+    """H = sum J^T W J and the per-pair scores J^T W r (n, p), W = w / scale^2 per axis."""
+    n = len(rows)
+    J = _jacobian(theta, rows)[:, :, free].reshape(3 * n, -1)
+    wr = (w[:, None] / scale[None, :] ** 2).reshape(-1)
+    Jw = J * wr[:, None]
+    H = Jw.T @ J
+    u = (Jw * r.reshape(-1)[:, None]).reshape(n, 3, -1).sum(axis=1)
+    return H, u
+
+
+def _irls(rows: np.ndarray, config: StatisticsConfig, theta: np.ndarray, free: slice, iterations: int):
+    """Huber-weighted Gauss-Newton from ``theta`` over the parameters ``free``; (theta, scale, weights)."""
+    n = len(rows)
+    tau_free = free.stop == 4
+    tau0 = float(config.time_offset)
+    prior_var = max(float(config.time_offset_window), 1e-6) ** 2
+    theta = theta.copy()
+    w, scale = np.ones(n), _SCALE_FLOOR.copy()
+    for _ in range(iterations):
+        r = _residuals(theta, rows)
+        scale = np.maximum(1.4826 * np.median(np.abs(r - np.median(r, axis=0)), axis=0), _SCALE_FLOOR)
+        q = np.sqrt(np.mean((r / scale) ** 2, axis=1))
+        w = np.minimum(1.0, config.huber / np.maximum(q, 1e-12))
+        H, u = _normal_equations(theta, rows, r, w, scale, free)
+        g = u.sum(axis=0)
+        if tau_free:
+            H[3, 3] += 1.0 / prior_var
+            g[3] += (tau0 - theta[3]) / prior_var
+        step = np.linalg.lstsq(H, g, rcond=None)[0]
+        theta[free] += step
+        theta[2] = float(wrap(theta[2]))
+        if np.all(np.abs(step[:3]) < 1e-5) and (not tau_free or abs(step[-1]) < 1e-6):  # 0.01 mm, 1 us
+            break
+    return theta, scale, w
+
+
+def _sandwich(f: Fit, rows: np.ndarray, config: StatisticsConfig, free: slice, prior: float = 0.0):
+    """(H, H^-1 M H^-1) of ``f`` over the parameters ``free``: Newey-West meat, ``prior`` added to the
+    time offset's information (both H and M) when it is free."""
+    n = len(rows)
+    H, u = _normal_equations(f.theta, rows, _residuals(f.theta, rows), f.weights, f.scale, free)
+    lags = int(config.hac_lags) or int(np.floor(4 * (n / 100.0) ** (2 / 9)))
+    M = _hac_meat(u, lags) * n / max(n - H.shape[0], 1)
+    if prior and free.stop == 4:
+        H, M = H.copy(), M.copy()
+        H[3, 3] += prior
+        M[3, 3] += prior
+    Hi = np.linalg.pinv(H)
+    return H, Hi @ M @ Hi
+
+
+def fit(rows: np.ndarray, config: StatisticsConfig, start: np.ndarray | None = None, iterations: int = 12) -> Fit:
+    """The robust regression (see the module docstring) over accepted ``rows`` (n, 7:
+    :data:`_ACCEPTED_COLUMNS`, in time order), warm-started at ``start`` (x, y, yaw, tau).
+
+    **Observability.** The time offset is estimated only once the pairs' motion tells it: from
+    ``min_pairs`` pairs on (the serial-correlation covariance of a handful of pairs is not to be
+    trusted), when the data alone (the sandwich covariance without the prior) would know it to
+    better than half its window. Until then it stays at ``time_offset`` and :func:`covariance` carries the window's
+    uncertainty into x, y and yaw through their sensitivity to it, so weak and possibly spurious
+    information (noise in the twists, a slow drift of the registrations) cannot move it."""
+    n = len(rows)
+    tau0 = float(config.time_offset)
+    if start is None or not np.all(np.isfinite(start)):
+        start = np.r_[robust_estimate(rows[:, :3]), tau0]
+    theta = np.asarray(start, float).copy()
+    if config.estimate_time_offset and n >= max(config.min_pairs, 5):
+        f = Fit(*_irls(rows, config, theta, slice(0, 4), iterations), True)
+        _, data_only = _sandwich(f, rows, config, slice(0, 4))
+        if data_only[3, 3] < (0.5 * float(config.time_offset_window)) ** 2:
+            return f
+    theta[3] = tau0
+    return Fit(*_irls(rows, config, theta, slice(0, 3), iterations), False)
+
+
+def covariance(f: Fit, rows: np.ndarray, config: StatisticsConfig) -> np.ndarray:
+    """The 4 x 4 covariance (m, m, rad, s) of ``f``, the fit of ``rows``: the robust sandwich with
+    Newey-West serial correlation and the floor (module docstring); nan for fewer than 3 rows.
+    A time offset held fixed (``estimate_time_offset`` off) has variance 0; one not yet observable
+    has the window's variance, carried into x, y, yaw through ``d theta / d tau = -H_aa^-1 H_a,tau``."""
+    n = len(rows)
+    if n <= 2:
+        return np.full((4, 4), np.nan)
+    window_var = max(float(config.time_offset_window), 1e-6) ** 2
+    cov = np.zeros((4, 4))
+    if f.time_offset_observable:
+        _, cov = _sandwich(f, rows, config, slice(0, 4), 1.0 / window_var)
+    else:
+        _, cov[:3, :3] = _sandwich(f, rows, config, slice(0, 3))
+        if config.estimate_time_offset:
+            H, _ = _sandwich(f, rows, config, slice(0, 4))
+            sens = np.r_[-np.linalg.pinv(H[:3, :3]) @ H[:3, 3], 1.0]  # d (x, y, yaw, tau) / d tau
+            cov += np.outer(sens, sens) * window_var
+    cov[:3, :3] += np.diag(np.asarray(config.floor, float) ** 2)
+    return cov
 
 
 @dataclass
 class RunningStatistics:
-    """Every measurement taken in (a few hundred bytes each), the accepted (x, y, yaw) in one
-    array, and the last ``stable_pairs`` robust estimates: O(n log n) per accepted pair (the
-    medians), with temporaries of O(n)."""
+    """Every measurement taken in (a few hundred bytes each), the accepted ones in one array, and
+    the last ``stable_pairs`` estimates: O(n) per accepted pair (a regression), with temporaries of O(n)."""
 
     config: StatisticsConfig = field(default_factory=StatisticsConfig)
     measurements: list = field(default_factory=list, init=False)  # every one, in order: only through add()
 
     def __post_init__(self):
-        self._values = np.empty((64, 3))  # accepted (x, y, yaw), the first ``used`` rows
+        self._values = np.empty((64, len(_ACCEPTED_COLUMNS)))  # accepted rows, the first ``used``
         self._used = 0
         self._table = np.empty((64, len(TABLE_COLUMNS)))  # every measurement's row, the first len(measurements)
         self._history = deque(maxlen=max(int(self.config.stable_pairs), 1))  # estimates after accepted pairs
-        self._estimate = np.full(3, np.nan)
+        self._fit: Fit | None = None
+        self._cov: np.ndarray | None = None  # of the current fit, made when asked for
+
+    # ------------------------------------------------------------------ input
 
     def add(self, m: Measurement) -> Measurement:
         """Gate ``m`` and take it in; returns it with ``accepted`` / ``reason`` set."""
@@ -119,8 +311,8 @@ class RunningStatistics:
         elif m.score < c.min_score:
             m.accepted, m.reason = False, f"score {m.score:.3g} < {c.min_score:.3g}"
         elif self.used >= c.gate_after:
-            est = self.estimate
-            off = np.abs([m.x - est[0], m.y - est[1], wrap(m.yaw - est[2])])
+            expected = predict(self._fit.theta, self._row(m)[None])[0]
+            off = np.abs([m.x - expected[0], m.y - expected[1], wrap(m.yaw - expected[2])])
             if np.any(off > np.asarray(c.gate)):
                 m.accepted, m.reason = False, "outside the gate around the running estimate"
             else:
@@ -132,46 +324,56 @@ class RunningStatistics:
         self.measurements.append(m)
         if m.accepted:
             self._values = _with_room(self._values, self._used, self._used + 1)
-            self._values[self._used] = (m.x, m.y, m.yaw)
+            self._values[self._used] = self._row(m)
             self._used += 1
-            self._estimate = robust_estimate(self._values[: self._used])
-            self._history.append(self._estimate)
+            self._refit()
         return m
 
     def load(self, measurements) -> None:
         """Take in ``measurements`` whose ``accepted`` was decided before (a state file), without
-        gating them again: O(n log n) in all, where :meth:`add` one by one is O(n^2 log n) (hours
-        for a day of 4 Hz pairs). The estimate and the convergence history come out as they would
+        gating them again: one regression per kept history entry, where :meth:`add` one by one would
+        refit after every pair. The estimate and the convergence history come out as they would
         from adding them one by one with the gating that accepted them."""
         ms = list(measurements)
         for m in ms:
             m.yaw = float(wrap(m.yaw))
         self._append_rows(ms)
         self.measurements.extend(ms)
-        new = np.array([(m.x, m.y, m.yaw) for m in ms if m.accepted], float).reshape(-1, 3)
+        new = np.array([self._row(m) for m in ms if m.accepted], float).reshape(-1, len(_ACCEPTED_COLUMNS))
         if not len(new):
             return
         n = self._used + len(new)
         self._values = _with_room(self._values, self._used, n)
         self._values[self._used: n] = new
         first = max(self._used + 1, n - self._history.maxlen + 1)  # the estimates the history keeps
-        self._used = n
         for k in range(first, n + 1):
-            self._estimate = robust_estimate(self._values[:k])
-            self._history.append(self._estimate)
+            self._used = k
+            self._refit()
+
+    @staticmethod
+    def _row(m: Measurement) -> np.ndarray:
+        return np.array([m.x, m.y, m.yaw, m.vx, m.vy, m.wz, m.offset], float)
+
+    def _refit(self) -> None:
+        # from the medians each time, not from the last fit: the estimate is a function of the
+        # measurements alone, so a restart from the state file gives it to the last bit
+        self._fit = fit(self._values[: self._used], self.config)
+        self._cov = None
+        self._history.append(self._fit.theta.copy())
 
     def _append_rows(self, ms: list) -> None:
         n, k = len(self.measurements), len(ms)
         self._table = _with_room(self._table, n, n + k)
-        self._table[n: n + k] = [(m.stamp, m.x, m.y, m.yaw, m.score, float(m.accepted)) for m in ms]
+        self._table[n: n + k] = np.array([(m.stamp, m.x, m.y, m.yaw, m.score, float(m.accepted), m.vx, m.vy, m.wz,
+                                           m.offset) for m in ms], float).reshape(k, len(TABLE_COLUMNS))
 
     def table(self) -> np.ndarray:
         """Every measurement as a row of :data:`TABLE_COLUMNS` (stamp s, x m, y m, yaw rad, score,
-        accepted 1/0), in order: a copy, O(n) with no Python object per row (the state file's)."""
+        accepted 1/0, vx vy m/s, wz rad/s, offset s), in order: a copy, O(n) with no Python object per
+        row (the state file's)."""
         return self._table[: len(self.measurements)].copy()
 
-    def _accepted(self) -> np.ndarray:
-        return self._values[: self._used]
+    # ------------------------------------------------------------------ output
 
     @property
     def used(self) -> int:
@@ -183,31 +385,70 @@ class RunningStatistics:
 
     @property
     def estimate(self) -> np.ndarray:
-        """The robust estimate (x, y, yaw): medians, circular for yaw; nan before any pair."""
-        return self._estimate.copy()
+        """The robust estimate (x, y, yaw); nan before any pair."""
+        return np.full(3, np.nan) if self._fit is None else self._fit.theta[:3].copy()
+
+    def predict(self, m: Measurement) -> np.ndarray:
+        """The (x, y, yaw) the estimate predicts for a pair with ``m``'s twist and compensated offset."""
+        if self._fit is None:
+            return np.full(3, np.nan)
+        return predict(self._fit.theta, self._row(m)[None])[0]
+
+    @property
+    def time_offset(self) -> float:
+        """The estimated (or fixed) time offset, s."""
+        return float(self.config.time_offset) if self._fit is None else float(self._fit.theta[3])
 
     def summary(self) -> dict:
-        """Mean, std, standard errors, covariance, counts and the convergence flag."""
-        a = self._accepted()
-        n = len(a)
+        """Estimate, time offset, mean, std, standard errors, covariances, counts, the convergence
+        flag, and ``advice`` when the motion so far cannot tell the time offset apart."""
+        n = self._used
         c = self.config
-        out = {"pairs_used": n, "pairs_rejected": self.rejected, "pairs_total": len(self.measurements)}
+        out = {"pairs_used": n, "pairs_rejected": self.rejected, "pairs_total": len(self.measurements),
+               "time_offset_estimated": bool(c.estimate_time_offset), "advice": ""}
+        nan3 = [np.nan] * 3
         if n == 0:
-            return {**out, "estimate": [np.nan] * 3, "mean": [np.nan] * 3, "std": [np.nan] * 3,
-                    "standard_error": [np.nan] * 3, "covariance": np.full((3, 3), np.nan).tolist(), "converged": False}
-        yaw_mean = circular_mean(a[:, 2])
-        dev = np.column_stack([a[:, 0], a[:, 1], wrap(a[:, 2] - yaw_mean)])
-        mean = np.array([a[:, 0].mean(), a[:, 1].mean(), yaw_mean])
+            return {**out, "estimate": nan3, "mean": nan3, "std": nan3, "standard_error": nan3,
+                    "covariance": np.full((3, 3), np.nan).tolist(), "time_offset": float(c.time_offset),
+                    "time_offset_std": np.nan, "covariance_with_time_offset": np.full((4, 4), np.nan).tolist(),
+                    "time_offset_in_window": True, "time_offset_observable": False, "motion_known": 0.0,
+                    "converged": False}
+        f = self._fit
+        rows = self._values[:n]
+        moved = rows[:, :3] - (predict(f.theta, rows) - f.theta[None, :3])  # each pair at the estimated tau
+        yaw_mean = circular_mean(moved[:, 2])
+        dev = np.column_stack([moved[:, 0], moved[:, 1], wrap(moved[:, 2] - yaw_mean)])
+        mean = np.array([moved[:, 0].mean(), moved[:, 1].mean(), yaw_mean])
         std = dev.std(axis=0, ddof=1) if n > 1 else np.full(3, np.nan)
-        se = std / np.sqrt(n)
-        cov = np.cov(dev.T) / n if n > 2 else np.full((3, 3), np.nan)
-        est = self.estimate
-        converged = bool(n >= c.min_pairs and np.all(se < np.asarray(c.converge_se)))
+        if self._cov is None:
+            self._cov = covariance(f, rows, c)
+        cov4 = self._cov
+        se = np.sqrt(np.diag(cov4)[:3])
+        tau, tau_std = float(f.theta[3]), float(np.sqrt(cov4[3, 3])) if c.estimate_time_offset else 0.0
+        in_window = bool(abs(tau - c.time_offset) <= c.time_offset_window)
+        known = float(np.mean(np.isfinite(rows[:, 5])))
+        converged = bool(n >= c.min_pairs and np.all(se < np.asarray(c.converge_se)) and in_window
+                         and (known >= 0.5 or not c.require_motion))
         if converged and len(self._history) >= c.stable_pairs:
             recent = np.array(self._history)
-            drift = np.abs([np.ptp(recent[:, 0]), np.ptp(recent[:, 1]), np.ptp(wrap(recent[:, 2] - est[2]))])
+            drift = np.abs([np.ptp(recent[:, 0]), np.ptp(recent[:, 1]), np.ptp(wrap(recent[:, 2] - f.theta[2]))])
             converged = bool(np.all(drift < np.asarray(c.converge_se)))
         elif converged:
             converged = False
-        return {**out, "estimate": est.tolist(), "mean": mean.tolist(), "std": std.tolist(),
-                "standard_error": se.tolist(), "covariance": cov.tolist(), "converged": converged}
+        advice = []
+        if known < 0.5 and c.require_motion:
+            advice.append("the ego-motion of most pairs is unknown (no odometry, IMU or LiDAR odometry): "
+                          "nothing is deskewed, and the time offset cannot be estimated")
+        elif c.estimate_time_offset and not f.time_offset_observable:
+            advice.append("the time offset is not yet separable from the along-track translation (the motion so far "
+                          "does not tell it): vary the speed, or turn")
+        if not in_window:
+            advice.append(f"the time offset {1e3 * tau:+.1f} ms lies outside calibration.time_offset +- "
+                          f"calibration.time_offset_window ({1e3 * c.time_offset:+.1f} +- "
+                          f"{1e3 * c.time_offset_window:.0f} ms): check the clocks, or widen the window")
+        return {**out, "estimate": f.theta[:3].tolist(), "mean": mean.tolist(), "std": std.tolist(),
+                "standard_error": se.tolist(), "covariance": cov4[:3, :3].tolist(),
+                "time_offset": tau, "time_offset_std": tau_std, "covariance_with_time_offset": cov4.tolist(),
+                "time_offset_in_window": in_window, "time_offset_observable": bool(f.time_offset_observable),
+                "motion_known": known, "converged": converged,
+                "advice": "; ".join(advice)}

@@ -10,7 +10,9 @@ between keys with bias estimation, in an iSAM2 graph that is re-started every
 ``reset_every`` keys from the marginals of its last key (a bounded, fixed-lag-like graph). Between
 and after keys, poses come at IMU rate from integrating the IMU from the optimised state. It
 degrades, and says so in :attr:`Window.mode`: ``imu+odometry``; ``imu`` (gyro rotation plus the
-last known body velocity); ``odometry`` (the odometry poses alone); ``none`` (no deskew).
+last known body velocity); ``odometry`` (the odometry poses alone); ``none`` (no deskew). When the
+odometry is the package's own LiDAR odometry (:mod:`.lidar_odometry`), the modes say
+``imu+lidar-odometry`` and ``lidar-odometry``.
 """
 from __future__ import annotations
 
@@ -23,7 +25,7 @@ from .imu import GRAVITY, ImuSample
 from .odometry import OdometrySample
 from .transforms import inverse, se3_exp, se3_log
 
-MODES = ("imu+odometry", "imu", "odometry", "none")
+MODES = ("imu+odometry", "imu", "odometry", "none", "imu+lidar-odometry", "lidar-odometry")
 
 
 @dataclass
@@ -110,6 +112,17 @@ class Window:
         body = inverse(self.spline.pose(t_ref))[0] @ self.spline.pose(times)
         return inverse(T_body_sensor) @ body @ T_body_sensor
 
+    def twist(self, T_body_sensor: np.ndarray, t: float, h: float = 0.05) -> np.ndarray:
+        """The sensor's planar twist at ``t`` in its own frame: (vx, vy) m/s and the yaw rate rad/s
+        (central differences over +- ``h`` s); nan for mode ``none``."""
+        if self.spline is None:
+            return np.full(3, np.nan)
+        from .transforms import planar
+
+        M = self.motion(T_body_sensor, t, np.array([t - h, t + h]))
+        a, b = planar(M[0]), planar(M[1])
+        return np.array([b[0] - a[0], b[1] - a[1], (b[2] - a[2] + np.pi) % (2 * np.pi) - np.pi]) / (2 * h)
+
 
 @dataclass(frozen=True)
 class TrajectoryParams:
@@ -144,9 +157,11 @@ class TrajectoryEstimator:
     #: consecutive stamps this far back (s) that mean a loop or a clock jump, not a straggler
     JUMP_BACK, JUMP_COUNT = 1.0, 3
 
-    def __init__(self, T_body_imu: np.ndarray = np.eye(4), params: TrajectoryParams = TrajectoryParams()):
+    def __init__(self, T_body_imu: np.ndarray = np.eye(4), params: TrajectoryParams = TrajectoryParams(),
+                 odometry_name: str = "odometry"):
         self.T_body_imu = np.asarray(T_body_imu, float)
         self.params = params
+        self.odometry_name = odometry_name  # how the modes name the odometry: odometry | lidar-odometry
         self.resets = 0
         self.dropped = {"stale": 0, "duplicate": 0, "odometry_without_imu": 0}
         self.reset()
@@ -396,7 +411,7 @@ class TrajectoryEstimator:
                 <= self.params.odometry_timeout + (t1 - t0) + margin:
             poses = self._fused(lo, hi)
             if poses is not None and len(poses) > 1:
-                return Window(BSpline(poses), "imu+odometry")
+                return Window(BSpline(poses), f"imu+{self.odometry_name}")
         if imu_covers:
             poses = self._gyro_only(lo, hi)
             return Window(BSpline(poses), "imu")
@@ -407,7 +422,7 @@ class TrajectoryEstimator:
             sel = [o for o in self.odom if lo - 0.2 <= o.stamp <= hi + 0.2]
             if len(sel) > 1:
                 return Window(BSpline(StampedPoses(np.array([o.stamp for o in sel]),
-                                                   np.array([o.T_frame_child for o in sel]))), "odometry")
+                                                   np.array([o.T_frame_child for o in sel]))), self.odometry_name)
         return Window(None, "none")
 
     def _fused(self, lo: float, hi: float) -> StampedPoses | None:
@@ -491,7 +506,7 @@ class PoseBuffer:
         if cut:
             del self.times[:cut], self.T[:cut]
 
-    def covers(self, t0: float, t1: float, gap: float = 0.1) -> bool:
+    def covers(self, t0: float, t1: float, gap: float = 0.15) -> bool:
         """Poses on both sides of [t0, t1] with no gap over ``gap`` s inside."""
         if len(self.times) < 2 or self.times[0] > t0 or self.times[-1] < t1:
             return False

@@ -99,7 +99,8 @@ def test_state_file_round_trip_restores_the_statistics(tmp_path):
     for k in range(60):
         wild = k in (12, 30, 31)  # outside the gate: rejected online, and must stay rejected
         cal.stats.add(Measurement(float(k), 0.2 + 0.01 * rng.normal() + 3.0 * wild, 0.02 + 0.01 * rng.normal(),
-                                  -3.12 + 0.001 * rng.normal(), 0.3))
+                                  -3.12 + 0.001 * rng.normal(), 0.3, vx=-10.0 + rng.normal(), vy=0.1 * rng.normal(),
+                                  wz=0.01 * rng.normal(), offset=0.001 * (k > 40)))
     cal.stats.add(Measurement(60.0, float("nan"), 0.0, 0.0, 0.3))  # not finite: rejected, and kept as such
     path = write_state(tmp_path / "state.yaml", cal.result(), cal.state())
     r = cal.result()
@@ -108,13 +109,22 @@ def test_state_file_round_trip_restores_the_statistics(tmp_path):
                          "--frame-id lidar --child-frame-id radar")
     saved = read_state(path)
     table = cal.stats.table()  # every float comes back exactly, the NaN as NaN
-    assert saved["measurements"].shape == (61, 6) and np.array_equal(saved["measurements"], table, equal_nan=True)
+    assert saved["measurements"].shape == (61, 10) and np.array_equal(saved["measurements"], table, equal_nan=True)
     again = Calibrator(params)
     again.restore(saved)
-    replayed = Calibrator(params)  # a state file from before the decisions were saved: gated again
-    replayed.restore({**saved, "measurements": [row[:5] for row in saved["measurements"]]})
-    doc = yaml.safe_load(path.read_text())  # version 1 (before stop 14): YAML lists, with and without decisions
-    v1 = [[None if not np.isfinite(v) else float(v) for v in row] for row in table.tolist()]
+    a = cal.result()
+    for b in (again.result(),):
+        assert a["pairs_used"] == b["pairs_used"] == 57 and b["pairs_total"] == 61
+        assert b["x"] == a["x"] and b["yaw"] == a["yaw"] and b["std"] == a["std"]
+        assert b["time_offset"] == a["time_offset"] and b["covariance_with_time_offset"] == a["covariance_with_time_offset"]
+        assert b["covariance"] == a["covariance"] and b["converged"] == a["converged"] is True
+    # older versions (1: YAML lists, with and without the decisions; 2: no twist) restore as measurements
+    # without a time-offset term: as a calibration of those rows alone gives
+    plain = Calibrator(params)
+    for m in cal.stats.measurements:
+        plain.stats.add(Measurement(m.stamp, m.x, m.y, m.yaw, m.score, vx=0.0, vy=0.0, wz=0.0))
+    doc = yaml.safe_load(path.read_text())
+    v1 = [[None if not np.isfinite(v) else float(v) for v in row[:6]] for row in table.tolist()]
     older = []
     for rows in (v1, [r[:5] for r in v1]):
         old = tmp_path / f"v1_{len(rows[0])}.yaml"
@@ -122,11 +132,20 @@ def test_state_file_round_trip_restores_the_statistics(tmp_path):
                                        "state": {**doc["state"], "measurements": rows}}))
         older.append(Calibrator(params))
         older[-1].restore(read_state(old))
-    a = cal.result()
-    for b in (again.result(), replayed.result(), *(c.result() for c in older)):
-        assert a["pairs_used"] == b["pairs_used"] == 57 and b["pairs_total"] == 61
-        assert b["x"] == a["x"] and b["yaw"] == a["yaw"] and b["std"] == a["std"]
-        assert b["covariance"] == a["covariance"] and b["converged"] == a["converged"] is True
+    v2 = tmp_path / "v2.yaml"
+    v2.write_text(path.read_text().replace("version: 3", "version: 2").replace(
+        "measurement_columns: [stamp, x, y, yaw, score, accepted, vx, vy, wz, offset]",
+        "measurement_columns: [stamp, x, y, yaw, score, accepted]").split("measurements: |")[0]
+        + "measurements: |\n" + "".join("  " + ",".join(repr(v) for v in row[:5]) + f",{int(row[5])}\n"
+                                       for row in table.tolist()))
+    older.append(Calibrator(params))
+    older[-1].restore(read_state(v2))
+    p = plain.result()
+    assert p["converged"] is True and p["pairs_used"] == 57
+    for b in (c.result() for c in older):
+        assert b["pairs_used"] == 57 and b["pairs_total"] == 61
+        assert b["x"] == p["x"] and b["yaw"] == p["yaw"] and b["covariance"] == p["covariance"]
+
     assert [m.accepted for m in again.stats.measurements] == [m.accepted for m in cal.stats.measurements]
     assert np.array_equal(np.array(again.stats._history), np.array(cal.stats._history))  # the convergence rule's input
     assert again.frontend.estimate == tuple(a[k] for k in ("x", "y", "yaw"))  # the radar deskews at once
@@ -134,7 +153,9 @@ def test_state_file_round_trip_restores_the_statistics(tmp_path):
     (tmp_path / "junk.yaml").write_text("hello: [1, 2\n")
     with pytest.raises(ConfigError, match="junk.yaml: not a radar_lidar_calib state file"):
         read_state(tmp_path / "junk.yaml")
-    (tmp_path / "short.yaml").write_text(path.read_text().replace(",1\n", "\n", 1))  # a row without a column
+    head, rows = path.read_text().split("measurements: |\n")
+    (tmp_path / "short.yaml").write_text(head + "measurements: |\n" + rows.split("\n", 1)[0].rsplit(",", 1)[0]
+                                         + "\n" + rows.split("\n", 1)[1])  # a row without a column
     with pytest.raises(ConfigError, match="short.yaml: not a radar_lidar_calib state file"):
         read_state(tmp_path / "short.yaml")
     assert read_state(tmp_path / "missing.yaml") is None

@@ -22,9 +22,14 @@ def test_the_bootstrap_finds_the_mounting_and_the_deskewed_pairs_the_extrinsic(t
         cal.add(sensor, sample)
     cal.flush()
     r = cal.result()
-    # without its mounting the radar cannot be deskewed, and a raw sweep lags v T / 2 (about 1.5 m here)
-    assert cal.boot_estimate[0] - truth[0] > 0.8 and abs(np.degrees(cal.boot_estimate[2] - truth[2])) < 0.5
-    assert r["bootstrap_pairs"] == 8 and r["pairs_used"] >= 30 and r["pairs_total"] == len(r["pairs"])
+    # without its mounting the radar cannot be deskewed, and a raw sweep lags v T / 2 (about 1.5 m here) ...
+    boot = [p for p in r["pairs"] if p.get("reason", "").startswith("bootstrap")]
+    assert len(boot) == 8 and np.median([p["x"] for p in boot]) - truth[0] > 0.8
+    # ... which the bootstrap's estimate takes out, with the pairs' own motion
+    assert abs(cal.boot_estimate[0] - truth[0]) < 0.3 and abs(np.degrees(cal.boot_estimate[2] - truth[2])) < 0.5
+    # every pair counts: the bootstrap's pairs are drawn again deskewed and registered with the rest
+    assert r["bootstrap_pairs"] == 8 and r["pairs_redrawn"] == 8
+    assert r["pairs_total"] == len(r["pairs"]) - r["pairs_redrawn"] and r["pairs_used"] >= r["pairs_total"] - 2
     assert abs(r["x"] - truth[0]) < 0.1 and abs(r["y"] - truth[1]) < 0.05
     assert abs(np.degrees(r["yaw"] - truth[2])) < 0.3
     assert r["parent_frame"] == "lidar" and r["child_frame"] == "radar"

@@ -39,7 +39,9 @@ def test_robust_estimate_gating_and_counts():
     est = np.array(s["estimate"])
     assert abs(est[0] - truth[0]) < 0.06 and abs(est[1] - truth[1]) < 0.06
     assert abs(np.degrees(est[2] - truth[2])) < 0.2
-    assert np.allclose(s["standard_error"], np.array(s["std"]) / np.sqrt(s["pairs_used"]))
+    # one outlier came before the gate: the robust fit's standard errors are near the inliers' own
+    iid = np.array([0.1, 0.1, np.radians(0.3)]) / np.sqrt(s["pairs_used"])
+    assert np.all((np.array(s["standard_error"]) > 0.8 * iid) & (np.array(s["standard_error"]) < 1.6 * iid))
     cov = np.array(s["covariance"])
     assert np.allclose(cov, cov.T) and np.allclose(np.sqrt(np.diag(cov)), s["standard_error"], rtol=0.05)
 
@@ -92,7 +94,8 @@ def test_running_statistics_stay_linear_in_time_and_memory():
     rng = np.random.default_rng(2)
     stats = RunningStatistics()
     n = 5_000  # 21 min of a 4 Hz radar
-    _feed(stats, 0.2 + rng.normal(0, 0.05, n - 1), rng.normal(0, 0.05, n - 1), -3.12 + rng.normal(0, 0.003, n - 1))
+    stats.load(Measurement(float(i), 0.2 + rng.normal(0, 0.05), rng.normal(0, 0.05), -3.12 + rng.normal(0, 0.003), 1.0,
+                           True) for i in range(n - 1))
     tracemalloc.start()
     try:
         stats.add(Measurement(float(n), 0.2, 0.0, -3.12, 1.0))

@@ -1,4 +1,5 @@
-"""Recordings as one stream of decoded samples in arrival order: ROS 1/2 bags, MulRan folders, simulations.
+"""Recordings as one stream of decoded samples in arrival order: ROS 1/2 bags, MulRan and RADIATE
+folders, simulations.
 
 Each source yields ``(sensor, sample)`` with sensor ``radar`` (RadarScan), ``lidar`` (LidarScan),
 ``imu`` (ImuSample) or ``odom`` (OdometrySample). The same decoders as the nodes read the
@@ -141,10 +142,14 @@ def is_mulran(path: Path) -> bool:
 
 
 def recording_samples(path: str | Path, params: dict, topics: dict | None = None) -> Iterator[tuple[str, object]]:
-    """The samples of a bag or a MulRan folder at ``path``."""
+    """The samples of a bag, a MulRan folder or a RADIATE folder at ``path``."""
+    from .radiate import is_radiate, radiate_samples
+
     path = Path(path)
     if is_mulran(path):
         return mulran_samples(path)
+    if is_radiate(path):
+        return radiate_samples(path)
     return bag_samples(path, params, topics)
 
 
@@ -230,10 +235,10 @@ def simulation_samples(sim, pairable_only: float | None = None) -> Iterator[tupl
     ``pairable_only`` (s): skip (do not even simulate) LiDAR turns stamped farther than this
     from every radar stamp, which no pair can use (a dataset builder's shortcut).
     """
-    radar_stamps = np.array([sim.radar_stamp(j) for j in range(sim.radar_count)])
+    radar_stamps = np.array([sim.radar_stamp_ns(j) for j in range(sim.radar_count)], np.int64)
     for _, sensor, k in sim.events():
         if sensor == "lidar" and pairable_only is not None and (
-                not len(radar_stamps) or np.abs(radar_stamps - sim.lidar_start(k)).min() > pairable_only + 1e-6):
+                not len(radar_stamps) or 1e-9 * np.abs(radar_stamps - sim.lidar_stamp_ns(k)).min() > pairable_only + 1e-6):
             continue
         if sensor == "radar":
             yield sensor, sim.radar_scan(k)
