@@ -28,7 +28,7 @@
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- pip-only (no rosdep keys on Jazzy): torch, gtsam, rosbags, tqdm, matplotlib,
-       scikit-image. Install them with `pip install -r` of setup.py's install_requires
+       scikit-image, kiss-icp. Install them with `pip install -r` of setup.py's install_requires
        (see README, "In a ROS 2 workspace"). -->
 
   <test_depend>python3-pytest</test_depend>

@@ -43,6 +43,7 @@ setup(
         "tqdm>=4.60",
         "matplotlib>=3.7",
         "scikit-image>=0.21",
+        "kiss-icp>=1.0",  # LiDAR odometry for recordings without an odometry topic (odometry.source)
     ],
     extras_require={
         "ros": ROS_WHEELS,

@@ -103,10 +103,19 @@ def test_the_front_end_pairs_deskews_and_draws(tmp_path):
     from_bag = list(feed(MotionFrontEnd(params, truth), bag_samples(tmp_path / "b" / "bag", params)))
     assert [p.stamp for p in from_bag] == pytest.approx([p.stamp for p in direct])
     assert np.allclose(from_bag[0].lidar_bev, direct[0].lidar_bev, atol=1e-6)
-    # no IMU, no odometry: drawn at once, flagged none
+    # no IMU, no odometry, odometry.source none: drawn at once, flagged none
     no_motion = [(s, x) for s, x in simulation_samples(sim) if s in ("radar", "lidar")]
-    flat = list(feed(MotionFrontEnd(params, truth), no_motion))
-    assert flat and {p.mode for p in flat} == {"none"}
+    flat = list(feed(MotionFrontEnd({**params, "odometry.source": "none"}, truth), no_motion))
+    assert flat and {p.mode for p in flat} == {"none"} and np.isnan(flat[0].lidar_twist).all()
+    # the default (odometry.source topic) turns to the LiDAR's own odometry after a second without one,
+    # and the pairs of that first second wait for it: every pair deskewed, with the LiDAR's motion
+    said = []
+    lidar_only = list(feed(MotionFrontEnd(params, truth, say=said.append), no_motion))
+    assert len(lidar_only) == len(direct) and {p.mode for p in lidar_only} == {"lidar-odometry"}
+    assert said == ["no odometry within 1 s of the first LiDAR scan: ego-motion from the LiDAR scans (KISS-ICP)"]
+    speed = np.linalg.norm(np.array([p.lidar_twist[:2] for p in lidar_only]), axis=1)
+    true_speed = sim.drive.speed(np.array([p.stamp for p in lidar_only]) - sim.start)
+    assert np.median(np.abs(speed - true_speed)) < 0.35  # m/s, in the first 2 s of KISS-ICP
     # a MulRan folder: global_pose as the odometry
     write_recording(sim, tmp_path / "m", "mulran", progress=False)
     mparams = {**params, "lidar_frame": "ouster"}
