@@ -6,6 +6,7 @@ ros__parameters:`` wrapper is optional.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -20,7 +21,7 @@ from .lidar import LidarBevStyle, SpinModel, read_lidar_file, scan_bev
 from .radar import PRESETS, RadarLayout, polar_to_bev, read_radar_png
 
 RADAR_SUFFIXES = {".png"}
-LIDAR_SUFFIXES = {".bin", ".pcd"}
+LIDAR_SUFFIXES = {".bin", ".pcd", ".csv"}
 
 
 def _radar_layout(args, params, explicit: set) -> RadarLayout | str | None:
@@ -34,10 +35,20 @@ def _radar_layout(args, params, explicit: set) -> RadarLayout | str | None:
 
 def bev_images(inputs, params: dict, layout, propagations) -> list[tuple[str, str, np.ndarray]]:
     """(input, kind, image) for every input file: radar PNGs per propagation, LiDAR .bin/.pcd."""
+    from .datasets.radiate import is_radiate, radiate_samples
+
     grid = BevGrid.from_params(params)
     spin, style = SpinModel.from_params(params), LidarBevStyle.from_params(params)
     out = []
     for path in inputs:
+        if is_radiate(path):  # a RADIATE sequence folder: every scan, named by its stamp
+            for sensor, scan in radiate_samples(path):
+                name = f"{Path(path).name}_{scan.stamp:.6f}"
+                if sensor == "radar":
+                    out += [(name, f"radar_{prop}", polar_to_bev(scan, grid, prop)) for prop in propagations]
+                else:
+                    out.append((name, "lidar", scan_bev(scan, grid, style)))
+            continue
         suffix = Path(path).suffix.lower()
         if suffix in RADAR_SUFFIXES:
             scan = read_radar_png(path, layout)
@@ -46,7 +57,8 @@ def bev_images(inputs, params: dict, layout, propagations) -> list[tuple[str, st
         elif suffix in LIDAR_SUFFIXES:
             out.append((path, "lidar", scan_bev(read_lidar_file(path, spin), grid, style)))
         else:
-            raise DecodeError(str(path), "extension", suffix or "(none)", "a radar .png or a LiDAR .bin/.pcd")
+            raise DecodeError(str(path), "extension", suffix or "(none)",
+                              "a radar .png, a LiDAR .bin/.pcd/.csv (RADIATE) or a RADIATE folder")
     return out
 
 
@@ -55,7 +67,8 @@ def write_bev_pngs(images, out_dir: Path) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for path, kind, image in images:
-        target = out_dir / f"{Path(path).stem}_{kind}.png"
+        stem = Path(path).stem if Path(path).suffix.lower() in RADAR_SUFFIXES | LIDAR_SUFFIXES else Path(path).name
+        target = out_dir / f"{stem}_{kind}.png"
         if not cv2.imwrite(str(target), to_uint8(image, 1.0)):
             raise OSError(f"cannot write {target}")
         written.append(target)
@@ -87,8 +100,11 @@ def cmd_simulate(args) -> int:
     from .datasets.simulator import SimConfig, Simulation
 
     try:
-        config = SimConfig(scene=args.scene, duration=args.duration, seed=args.seed, rig=args.rig,
-                           radar_preset=args.radar_preset or "mulran")
+        options = "".join(f":{k}={v}" for k, v in (("radar_latency", args.radar_latency),
+                                                   ("lidar_latency", args.lidar_latency), ("speed", args.speed),
+                                                   ("stops", args.stops)) if v is not None)
+        config = dataclasses.replace(SimConfig.from_spec(f"sim:{args.scene}:{args.seed}:{args.duration}:{args.rig}"
+                                                         f"{options}"), radar_preset=args.radar_preset or "mulran")
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
     if args.format == "mulran" and config.radar_preset != "mulran":
@@ -121,8 +137,24 @@ def cmd_mulran_to_bag(args) -> int:
     return 0
 
 
+def cmd_radiate_to_bag(args) -> int:
+    from .datasets.radiate import radiate_to_bag
+
+    out = Path(args.out)
+    if (out / "bag").exists():
+        raise ConfigError(f"--out {out}: {out / 'bag'} exists already")
+    print(f"bag: {radiate_to_bag(args.folder, out, args.format, progress=not args.quiet)}")
+    print(f"parameters: {out / 'params.yaml'}")
+    return 0
+
+
 def _params(args) -> dict:
-    return {**defaults(), **(file_params(args.config) if getattr(args, "config", None) else {})}
+    """Defaults, then a recording's own (a RADIATE folder's layout), then --config."""
+    from .datasets.radiate import PARAMETERS, is_radiate
+
+    inputs = [getattr(args, "input", None)] + list(getattr(args, "inputs", None) or [])
+    own = PARAMETERS if any(i and is_radiate(i) for i in inputs) else {}
+    return {**defaults(), **own, **(file_params(args.config) if getattr(args, "config", None) else {})}
 
 
 def cmd_train(args) -> int:
@@ -259,8 +291,14 @@ def cmd_calibrate(args) -> int:
 
         write_text_atomic(args.output, text + "\n")
     deg = math.degrees(result["yaw"]) if result["yaw"] == result["yaw"] else float("nan")
+    se = result["standard_error"]
     print(f"T_lidar_radar: x = {result['x']:.4f} m, y = {result['y']:.4f} m, yaw = {deg:.4f} deg "
           f"({result['pairs_used']} of {result['pairs_total']} pairs, converged: {result['converged']})")
+    print(f"standard error: x {_cm(se['x'])}, y {_cm(se['y'])}, yaw {math.degrees(se['yaw'] or math.nan):.3f} deg; "
+          f"time offset {1e3 * result['time_offset']:+.1f} ms +- {1e3 * result['time_offset_std']:.1f}"
+          + ("" if result["time_offset_estimated"] else " (held)"))
+    if result["advice"]:
+        print(f"note: {result['advice']}")
     truth = _ground_truth(args)
     if truth is not None:
         from .statistics import wrap
@@ -277,6 +315,10 @@ def cmd_calibrate(args) -> int:
         for path in write_plots(result, Path(args.plots), cal.grid, best, truth):
             print(f"plot: {path}")
     return 0
+
+
+def _cm(v) -> str:
+    return "nan" if v is None or v != v else f"{100 * v:.1f} cm"
 
 
 def _ground_truth(args):
@@ -356,6 +398,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sensor mountings: mulran (the LiDAR faces backwards) or another rig")
     p.add_argument("--radar-preset", choices=list(PRESETS),
                    help="layout of the radar images in a bag (default mulran; a MulRan folder needs mulran)")
+    p.add_argument("--radar-latency", type=float, metavar="S",
+                   help="the radar's stamps are this much later than its data (s; negative: earlier)")
+    p.add_argument("--lidar-latency", type=float, metavar="S", help="the same for the LiDAR's stamps")
+    p.add_argument("--speed", type=float, metavar="M/S", help="drive at this constant speed (slowing only for curves)")
+    p.add_argument("--stops", type=float, metavar="N", help="stops per minute (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_simulate)
 
@@ -370,8 +417,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_mulran_to_bag)
 
-    inputs_help = ("recordings: ROS 1/2 bags, MulRan folders, sim:SCENE:SEED:DURATION[:RIG] (simulated on "
-                   "the fly), or .npz datasets saved by --save-dataset")
+    p = sub.add_parser("radiate-to-bag", help="convert a RADIATE sequence folder into a ROS 2 bag",
+                       description="Convert a RADIATE sequence folder (Navtech_Polar/, velo_lidar/*.csv, "
+                                   "Navtech_Polar.txt, velo_lidar.txt) into OUT/bag with /radar/polar and "
+                                   "/lidar/points (per-point time from the head's turn), logged at arrival, and "
+                                   "OUT/params.yaml (the RADIATE layout; ego-motion from the LiDAR).")
+    p.add_argument("folder", metavar="FOLDER")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--format", default="mcap", choices=["mcap", "sqlite3"])
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_radiate_to_bag)
+
+    inputs_help = ("recordings: ROS 1/2 bags, MulRan or RADIATE folders, sim:SCENE:SEED:DURATION[:RIG][:KEY=VALUE...] "
+                   "(simulated on the fly), or .npz datasets saved by --save-dataset")
     p = sub.add_parser("train", help="train the CycleGAN radar-to-LiDAR translator",
                        description="Train the CycleGAN (paper §3.3) on unpaired radar and LiDAR BEVs of the "
                                    "INPUTs (deskewed, time-matched). Writes OUT/checkpoint_epoch_N.pt and "

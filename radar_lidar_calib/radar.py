@@ -118,6 +118,9 @@ PRESETS = {
     "boreas_rt": RadarLayout("azimuth_rows", 11, 0.04381, 0.0, 0.25, "middle", "cw", 0.0),
     # MulRan's polar_oxford_form: the Oxford layout with MulRan's bins and ns times.
     "mulran_oxford_form": RadarLayout("azimuth_rows", 11, 0.0595238, 0.0, 0.25, "end", "cw", 0.0),
+    # RADIATE (CTS350-X): 576 range rows of 0.173611 m (100 m) x 400 azimuths, no metadata, stamped
+    # at arrival, after the sweep (datasets.radiate).
+    "radiate": RadarLayout("range_rows", 0, 0.173611, 0.0, 0.25, "end", "cw", 0.0),
 }
 
 
@@ -341,6 +344,8 @@ def detect_preset(image: np.ndarray) -> str | None:
         return None
     if image.shape == (3360, 400):
         return "mulran"
+    if image.shape == (576, 400):
+        return "radiate"
     if image.shape[1] > NAVTECH_METADATA_COLUMNS and image.shape[0] >= 2:
         try:
             ns = navtech_metadata(image).unit == 1e-9
