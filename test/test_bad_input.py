@@ -412,7 +412,8 @@ def test_a_registration_worker_that_cannot_start_is_not_made_again_for_every_pai
     image = np.zeros(node.grid.shape, np.float32)
     t0 = time.monotonic()
     for k in range(30):  # 3 s of pairs at 10 Hz
-        node._enqueue(SimpleNamespace(radar_bev=image, lidar_bev=image, stamp=STAMP + k, mode="imu+odometry"))
+        node._enqueue(SimpleNamespace(radar_bev=image, lidar_bev=image, stamp=STAMP + k, mode="imu+odometry",
+                                      lidar_twist=np.array([-10.0, 0.0, 0.0]), time_offset=0.0, radar_lag=0.0))
         time.sleep(0.1)
     assert 2 <= len(made) <= 4, [round(t - t0, 2) for t in made]  # 1 s, then 2 s between tries
     assert node.bad.counts[f"registration {error}"] >= 2 and node.worker.is_alive()

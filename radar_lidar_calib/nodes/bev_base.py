@@ -102,8 +102,10 @@ class BevNode(Node):
                 self.bad.report(exc, f"{self.in_topic} deskew")
                 continue
             self.counts["deskewed" if deskewed else "not_deskewed"] += 1
-            if image is None:
-                continue
-            self.pub.publish(image_message(np.asarray(image, np.float32), scan.stamp,
-                                           str(self.params[self.frame_param]), self.types))
-            self.counts["published"] += 1
+            if image is not None:
+                self.publish_bev(scan, image)
+
+    def publish_bev(self, scan, image) -> None:
+        self.pub.publish(image_message(np.asarray(image, np.float32), scan.stamp, str(self.params[self.frame_param]),
+                                       self.types))
+        self.counts["published"] += 1

@@ -13,6 +13,11 @@ odometry in; the running estimate of T_lidar_radar out. It drives the same
   translated,lidar_bev,overlay}``; ``/tf_static`` when tf2_msgs is importable.
 - ``node.state_file``: saved atomically on convergence, every ``node.state_period`` s and on
   shutdown; restored at start (the estimate is published at once and the statistics go on).
+- The radar's time offset: estimated with the extrinsic; the one pairs are compensated with goes
+  out latched on ``~/time_offset`` (std_msgs/Float64, s; radar_bev_node deskews with it).
+- Every pair counts: once the bootstrap has found the radar's mounting, the pairs drawn before it
+  (at most ``KEEP_SOURCES``) are registered again, deskewed -- from their kept scans
+  (``node.input: scans``), or (``bev``) as radar_bev_node publishes its held scans deskewed.
 """
 from __future__ import annotations
 
@@ -32,7 +37,7 @@ from ..bev import BevGrid, to_uint8
 from ..datasets.sources import DEFAULT_TOPICS, MSGTYPES, MessageDecoder
 from ..errors import DecodeError
 from ..messages import image_message, message_types
-from ..pipeline import Calibrator, init_registration_worker, register_in_worker
+from ..pipeline import KEEP_SOURCES, Calibrator, init_registration_worker, register_in_worker
 from ..plots import overlay_image
 from ..state_file import read_state, write_state
 from ..transforms import quaternion
@@ -103,11 +108,16 @@ class CalibrationNode(Node):
         self.last_mode = None
         self.pub_mount = self.create_publisher(msg("geometry_msgs/msg/TransformStamped"), "~/radar_mount", latched)
         self.published_mount = None
+        self.pub_offset = self.create_publisher(msg("std_msgs/msg/Float64"), "~/time_offset", latched)
+        self.published_offset = None
+        self.held: dict = {}  # radar stamp -> a bootstrap pair's scans, until its deskewed radar BEV comes (bev)
+        self.redo: deque = deque()  # pairs drawn again: registered before the queue's, never dropped
         self.bev_front = None
         if p["node.input"] == "bev":
             from ..frontend import BevFrontEnd
 
             self.bev_front = BevFrontEnd(p)
+            self.bev_front.keep_sources = self.cal.frontend.keep_sources  # the bootstrap's pairs, to redo
             for sensor, topic in (("radar_bev_raw", "/radar/bev_raw"), ("radar_bev", "/radar/bev"),
                                   ("lidar_bev", "/lidar/bev")):
                 self.callbacks[sensor] = self._callback(sensor, topic)
@@ -189,6 +199,13 @@ class CalibrationNode(Node):
         if sensor == "lidar_bev":
             return self.bev_front.add_lidar_bev(stamp, data)
         mount_known = self.cal.frontend.estimate is not None
+        with self.lock:
+            held = self.held.pop(stamp, None) if sensor == "radar_bev" else None
+        if held is not None:  # a bootstrap pair's radar, now deskewed: registered before the queue's
+            with self.wake:
+                self.redo.append(self.bev_front.redraw(held, data))
+                self.wake.notify()
+            return []
         if (sensor == "radar_bev") != mount_known:
             return []  # before the mounting is known the raw BEVs count, after it the deskewed ones
         return self.bev_front.add_radar_bev(stamp, data, sensor == "radar_bev")
@@ -207,11 +224,34 @@ class CalibrationNode(Node):
                     self.scans_waiting -= 1
             try:
                 pairs = self._front_add(sensor, sample)
+                self._redraw()
             except Exception as exc:  # never lose the node (or the estimate) to one bad sample
                 self.bad.report(exc, name)
                 continue
             for pair in pairs:
                 self._enqueue(pair)
+
+    def _redraw(self) -> None:
+        """The pairs the Calibrator wants drawn again (deskewed, once the mounting is known), drawn
+        here from their kept scans (node.input scans; in bev mode they wait in :attr:`held`)."""
+        if self.bev_front is not None or not self.cal.redo:
+            return
+        with self.lock:
+            sources, self.cal.redo = self.cal.redo, []
+        pairs = [self.cal.frontend.draw(src) for src in sources]
+        with self.wake:
+            self.redo.extend(pairs)
+            self.wake.notify()
+
+    def _hold(self) -> None:
+        """(bev, under the lock) the pairs to draw again wait for radar_bev_node's deskewed BEVs of
+        their scans, which it publishes once it gets the mounting: held before that is published."""
+        self.bev_front.keep_sources = self.cal.frontend.keep_sources
+        if self.cal.redo:
+            self.held.update((src.radar_stamp, src) for src in self.cal.redo)
+            self.cal.redo = []
+            while len(self.held) > KEEP_SOURCES:
+                self.held.pop(min(self.held))
 
     def _enqueue(self, pair) -> None:
         with self.wake:
@@ -226,22 +266,25 @@ class CalibrationNode(Node):
     def _work(self) -> None:
         while True:
             with self.wake:
-                while self.running and not self.queue:
+                while self.running and not self.queue and not self.redo:
                     self.wake.wait(0.5)
                 if not self.running:
                     return
-                ready, pair = self.queue.popleft()
+                ready, pair = (time.monotonic(), self.redo.popleft()) if self.redo else self.queue.popleft()
                 self.registering = 1
             submitting = False  # an error while submitting is the pool's, not the registration's
             try:
                 with self.lock:
-                    start = self.cal.start()
+                    start = self.cal.start(pair)
                 submitting = True
                 future = self._pool().submit(register_in_worker, pair.radar_bev, pair.lidar_bev, start)
                 submitting = False
                 x, y, yaw, score, radar = future.result(timeout=300)
                 with self.lock:
                     m = self.cal.take(pair, x, y, yaw, score, radar)
+                    if self.bev_front is not None:  # the BEV pairs are compensated with the same time offset
+                        self.bev_front.time_offset = self.cal.frontend.time_offset
+                        self._hold()
                     self.counts["pairs_processed"] += 1
                     self.last_stamp = pair.stamp
                     self.registering = 0
@@ -274,6 +317,7 @@ class CalibrationNode(Node):
                     self.publish_measurement(m)
                     self.publish_estimate()
                 self.publish_mount()
+                self.publish_time_offset()
                 self.latency.append(time.monotonic() - ready)
                 if self.get_parameter("node.debug_images").value:  # dynamic: read each time
                     self.publish_debug(pair, radar)
@@ -373,6 +417,14 @@ class CalibrationNode(Node):
         tf.transform.rotation.x, tf.transform.rotation.y, tf.transform.rotation.z, tf.transform.rotation.w = q
         self.pub_mount.publish(tf)
 
+    def publish_time_offset(self) -> None:
+        """``~/time_offset`` (latched, s): the radar's time offset the pairs are compensated with."""
+        offset = float(self.cal.frontend.time_offset)
+        if self.published_offset is not None and offset == self.published_offset:
+            return
+        self.published_offset = offset
+        self.pub_offset.publish(self.types.msg("std_msgs/msg/Float64")(data=offset))
+
     def publish_measurement(self, m) -> None:
         with self.lock:
             std = np.nan_to_num(np.asarray(self.cal.stats.summary()["std"], float), nan=1e3)
@@ -412,6 +464,11 @@ class CalibrationNode(Node):
             "mean_x": s["mean"][0], "mean_y": s["mean"][1],
             "mean_yaw_deg": math.degrees(s["mean"][2]) if np.isfinite(s["mean"][2]) else float("nan"),
             "std_x": std[0], "std_y": std[1], "std_yaw_deg": math.degrees(std[2]) if np.isfinite(std[2]) else float("nan"),
+            "time_offset_ms": 1e3 * s["time_offset"], "time_offset_std_ms": 1e3 * s["time_offset_std"],
+            "time_offset_compensated_ms": 1e3 * float(self.cal.frontend.time_offset),
+            "time_offset_observable": s["time_offset_observable"],
+            "time_offset_in_window": s["time_offset_in_window"], "advice": s["advice"],
+            "standard_error_x": s["standard_error"][0], "standard_error_y": s["standard_error"][1],
             "pairs_used": s["pairs_used"], "pairs_rejected": s["pairs_rejected"], "pairs_bootstrap": boot,
             "converged": s["converged"], "pairs_processed": self.counts["pairs_processed"],
             "pairs_dropped": self.counts["pairs_dropped"], "pairs_pending": len(self.queue) + self.registering,
@@ -442,6 +499,8 @@ class CalibrationNode(Node):
         values = self.diagnostics_values()
         stale = [k[6:] for k, v in values.items() if k.startswith("age_s ") and v > 2.0]
         text = "converged" if values["converged"] else f"calibrating ({values['pairs_used']} pairs used)"
+        if values["advice"]:
+            text += f"; {values['advice']}"
         if stale:
             text += f"; no message for over 2 s on {', '.join(stale)}"
         status = msg("diagnostic_msgs/msg/DiagnosticStatus")(

@@ -5,8 +5,16 @@ Deskewing the radar needs its mounting, which is what is being calibrated: the n
 from the latched ``/radar_lidar_calibration/radar_mount`` (T_lidar_radar: the bootstrap's, then
 the running estimate) with ``lidar.mount``, or from ``calibration.initial_guess``. Every scan goes
 out as it is on ``radar/bev_raw``; once the mounting is known, deskewed on ``radar/bev`` too.
+The scans of the bootstrap (the last ``KEEP_SOURCES``) are held until the mounting comes, and
+then go out deskewed as well, so that the calibration node can register them again. The
+radar's time offset (latched ``/radar_lidar_calibration/time_offset``, s) moves its azimuth
+times onto the trajectory's clock; the image is the radar at the data's true time, and keeps
+the scan's stamp.
 """
 from __future__ import annotations
+
+import dataclasses
+from collections import deque
 
 import numpy as np
 
@@ -14,6 +22,7 @@ from ..deskew import deskew_radar_bev, radar_mount
 from ..messages import image_message
 from ..radar import polar_to_bev
 from ..transforms import matrix_from_xyzrpy, planar
+from ..pipeline import KEEP_SOURCES
 from .bev_base import BevNode
 from .common import latched_qos, main_for
 
@@ -26,8 +35,12 @@ class RadarBevNode(BevNode):
         self.T_body_lidar = matrix_from_xyzrpy(self.params["lidar.mount"])
         guess = list(self.params["calibration.initial_guess"])
         self.estimate = tuple(guess) if len(guess) == 3 else None
+        self.time_offset = float(self.params["calibration.time_offset"])
+        self.held: deque = deque(maxlen=KEEP_SOURCES)  # scans drawn before the mounting was known
         self.create_subscription(self.types.msg("geometry_msgs/msg/TransformStamped"),
                                  "/radar_lidar_calibration/radar_mount", self.on_extrinsic, latched_qos())
+        self.create_subscription(self.types.msg("std_msgs/msg/Float64"), "/radar_lidar_calibration/time_offset",
+                                 self.on_time_offset, latched_qos())
         self.pub_raw = self.create_publisher(self.types.Image, "radar/bev_raw", 10)
 
     def on_extrinsic(self, msg) -> None:
@@ -35,19 +48,35 @@ class RadarBevNode(BevNode):
 
         t, q = msg.transform.translation, msg.transform.rotation
         T = matrix_from_quaternion(np.array([q.x, q.y, q.z, q.w]), np.array([t.x, t.y, t.z]))
+        first = self.estimate is None
         self.estimate = tuple(float(v) for v in planar(T))
+        if first:  # the bootstrap's scans, deskewed now, for the calibration node to register again
+            held, self.held = list(self.held), deque(maxlen=KEEP_SOURCES)
+            for scan in held:
+                window = self.poses.window(*self.span(scan))
+                if window.spline is not None:
+                    self.publish_bev(scan, self.bev(scan, window, raw=False)[0])
+
+    def on_time_offset(self, msg) -> None:
+        value = float(msg.data)
+        if np.isfinite(value):
+            self.time_offset = value
 
     def span(self, scan):
-        return float(scan.times.min()), float(scan.times.max())
+        return float(scan.times.min()) - self.time_offset, float(scan.times.max()) - self.time_offset
 
-    def bev(self, scan, window):
-        raw = polar_to_bev(scan, self.grid, str(self.params["bev.radar_propagation"]))
-        self.pub_raw.publish(image_message(raw.astype(np.float32), scan.stamp, str(self.params["radar_frame"]),
-                                           self.types))
+    def bev(self, scan, window, raw: bool = True):
+        if raw:
+            image = polar_to_bev(scan, self.grid, str(self.params["bev.radar_propagation"]))
+            self.pub_raw.publish(image_message(image.astype(np.float32), scan.stamp, str(self.params["radar_frame"]),
+                                               self.types))
         if window.spline is None or self.estimate is None:
+            if window.spline is not None:
+                self.held.append(scan)
             return None, False
-        return deskew_radar_bev(scan, window, radar_mount(self.T_body_lidar, *self.estimate), self.grid,
-                                t_ref=scan.stamp), True
+        shifted = dataclasses.replace(scan, times=scan.times - self.time_offset)
+        return deskew_radar_bev(shifted, window, radar_mount(self.T_body_lidar, *self.estimate), self.grid,
+                                t_ref=scan.stamp - self.time_offset), True
 
 
 def main(argv=None) -> int:

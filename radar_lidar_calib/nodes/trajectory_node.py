@@ -1,11 +1,17 @@
-"""trajectory_node: ``sensor_msgs/Imu`` (``/imu/data``) + ``nav_msgs/Odometry`` (``/odom``) ->
-fused odometry at IMU rate (``trajectory``, T_odom_base) through the gtsam fusion of
-:class:`~..trajectory.TrajectoryEstimator`; the BEV nodes deskew with it."""
+"""trajectory_node: ``sensor_msgs/Imu`` (``/imu/data``) + an odometry -> fused odometry at IMU rate
+(``trajectory``, T_odom_base) through the gtsam fusion of :class:`~..trajectory.TrajectoryEstimator`;
+the BEV nodes deskew with it.
+
+The odometry is ``odometry.source``'s (:class:`~..lidar_odometry.EgoMotion`): ``/odom``
+(``nav_msgs/Odometry``), or the LiDAR's own from ``/lidar/points`` (KISS-ICP), which ``topic``
+turns to when no odometry has come within 1 s of the first cloud; the clouds are not subscribed
+to once an odometry topic is seen. Without an IMU the odometry's poses go out as they are."""
 from __future__ import annotations
 
 import numpy as np
 from rclpy.node import Node
 
+from ..lidar_odometry import EgoMotion
 from ..messages import message_types
 from ..odometry import OdometrySample, odometry_message
 from ..transforms import matrix_from_xyzrpy
@@ -15,6 +21,8 @@ from .common import BadInput, declare_parameters, main_for, publish_node_diagnos
 
 #: s of IMU samples published together (one trajectory query each)
 BATCH = 0.05
+#: s without an IMU sample after which the odometry's own poses are published
+IMU_SILENT = 1.0
 
 
 class TrajectoryNode(Node):
@@ -35,6 +43,12 @@ class TrajectoryNode(Node):
         from ..datasets.sources import MessageDecoder
 
         self.decode = MessageDecoder(p)
+        self.ego = EgoMotion(p, self.estimator, matrix_from_xyzrpy(p["lidar.mount"]), self.get_logger().info)
+        self.last_imu = -np.inf  # stamp of the newest IMU sample
+        self.clouds = None
+        if self.ego.wants_scans:
+            self.clouds = self.create_subscription(self.types.msg("sensor_msgs/msg/PointCloud2"), "/lidar/points",
+                                                   self.on_cloud, sensor_qos(p, 5))
         self.pub_diag = self.create_publisher(self.types.msg("diagnostic_msgs/msg/DiagnosticArray"), "/diagnostics", 10)
         steady_timer(self, float(p["node.diagnostics_period"]), self.publish_diagnostics)
 
@@ -42,14 +56,39 @@ class TrajectoryNode(Node):
         try:
             sample = self.decode("odom", msg, self.resolve_topic_name("/odom"))
             self.frame = sample.frame_id or self.frame
-            self.estimator.add_odometry(sample)
+            self.publish_odometry(self.ego.odometry(sample))
         except Exception as exc:  # noqa: BLE001 -- a bad message costs itself, never the node
             self.bad.report(exc, self.resolve_topic_name("/odom"))
+        if self.clouds is not None and not self.ego.wants_scans:  # an odometry topic: the clouds are not needed
+            self.destroy_subscription(self.clouds)
+            self.clouds = None
+
+    def on_cloud(self, msg) -> None:
+        topic = self.resolve_topic_name("/lidar/points")
+        if not self.ego.wants_scans:
+            return
+        try:
+            scan = self.decode("lidar", msg, topic)
+            self.publish_odometry(self.ego.lidar(scan))
+        except Exception as exc:  # noqa: BLE001
+            self.bad.report(exc, topic)
+
+    def publish_odometry(self, stamps: list[float]) -> None:
+        """Without an IMU, the odometry's poses (at ``stamps``) are the trajectory."""
+        if not stamps or (stamps[-1] - self.last_imu) < IMU_SILENT:
+            return
+        for o in self.estimator.odom:
+            if o.stamp in stamps and o.stamp > self.last:
+                self.pub.publish(odometry_message(OdometrySample(o.stamp, o.T_frame_child, frame_id=self.frame,
+                                                                 child_frame_id=self.child), self.types))
+                self.published += 1
+                self.last = o.stamp
 
     def on_imu(self, msg) -> None:
         try:
             sample = self.decode("imu", msg, self.resolve_topic_name("/imu/data"))
             self.estimator.add_imu(sample)
+            self.last_imu = sample.stamp
         except Exception as exc:  # noqa: BLE001
             self.bad.report(exc, self.resolve_topic_name("/imu/data"))
             return
@@ -71,7 +110,7 @@ class TrajectoryNode(Node):
         if not len(times):
             return
         window = self.estimator.window(float(times[0]) - 0.01, t, margin=0.02)
-        if window.mode != "imu+odometry":
+        if not window.mode.startswith("imu+"):
             return  # not yet covered by odometry and IMU together
         for ti, T in zip(times, window.spline.pose(times)):
             self.pub.publish(odometry_message(OdometrySample(float(ti), T, frame_id=self.frame, child_frame_id=self.child),
@@ -83,6 +122,7 @@ class TrajectoryNode(Node):
     def publish_diagnostics(self) -> None:
         e = self.estimator
         values = {"poses_published": self.published, "keys": len(e.keys), "resets": e.resets,
+                  "odometry_source": self.ego.source,
                   **{f"dropped_{k}": v for k, v in e.dropped.items()}}
         publish_node_diagnostics(self, self.pub_diag, values, self.bad)
 
