@@ -44,7 +44,7 @@
       rotation_sigma: 0.01       # rad, prior on each odometry pose
       translation_sigma: 0.05    # m
       lidar_max_range: 100.0     # m, LiDAR odometry: farther points unused
-      lidar_voxel_size: 0.0      # m, LiDAR odometry's voxel (0: lidar_max_range / 100)
+      lidar_voxel_size: 0.0      # m, LiDAR odometry's voxel (0: lidar_max_range / 80)
     deskew:
       enabled: true              # false: use the scans as they are
       time_resolution: 0.0001    # s, point-time bins for deskewing

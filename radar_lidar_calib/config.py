@@ -89,7 +89,7 @@ PARAMETERS = {p.name: p for p in [
     _p("odometry.source", "topic", "ego-motion: topic (the odometry topic; lidar when none arrives within 1 s of "
        "the first LiDAR scan), lidar (KISS-ICP on the LiDAR scans) or none", ("topic", "lidar", "none")),
     _p("odometry.lidar_max_range", 100.0, "m, LiDAR odometry: farther points are not used", range=(5.0, 1000.0)),
-    _p("odometry.lidar_voxel_size", 0.0, "m, LiDAR odometry's map voxel (0: lidar_max_range / 100)",
+    _p("odometry.lidar_voxel_size", 0.0, "m, LiDAR odometry's map voxel (0: lidar_max_range / 80)",
        range=(0.0, 10.0)),
     _p("base_frame", "base_link", "the body frame the odometry describes"),
     _p("lidar_frame", "lidar", "frame of the LiDAR clouds: parent of the published extrinsic"),

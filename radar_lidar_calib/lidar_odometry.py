@@ -37,18 +37,22 @@ class LidarOdometry:
     already moving at 10 m/s costs its first scans decimetres. So the first ``warmup`` scans are
     registered twice, the second time from the motion the first pass ended with, and only the
     second pass is handed out. Clouds of more than ``max_points`` points are thinned evenly (a
-    64 x 1024 cloud to every second or third point) before KISS-ICP's own voxel filter.
+    64 x 1024 cloud to every third or fourth point) before KISS-ICP's own voxel filter.
     """
 
     def __init__(self, T_body_lidar: np.ndarray = np.eye(4), max_range: float = 100.0, min_range: float = 2.0,
-                 voxel_size: float = 0.0, threads: int = 1, warmup: int = 5, max_points: int = 30_000):
+                 voxel_size: float = 0.0, threads: int = 1, warmup: int = 5, max_points: int = 20_000):
         try:
             from kiss_icp.config import KISSConfig
         except ImportError as exc:
             raise ConfigError("odometry.source lidar: KISS-ICP is not installed (pip install kiss-icp)") from exc
         config = KISSConfig()
         config.data.max_range, config.data.min_range, config.data.deskew = float(max_range), float(min_range), True
-        config.mapping.voxel_size = float(voxel_size) if voxel_size > 0 else float(max_range) / 100.0
+        # KISS-ICP's defaults but a coarser map (1.25 m voxels of 8 points, not 1 m of 20) and a
+        # looser convergence: 3 x faster on 2 cores, as accurate (bench/bench_odometry.py)
+        config.mapping.voxel_size = float(voxel_size) if voxel_size > 0 else float(max_range) / 80.0
+        config.mapping.max_points_per_voxel = 8
+        config.registration.convergence_criterion = 1e-3
         config.registration.max_num_threads = int(threads)
         self.config = config
         self._icp = self._new()

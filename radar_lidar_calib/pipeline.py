@@ -285,6 +285,7 @@ class Calibrator:
             "time_offset": s["time_offset"], "time_offset_std": s["time_offset_std"],
             "covariance_with_time_offset": s["covariance_with_time_offset"],
             "time_offset_estimated": s["time_offset_estimated"], "time_offset_in_window": s["time_offset_in_window"],
+            "time_offset_observable": s["time_offset_observable"],
             "pairs_used": s["pairs_used"],
             "pairs_total": s["pairs_total"] + self._outside() + self.restored_bootstrap_pairs,
             "converged": s["converged"],

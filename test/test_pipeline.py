@@ -87,3 +87,18 @@ def test_benchmark_calibration_rows_against_the_ground_truth(tmp_path):
         assert float(r["err_x"]) == pytest.approx(float(r["mean_x"]) - truth_x, abs=0.3)
     on = [r for r in rows if r["deskew"] == "True"]
     assert all(abs(float(r["err_x"])) < 0.3 for r in on)
+
+
+def test_a_short_recording_uses_its_bootstrap_pairs_too():
+    """12 pairs: the 8 that found the mounting are registered again, deskewed, and count."""
+    sim = Simulation(SimConfig(scene="parking_lot", duration=3.25, seed=12))
+    params = {**defaults(), **sim.parameters()}
+    cal = Calibrator(params, None, "mi")
+    for sensor, sample in simulation_samples(sim, pairable_only=0.05):
+        cal.add(sensor, sample)
+    cal.flush()
+    r = cal.result()
+    assert r["pairs_total"] == 12 and r["pairs_redrawn"] == 8 and r["pairs_used"] >= 11, r["pairs_total"]
+    assert not r["converged"]  # 12 pairs are fewer than the rule's 20
+    truth = planar(sim.rig.T_lidar_radar)
+    assert abs(r["x"] - truth[0]) < 0.15 and abs(r["y"] - truth[1]) < 0.1

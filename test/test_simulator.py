@@ -302,3 +302,21 @@ def test_simulated_radar_resembles_the_real_oxford_scans(samples):
     assert abs(mean(simulated, "zero") - mean(real, "zero")) <= 0.1
     assert 0.75 < mean(simulated, "p99.9") / mean(real, "p99.9") < 1.33
     assert 1 / 3 < mean(simulated, "bright64") / mean(real, "bright64") < 3
+
+
+def test_late_sensor_clocks_and_drive_specs():
+    from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
+
+    c = SimConfig.from_spec("sim:parking_lot:3:2:forward:radar_latency=0.04:lidar_latency=-0.01:speed=6")
+    assert (c.scene, c.seed, c.duration, c.rig) == ("parking_lot", 3, 2.0, "forward")
+    assert c.drive.cruise_speed == c.drive.start_speed == c.drive.max_speed == 6.0
+    late, on_time = Simulation(c), Simulation(SimConfig(scene="parking_lot", seed=3, duration=2.0, rig="forward"))
+    a, b = late.radar_scan(2), on_time.radar_scan(2)
+    assert a.stamp - b.stamp == pytest.approx(0.04, abs=1e-6) and np.allclose(a.times - b.times, 0.04, atol=1e-6)
+    assert late.lidar_scan(3).stamp - on_time.lidar_scan(3).stamp == pytest.approx(-0.01, abs=1e-6)
+    assert late.ground_truth(1.0)["time_offset"] == pytest.approx(0.05)  # radar minus LiDAR lateness
+    arrivals = {(s, k): ns for ns, s, k in late.events()}
+    assert arrivals[("radar", 2)] - late.radar_stamp_ns(2) >= 0  # a late stamp still arrives after it
+    for bad in ("sim:parking_lot:3", "sim:parking_lot:x:2", "sim:parking_lot:3:2:mulran:warp=9"):
+        with pytest.raises(ValueError, match="sim:parking_lot"):
+            SimConfig.from_spec(bad)

@@ -105,3 +105,74 @@ def test_running_statistics_stay_linear_in_time_and_memory():
         tracemalloc.stop()
     assert stats.used == n
     assert peak < 5e6  # bytes; an n x n medoid would need 200 MB
+
+
+def _pairs_with_motion(rng, n, speeds, yaw_rates, truth, tau, offset=0.0, noise=(0.05, 0.05, np.radians(0.1))):
+    """Measurements of ``truth`` (x, y, yaw) from pairs whose radar is ``tau`` s late, compensated
+    by ``offset``: each off by the LiDAR's motion over tau - offset (the model, to first order)."""
+    from radar_lidar_calib.statistics import predict
+
+    vx, wz = -np.asarray(speeds, float), np.asarray(yaw_rates, float)  # a backwards LiDAR: forward is -x
+    vy = 0.02 * rng.normal(size=n)
+    rows = np.column_stack([np.zeros((n, 3)), vx, vy, wz, np.full(n, offset)])
+    clean = predict(np.r_[truth, tau], rows)
+    meas = clean + rng.normal(size=(n, 3)) * np.asarray(noise)
+    return [Measurement(float(i), *meas[i], 0.5, vx=vx[i], vy=vy[i], wz=wz[i], offset=offset) for i in range(n)]
+
+
+def test_the_time_offset_is_estimated_with_the_extrinsic_where_speed_and_turns_vary():
+    rng = np.random.default_rng(3)
+    n, truth, tau = 150, np.array([0.2, 0.02, np.radians(-178.8)]), 0.04
+    t = np.arange(n) * 0.25
+    speeds = 10 + 2.5 * np.sin(t / 4)  # 7.5 .. 12.5 m/s
+    rates = 0.25 * np.sin(t / 3) * (np.sin(t / 7) > 0)  # turns now and then
+    ms = _pairs_with_motion(rng, n, speeds, rates, truth, tau)
+    held = RunningStatistics(StatisticsConfig())  # the time offset held at 0: along-track off by v tau
+    free = RunningStatistics(StatisticsConfig(estimate_time_offset=True))
+    for m in ms:
+        held.add(Measurement(m.stamp, m.x, m.y, m.yaw, m.score, vx=m.vx, vy=m.vy, wz=m.wz))
+        free.add(m)
+    h, f = held.summary(), free.summary()
+    assert abs(h["estimate"][0] - truth[0] - 10 * tau) < 0.05  # 0.4 m off, and confidently so:
+    assert h["standard_error"][0] < 0.02
+    assert f["time_offset_observable"] and abs(f["time_offset"] - tau) < 0.005
+    assert abs(f["estimate"][0] - truth[0]) < 0.03 and abs(f["estimate"][1] - truth[1]) < 0.03
+    assert abs(f["time_offset"] - tau) < 3 * f["time_offset_std"] and f["time_offset_std"] < 0.005
+    cov = np.array(f["covariance_with_time_offset"])
+    assert np.allclose(cov, cov.T) and np.allclose(np.array(f["covariance"]), cov[:3, :3])
+    assert cov[0, 3] < 0  # a later offset means the radar sat further back: x = x_i - 10 (tau - offset)
+    assert f["converged"] and not f["advice"]
+    # compensated with the estimate, the pairs carry what is left; the estimate stays
+    again = RunningStatistics(StatisticsConfig(estimate_time_offset=True))
+    for m in _pairs_with_motion(np.random.default_rng(3), n, speeds, rates, truth, tau, offset=0.035):
+        again.add(m)
+    assert abs(again.summary()["time_offset"] - tau) < 0.005
+
+
+def test_a_straight_drive_at_one_speed_cannot_tell_the_offset_and_says_so():
+    rng = np.random.default_rng(4)
+    n, truth, tau = 150, np.array([0.2, 0.02, np.radians(-178.8)]), 0.04
+    ms = _pairs_with_motion(rng, n, np.full(n, 10.0) + 0.05 * rng.normal(size=n), np.zeros(n), truth, tau)
+    stats = RunningStatistics(StatisticsConfig(estimate_time_offset=True, time_offset_window=0.1))
+    for m in ms:
+        stats.add(m)
+    s = stats.summary()
+    err = s["estimate"][0] - truth[0]
+    assert abs(err - 10 * tau) < 0.05  # the data put x 0.4 m along the track ...
+    assert not s["time_offset_observable"] and s["time_offset"] == 0.0 and s["time_offset_std"] == pytest.approx(0.1)
+    assert s["standard_error"][0] > abs(err)  # ... and the covariance says the along-track axis is unknown
+    assert s["standard_error"][1] < 0.02 and not s["converged"]
+    assert "vary the speed, or turn" in s["advice"]
+
+
+def test_a_time_offset_outside_its_window_is_reported_not_clamped():
+    rng = np.random.default_rng(5)
+    n, truth, tau = 150, np.array([0.9, 0.25, np.radians(-3.0)]), 0.3
+    t = np.arange(n) * 0.25
+    ms = _pairs_with_motion(rng, n, -(8 + 4 * np.sin(t / 3)), 0.2 * np.sin(t / 2), truth, tau)  # a forward LiDAR
+    stats = RunningStatistics(StatisticsConfig(estimate_time_offset=True, time_offset_window=0.1, gate=(5, 5, 1)))
+    for m in ms:
+        stats.add(m)
+    s = stats.summary()
+    assert s["time_offset"] > 0.2 and not s["time_offset_in_window"] and not s["converged"]
+    assert "outside calibration.time_offset" in s["advice"]

@@ -15,7 +15,8 @@ def shared_data_dir() -> Path | None:
 
 
 def sample_files() -> dict[str, list[Path]]:
-    """The real samples by kind: ``oxford``, ``boreas_rt`` radar PNGs and ``kitti`` LiDAR bins."""
+    """The real samples by kind: ``oxford``, ``boreas_rt`` radar PNGs, ``kitti`` LiDAR bins and the
+    ``radiate`` sequence folder (a list of one)."""
     root = shared_data_dir()
     if root is None:
         return {}
@@ -23,4 +24,5 @@ def sample_files() -> dict[str, list[Path]]:
         "oxford": sorted((root / "oxford_radar_robotcar" / "radar").glob("*.png")),
         "boreas_rt": sorted((root / "boreas_rt").glob("*.png")),
         "kitti": sorted((root / "kitti").glob("*.bin")),
+        "radiate": [root / "radiate"] if (root / "radiate" / "Navtech_Polar").is_dir() else [],
     }
