@@ -40,6 +40,10 @@ REDRAWN = "; drawn again deskewed"
 #: held-out simulated drives (bench/honesty.py, docs/validation.md): up to 0.09 px and 0.07 deg on
 #: 12 s drives, 0.07 px and 0.05 deg on 30 s ones.
 SE_FLOOR_PX = (0.03, 0.03, 0.025)
+#: ... or this fraction of each axis's per-pair scatter, whichever is larger: on those drives the
+#: error of the estimate reached 1.2 times the per-pair scatter (a radar 3 m from the LiDAR and 1 m
+#: below it, in a parking lot), where the pixel floor alone left a converged estimate 5.8 cm off
+SE_FLOOR_SCATTER = 0.3
 #: s: the compensated time offset follows the estimate when they differ by more than this
 COMPENSATION_STEP = 0.002
 
@@ -52,7 +56,7 @@ def statistics_config(params: dict, time_offset: bool = True) -> StatisticsConfi
                             estimate_time_offset=bool(time_offset and params.get("calibration.estimate_time_offset", True)),
                             time_offset=float(params.get("calibration.time_offset", 0.0)),
                             time_offset_window=float(params.get("calibration.time_offset_window", 0.1)),
-                            floor=floor, require_motion=True)
+                            floor=floor, floor_scatter=SE_FLOOR_SCATTER, require_motion=True)
 
 
 def register_pair(translator, grid, method: str, window, yaw_window: float, radar_bev, lidar_bev, start):

@@ -22,8 +22,10 @@ shows it as a large along-track variance instead of a number it does not have.
 - **Covariance** (4 x 4 over x, y, yaw, tau; ``covariance`` is its 3 x 3 marginal): the robust
   sandwich ``H^-1 M H^-1`` with the score's serial correlation (Newey-West, Bartlett weights over
   ``hac_lags`` neighbours, or the usual n^(2/9) rule): consecutive pairs see the same scene, and
-  their errors are not independent. A per-axis ``floor`` (m, m, rad) is added in quadrature: the
-  registration's bias that no number of pairs averages away.
+  their errors are not independent. A per-axis floor is added in quadrature: the registration's
+  bias that no number of pairs averages away, ``floor`` (m, m, rad) or ``floor_scatter`` times the
+  axis's per-pair scatter (its robust scale), whichever is larger: the same disagreement between
+  the two sensors' images that scatters the pairs biases their mean, by up to about the scatter.
 - ``mean`` / ``std`` (Table 4): of the accepted measurements moved to the estimated ``tau``.
 - **converged** (documented rule): at least ``min_pairs`` accepted, the standard errors below
   ``converge_se`` (2 cm, 2 cm, 0.1 deg), the estimate steady over the last ``stable_pairs``
@@ -103,7 +105,8 @@ class StatisticsConfig:
     estimate_time_offset: bool = False
     time_offset: float = 0.0          # s: the prior's centre, or the fixed value
     time_offset_window: float = 0.1   # s: the prior's standard deviation, and the range believed
-    floor: tuple = (0.0, 0.0, 0.0)    # m, m, rad: added in quadrature to the standard errors
+    floor: tuple = (0.0, 0.0, 0.0)    # m, m, rad: added in quadrature to the standard errors ...
+    floor_scatter: float = 0.0        # ... or this fraction of each axis's per-pair scatter, if larger
     hac_lags: int = 0                 # neighbours in the Newey-West covariance (0: 4 (n / 100)^(2/9))
     huber: float = 2.0                # the Huber threshold on a measurement's RMS standardised residual
     require_motion: bool = False      # converged only when most pairs' motion (twist) is known
@@ -280,7 +283,7 @@ def covariance(f: Fit, rows: np.ndarray, config: StatisticsConfig) -> np.ndarray
             H, _ = _sandwich(f, rows, config, slice(0, 4))
             sens = np.r_[-np.linalg.pinv(H[:3, :3]) @ H[:3, 3], 1.0]  # d (x, y, yaw, tau) / d tau
             cov += np.outer(sens, sens) * window_var
-    cov[:3, :3] += np.diag(np.asarray(config.floor, float) ** 2)
+    cov[:3, :3] += np.diag(np.maximum(np.asarray(config.floor, float), config.floor_scatter * f.scale) ** 2)
     return cov
 
 

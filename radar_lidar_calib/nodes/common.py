@@ -201,7 +201,7 @@ def main_for(node_class, argv=None, name: str | None = None, free_payloads: bool
     if free_payloads:
         fastdds_profile()  # before the participant is made
     rclpy.init(args=sys.argv if argv is None else argv)  # rclpy's own SIGINT / SIGTERM handlers shut it down
-    nodes = []
+    nodes, executor = [], None
     try:
         classes = node_class if isinstance(node_class, (list, tuple)) else [node_class]
         nodes = [c() for c in classes]
@@ -221,5 +221,8 @@ def main_for(node_class, argv=None, name: str | None = None, free_payloads: bool
             if close is not None:
                 close()
             n.destroy_node()
+        if executor is not None:  # its guard conditions go before the context (else __del__ raises after it)
+            executor.shutdown()
+            del executor
         rclpy.try_shutdown()
     return 0
