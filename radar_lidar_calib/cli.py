@@ -14,15 +14,10 @@ import cv2
 import numpy as np
 
 from . import __version__
-from .bev import BevGrid, to_uint8
+from .bev_files import bev_images, write_bev_pngs
 from .config import PARAMETERS, defaults, file_params
 from .errors import ConfigError, DecodeError
-from .lidar import LidarBevStyle, SpinModel, read_lidar_file, scan_bev
-from .radar import PRESETS, RadarLayout, polar_to_bev, read_radar_png
-
-RADAR_SUFFIXES = {".png"}
-LIDAR_SUFFIXES = {".bin", ".pcd", ".csv"}
-
+from .radar import PRESETS, RadarLayout
 
 def _radar_layout(args, params, explicit: set) -> RadarLayout | str | None:
     """The radar layout for ``bev``: --radar-preset, else the radar.* of --config, else detect."""
@@ -31,48 +26,6 @@ def _radar_layout(args, params, explicit: set) -> RadarLayout | str | None:
     if any(name.startswith("radar.") for name in explicit):
         return RadarLayout.from_params(params)
     return None
-
-
-def bev_images(inputs, params: dict, layout, propagations) -> list[tuple[str, str, np.ndarray]]:
-    """(input, kind, image) for every input file: radar PNGs per propagation, LiDAR .bin/.pcd."""
-    from .datasets.radiate import is_radiate, radiate_samples
-
-    grid = BevGrid.from_params(params)
-    spin, style = SpinModel.from_params(params), LidarBevStyle.from_params(params)
-    out = []
-    for path in inputs:
-        if is_radiate(path):  # a RADIATE sequence folder: every scan, named by its stamp
-            for sensor, scan in radiate_samples(path):
-                name = f"{Path(path).name}_{scan.stamp:.6f}"
-                if sensor == "radar":
-                    out += [(name, f"radar_{prop}", polar_to_bev(scan, grid, prop)) for prop in propagations]
-                else:
-                    out.append((name, "lidar", scan_bev(scan, grid, style)))
-            continue
-        suffix = Path(path).suffix.lower()
-        if suffix in RADAR_SUFFIXES:
-            scan = read_radar_png(path, layout)
-            for prop in propagations:
-                out.append((path, f"radar_{prop}", polar_to_bev(scan, grid, prop)))
-        elif suffix in LIDAR_SUFFIXES:
-            out.append((path, "lidar", scan_bev(read_lidar_file(path, spin), grid, style)))
-        else:
-            raise DecodeError(str(path), "extension", suffix or "(none)",
-                              "a radar .png, a LiDAR .bin/.pcd/.csv (RADIATE) or a RADIATE folder")
-    return out
-
-
-def write_bev_pngs(images, out_dir: Path) -> list[Path]:
-    """Write each BEV as ``<stem>_<kind>.png`` (8-bit, full scale = 1) in ``out_dir``."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
-    for path, kind, image in images:
-        stem = Path(path).stem if Path(path).suffix.lower() in RADAR_SUFFIXES | LIDAR_SUFFIXES else Path(path).name
-        target = out_dir / f"{stem}_{kind}.png"
-        if not cv2.imwrite(str(target), to_uint8(image, 1.0)):
-            raise OSError(f"cannot write {target}")
-        written.append(target)
-    return written
 
 
 def cmd_bev(args) -> int:
@@ -254,12 +207,8 @@ def cmd_evaluate_translation(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    import json
-    import math
-
-    from .datasets.sources import recording_samples
-    from .pipeline import Calibrator
-    from .translate import make_translator
+    from .pipeline import calibrate_recording
+    from .report import ground_truth_beside, result_lines, write_result
 
     params = _params(args)
     if args.t_max is not None:
@@ -268,44 +217,16 @@ def cmd_calibrate(args) -> int:
         params["deskew.enabled"] = False
     topics = {k: v for k, v in (("radar", args.radar_topic), ("lidar", args.lidar_topic), ("imu", args.imu_topic),
                                 ("odom", args.odom_topic)) if v}
-    from .bev import BevGrid
-
-    name = args.translator or params["calibration.translator"]
-    translator = make_translator(name, BevGrid.from_params(params), args.model or params["calibration.model"] or None)
-    cal = Calibrator(params, translator, args.method or params["calibration.method"])
-    samples = recording_samples(args.input, params, topics)
-    if not args.quiet:
-        from tqdm import tqdm
-
-        samples = tqdm(samples, desc="calibrate", unit="msg")
-    for sensor, sample in samples:
-        cal.add(sensor, sample)
-    cal.flush()
+    cal = calibrate_recording(args.input, params, args.translator, args.model, args.method, topics,
+                              progress=not args.quiet)
     result = cal.result()
     if not result["deskew_modes"] or set(result["deskew_modes"]) == {"none"}:
         print("no IMU or odometry (or --no-deskew): the scans were used without deskewing", file=sys.stderr)
-    clean = json.loads(json.dumps(result, default=float).replace("NaN", "null"))
-    text = json.dumps(clean, indent=1)
     if args.output:
-        from .config import write_text_atomic
-
-        write_text_atomic(args.output, text + "\n")
-    deg = math.degrees(result["yaw"]) if result["yaw"] == result["yaw"] else float("nan")
-    se = result["standard_error"]
-    print(f"T_lidar_radar: x = {result['x']:.4f} m, y = {result['y']:.4f} m, yaw = {deg:.4f} deg "
-          f"({result['pairs_used']} of {result['pairs_total']} pairs, converged: {result['converged']})")
-    print(f"standard error: x {_cm(se['x'])}, y {_cm(se['y'])}, yaw {math.degrees(se['yaw'] or math.nan):.3f} deg; "
-          f"time offset {1e3 * result['time_offset']:+.1f} ms +- {1e3 * result['time_offset_std']:.1f}"
-          + ("" if result["time_offset_estimated"] else " (held)"))
-    if result["advice"]:
-        print(f"note: {result['advice']}")
-    truth = _ground_truth(args)
-    if truth is not None:
-        from .statistics import wrap
-
-        print(f"ground truth:  x = {truth[0]:.4f} m, y = {truth[1]:.4f} m, yaw = {math.degrees(truth[2]):.4f} deg; "
-              f"error {result['x'] - truth[0]:+.4f} m, {result['y'] - truth[1]:+.4f} m, "
-              f"{math.degrees(float(wrap(result['yaw'] - truth[2]))):+.4f} deg")
+        write_result(result, args.output)
+    truth = ground_truth_beside(args.input, args.ground_truth)
+    for line in result_lines(result, truth):
+        print(line)
     if args.output:
         print(f"result: {args.output}")
     if args.plots:
@@ -315,24 +236,6 @@ def cmd_calibrate(args) -> int:
         for path in write_plots(result, Path(args.plots), cal.grid, best, truth):
             print(f"plot: {path}")
     return 0
-
-
-def _cm(v) -> str:
-    return "nan" if v is None or v != v else f"{100 * v:.1f} cm"
-
-
-def _ground_truth(args):
-    """(x, y, yaw) of T_lidar_radar from --ground-truth, or from a simulated recording's
-    ground_truth.yaml beside (or in) INPUT; None when there is none."""
-    from .datasets.recording import read_ground_truth
-
-    if args.ground_truth:
-        return read_ground_truth(args.ground_truth).planar
-    inp = Path(args.input)
-    for cand in (inp / "ground_truth.yaml", inp.parent / "ground_truth.yaml"):
-        if cand.is_file():
-            return read_ground_truth(cand).planar
-    return None
 
 
 def cmd_benchmark_calibration(args) -> int:

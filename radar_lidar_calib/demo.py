@@ -40,7 +40,7 @@ def write_synthetic_inputs(folder: Path, stamp_ns: int = 1_600_000_000_250_000_0
 
 def run_demo(out: Path):
     """Run the demo into ``out``; yields one line per result for the terminal."""
-    from .cli import bev_images, write_bev_pngs
+    from .bev_files import bev_images, write_bev_pngs
 
     yield from run_calibration_demo(out)
     params = defaults()
@@ -67,20 +67,33 @@ def run_demo(out: Path):
 
 
 def run_calibration_demo(out: Path, scene: str = "street_canyon", seed: int = 7, duration: float = 15.0):
-    """Simulate a drive into ``out/drive`` and calibrate it (shipped generator, then raw radar)."""
+    """Simulate a drive into ``out/drive`` and calibrate it (shipped generator, then raw radar), as
+    ``radar-lidar-calib simulate`` and ``calibrate`` do."""
     import shutil
 
-    from .cli import main
+    from .config import file_params
+    from .datasets.recording import write_recording
+    from .datasets.simulator import SimConfig, Simulation
+    from .pipeline import calibrate_recording
+    from .plots import write_plots
+    from .report import ground_truth_beside, result_lines, write_result
 
     drive = out / "drive"
     if drive.exists():
         shutil.rmtree(drive)  # the demo's own folder from an earlier run
     yield f"simulating {duration:g} s of {scene} (seed {seed}) into {drive} ..."
-    main(["simulate", "--scene", scene, "--seed", str(seed), "--duration", str(duration), "--out", str(drive)])
+    write_recording(Simulation(SimConfig(scene=scene, seed=seed, duration=duration)), drive, "mcap")
+    params = {**defaults(), **file_params(drive / "params.yaml")}
+    truth = ground_truth_beside(drive / "bag")
     for translator in ("cyclegan", "none"):
         yield f"calibrating with --translator {translator} ..."
-        main(["calibrate", str(drive / "bag"), "--config", str(drive / "params.yaml"), "--translator", translator,
-              "--output", str(out / f"result_{translator}.json"), "--plots", str(out / f"plots_{translator}")])
+        cal = calibrate_recording(drive / "bag", params, translator, progress=True)
+        result = cal.result()
+        yield f"result: {write_result(result, out / f'result_{translator}.json')}"
+        yield from result_lines(result, truth)
+        best = cal.best_pair[:2] if cal.best_pair is not None else None
+        for path in write_plots(result, out / f"plots_{translator}", cal.grid, best, truth):
+            yield f"plot: {path}"
 
 
 def write_overview(images, target: Path) -> Path:

@@ -227,7 +227,7 @@ def pointcloud2_message(scan: LidarScan, types: MessageTypes, time_field: str | 
 
 
 def read_lidar_file(path: str | Path, spin: SpinModel | None = None, stamp: float | None = None) -> LidarScan:
-    """Read a KITTI/MulRan ``.bin`` (float32 x, y, z, intensity), a ``.pcd`` or a RADIATE ``.csv`` file.
+    """Read a KITTI/MulRan ``.bin`` (float32 x, y, z, intensity) or a ``.pcd`` file.
 
     The stamp is ``stamp`` or a numeric file name (see radar.stamp_from_filename), else 0.
     Point times come from the file's time field (``.pcd``) or from ``spin``.
@@ -248,11 +248,7 @@ def read_lidar_file(path: str | Path, spin: SpinModel | None = None, stamp: floa
         return LidarScan(xyz, intensity, (spin or SpinModel()).times(xyz, stamp), stamp, "lidar")
     if path.suffix == ".pcd":
         return _read_pcd(path, spin, stamp)
-    if path.suffix == ".csv":  # RADIATE's Velodyne files: x, y, z, intensity, ring in firing order
-        from .datasets.radiate import read_velodyne_csv
-
-        return read_velodyne_csv(path, stamp)
-    raise DecodeError(str(path), "extension", path.suffix, ".bin, .pcd or .csv (RADIATE)")
+    raise DecodeError(str(path), "extension", path.suffix, ".bin or .pcd")
 
 
 _PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8", ("U", 1): "u1", ("U", 2): "u2", ("U", 4): "u4",

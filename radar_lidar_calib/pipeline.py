@@ -306,6 +306,28 @@ class Calibrator:
         }
 
 
+def calibrate_recording(path, params: dict, translator: str | None = None, model: str | None = None,
+                        method: str | None = None, topics: dict | None = None, progress: bool = False) -> Calibrator:
+    """A :class:`Calibrator` fed a whole recording (a bag, a MulRan or RADIATE folder): ``translator``,
+    ``model`` and ``method`` default to the ``calibration.*`` parameters."""
+    from .datasets.sources import recording_samples
+    from .translate import make_translator
+
+    name = translator or params["calibration.translator"]
+    cal = Calibrator(params, make_translator(name, BevGrid.from_params(params),
+                                             model or params["calibration.model"] or None),
+                     method or params["calibration.method"])
+    samples = recording_samples(path, params, topics)
+    if progress:
+        from tqdm import tqdm
+
+        samples = tqdm(samples, desc="calibrate", unit="msg")
+    for sensor, sample in samples:
+        cal.add(sensor, sample)
+    cal.flush()
+    return cal
+
+
 # --------------------------------------------------------------------------- worker processes
 
 _WORKER: Registrar | None = None

@@ -93,3 +93,32 @@ def test_colcon_build_gives_the_ros_layout(tmp_path, symlink):
     assert "radar-lidar-calib" in "\n".join(out[:-3]) and "bag_player" in "\n".join(out[:-3])
     assert Path(module).resolve().is_relative_to(ws)  # the workspace's copy, not this checkout
     assert Path(found).resolve() == (prefix / "share" / "radar_lidar_calib").resolve()
+
+
+def test_no_import_circle_in_the_package():
+    """Every import of the package's modules, at the top or inside a function, forms no cycle."""
+    import ast
+    from graphlib import CycleError, TopologicalSorter
+
+    root = Path(__file__).resolve().parents[1] / "radar_lidar_calib"
+    files = {".".join(f.with_suffix("").relative_to(root.parent).parts).removesuffix(".__init__"): f
+             for f in root.rglob("*.py")}
+    graph = {}
+    for mod, f in files.items():
+        package = mod.split(".") if f.name == "__init__.py" else mod.split(".")[:-1]
+        deps = set()
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                base = ".".join(package[: len(package) - node.level + 1] + ([node.module] if node.module else []))
+                deps |= {f"{base}.{a.name}" if f"{base}.{a.name}" in files else base for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("radar_lidar_calib"):
+                deps |= {f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in files else node.module
+                         for a in node.names}
+            elif isinstance(node, ast.Import):
+                deps |= {a.name for a in node.names if a.name.startswith("radar_lidar_calib")}
+        graph[mod] = {d for d in deps if d in files and d != mod}
+    assert sum(map(len, graph.values())) > 50  # the graph was read at all
+    try:
+        tuple(TopologicalSorter(graph).static_order())
+    except CycleError as exc:
+        raise AssertionError(f"import circle: {' -> '.join(exc.args[1])}") from None
