@@ -460,3 +460,57 @@ def test_main_for_sets_the_profile_before_rclpy_init_only_when_asked(monkeypatch
     profile = seen["FASTRTPS_DEFAULT_PROFILES_FILE"]
     assert (profile is not None and Path(profile).name == "fastdds_profiles.xml"
             and seen["RMW_FASTRTPS_USE_QOS_FROM_XML"] == "1") if free_payloads else not any(seen.values()), seen
+
+
+def test_in_bev_mode_the_bootstraps_pairs_are_registered_again_with_radar_bev_nodes_held_scans(ros):
+    """Every pair counts in the node chain: radar_bev_node holds the scans it could not deskew
+    (no mounting yet) and publishes them deskewed once ~/radar_mount comes; the calibration node
+    holds the bootstrap's pairs and, when their deskewed radar BEVs arrive, registers them again,
+    before the queue's pairs."""
+    from radar_lidar_calib.nodes.calibration_node import CalibrationNode
+    from radar_lidar_calib.nodes.radar_bev_node import RadarBevNode
+    from radar_lidar_calib.pipeline import KEEP_SOURCES
+
+    ros("-p", "node.input:=bev")
+    sim = Simulation(SimConfig(scene="parking_lot", duration=3.0, seed=13))
+    radar_node, calib = RadarBevNode(), CalibrationNode()
+    try:
+        published = []
+        radar_node.publish_bev = lambda scan, image: published.append((scan.stamp, image))
+        times = np.arange(0.0, 3.0, 0.01)  # the trajectory, as trajectory_node publishes it
+        for t, T in zip(times, sim.drive.pose(times)):
+            radar_node.poses.add(sim.start + t, T)
+        scans = [sim.radar_scan(k) for k in range(1, 10)]  # 8 for the bootstrap, one drawn before it ended
+        image = np.zeros((300, 300), np.float32)
+        for scan in scans:  # covered by the trajectory, but no mounting yet: raw only, and held
+            assert radar_node.bev(scan, radar_node.poses.window(*radar_node.span(scan))) == (None, False)
+        assert len(radar_node.held) == len(scans) <= KEEP_SOURCES
+        mount = calib.types.msg("geometry_msgs/msg/TransformStamped")()
+        mount.transform.rotation.w = 1.0
+        radar_node.on_extrinsic(mount)  # the mounting: every held scan goes out deskewed, once
+        assert [s for s, _ in published] == [s.stamp for s in scans] and not radar_node.held
+        # the calibration node: the bootstrap's pairs, their scans kept, wait for those BEVs
+        calib.bev_front.keep_sources = True
+        for t, T in zip(times, sim.drive.pose(times)):
+            calib.bev_front.add_pose(sim.start + t, T)
+        pairs = []
+        for scan in scans:
+            pairs += calib.bev_front.add_radar_bev(scan.stamp, image, False)
+            pairs += calib.bev_front.add_lidar_bev(scan.stamp + 0.01, image)
+        pairs += calib.bev_front.flush()
+        assert len(pairs) == len(scans) and all(p.source is not None for p in pairs), calib.bev_front.pairer.counts
+        with calib.lock:
+            for p in pairs:
+                calib.cal.take(p, 0.2, 0.0, 3.1, 0.5)
+            assert calib.cal.bootstrap is None and len(calib.cal.redo) == len(scans)
+            calib._hold()
+        assert sorted(calib.held) == [s.stamp for s in scans] and not calib.cal.redo
+        with calib.wake:  # the worker cannot take one meanwhile
+            for stamp, bev in published:  # radar_bev_node's deskewed BEVs arrive
+                assert calib._front_add("radar_bev", (stamp, bev)) == []
+            assert not calib.held and [p.stamp for p in calib.redo] == [s.stamp for s in scans]
+            assert all(p.radar_deskewed and p.radar_lag == 0.0 and p.mode != "none" for p in calib.redo)
+    finally:
+        calib.close()
+        for n in (calib, radar_node):
+            n.destroy_node()
