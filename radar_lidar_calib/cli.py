@@ -79,24 +79,16 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def cmd_mulran_to_bag(args) -> int:
+def cmd_to_bag(args) -> int:
+    """mulran-to-bag and radiate-to-bag: a dataset folder into OUT/bag and OUT/params.yaml."""
     from .datasets.mulran import mulran_to_bag
-
-    out = Path(args.out)
-    if (out / "bag").exists():
-        raise ConfigError(f"--out {out}: {out / 'bag'} exists already")
-    print(f"bag: {mulran_to_bag(args.folder, out, args.format, progress=not args.quiet)}")
-    print(f"parameters: {out / 'params.yaml'}")
-    return 0
-
-
-def cmd_radiate_to_bag(args) -> int:
     from .datasets.radiate import radiate_to_bag
 
     out = Path(args.out)
     if (out / "bag").exists():
         raise ConfigError(f"--out {out}: {out / 'bag'} exists already")
-    print(f"bag: {radiate_to_bag(args.folder, out, args.format, progress=not args.quiet)}")
+    convert = {"mulran-to-bag": mulran_to_bag, "radiate-to-bag": radiate_to_bag}[args.command]
+    print(f"bag: {convert(args.folder, out, args.format, progress=not args.quiet)}")
     print(f"parameters: {out / 'params.yaml'}")
     return 0
 
@@ -309,27 +301,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("mulran-to-bag", help="convert a MulRan sequence folder into a ROS 2 bag",
-                       description="Convert a MulRan sequence folder (sensor_data/radar/polar, "
-                                   "sensor_data/Ouster, xsens_imu.csv, data_stamp.csv, global_pose.csv) into "
-                                   "OUT/bag with /radar/polar, /lidar/points, /imu/data and /odom, and "
-                                   "OUT/params.yaml.")
-    p.add_argument("folder", metavar="FOLDER")
-    p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--format", default="mcap", choices=["mcap", "sqlite3"])
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_mulran_to_bag)
-
-    p = sub.add_parser("radiate-to-bag", help="convert a RADIATE sequence folder into a ROS 2 bag",
-                       description="Convert a RADIATE sequence folder (Navtech_Polar/, velo_lidar/*.csv, "
-                                   "Navtech_Polar.txt, velo_lidar.txt) into OUT/bag with /radar/polar and "
-                                   "/lidar/points (per-point time from the head's turn), logged at arrival, and "
-                                   "OUT/params.yaml (the RADIATE layout; ego-motion from the LiDAR).")
-    p.add_argument("folder", metavar="FOLDER")
-    p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--format", default="mcap", choices=["mcap", "sqlite3"])
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_radiate_to_bag)
+    for name, what, description in (
+            ("mulran-to-bag", "a MulRan sequence folder",
+             "Convert a MulRan sequence folder (sensor_data/radar/polar, sensor_data/Ouster, xsens_imu.csv, "
+             "data_stamp.csv, global_pose.csv) into OUT/bag with /radar/polar, /lidar/points, /imu/data and "
+             "/odom, and OUT/params.yaml."),
+            ("radiate-to-bag", "a RADIATE sequence folder",
+             "Convert a RADIATE sequence folder (Navtech_Polar/, velo_lidar/*.csv, Navtech_Polar.txt, "
+             "velo_lidar.txt) into OUT/bag with /radar/polar and /lidar/points (per-point time from the head's "
+             "turn), logged at arrival, and OUT/params.yaml (the RADIATE layout; ego-motion from the LiDAR).")):
+        p = sub.add_parser(name, help=f"convert {what} into a ROS 2 bag", description=description)
+        p.add_argument("folder", metavar="FOLDER")
+        p.add_argument("--out", required=True, metavar="DIR")
+        p.add_argument("--format", default="mcap", choices=["mcap", "sqlite3"])
+        p.add_argument("--quiet", action="store_true", help="no progress bar")
+        p.set_defaults(func=cmd_to_bag)
 
     inputs_help = ("recordings: ROS 1/2 bags, MulRan or RADIATE folders, sim:SCENE:SEED:DURATION[:RIG][:KEY=VALUE...] "
                    "(simulated on the fly), or .npz datasets saved by --save-dataset")

@@ -13,14 +13,19 @@ from radar_lidar_calib.pipeline import Calibrator
 from radar_lidar_calib.transforms import planar
 
 
-def test_the_bootstrap_finds_the_mounting_and_the_deskewed_pairs_the_extrinsic(tmp_path, capsys):
-    sim = Simulation(SimConfig(scene="street_canyon", duration=12.0, seed=11))
-    truth = planar(sim.rig.T_lidar_radar)
-    params = {**defaults(), **sim.parameters()}
-    cal = Calibrator(params, None, "mi")
+def _calibrated(sim) -> Calibrator:
+    """A Calibrator (raw radar, MI, default parameters) fed ``sim``'s measurements."""
+    cal = Calibrator({**defaults(), **sim.parameters()}, None, "mi")
     for sensor, sample in simulation_samples(sim, pairable_only=0.05):
         cal.add(sensor, sample)
     cal.flush()
+    return cal
+
+
+def test_the_bootstrap_finds_the_mounting_and_the_deskewed_pairs_the_extrinsic(tmp_path, capsys):
+    sim = Simulation(SimConfig(scene="street_canyon", duration=12.0, seed=11))
+    truth = planar(sim.rig.T_lidar_radar)
+    cal = _calibrated(sim)
     r = cal.result()
     # without its mounting the radar cannot be deskewed, and a raw sweep lags v T / 2 (about 1.5 m here) ...
     boot = [p for p in r["pairs"] if p.get("reason", "").startswith("bootstrap")]
@@ -92,12 +97,7 @@ def test_benchmark_calibration_rows_against_the_ground_truth(tmp_path):
 def test_a_short_recording_uses_its_bootstrap_pairs_too():
     """12 pairs: the 8 that found the mounting are registered again, deskewed, and count."""
     sim = Simulation(SimConfig(scene="parking_lot", duration=3.25, seed=12))
-    params = {**defaults(), **sim.parameters()}
-    cal = Calibrator(params, None, "mi")
-    for sensor, sample in simulation_samples(sim, pairable_only=0.05):
-        cal.add(sensor, sample)
-    cal.flush()
-    r = cal.result()
+    r = _calibrated(sim).result()
     assert r["pairs_total"] == 12 and r["pairs_redrawn"] == 8 and r["pairs_used"] >= 11, r["pairs_total"]
     assert not r["converged"]  # 12 pairs are fewer than the rule's 20
     truth = planar(sim.rig.T_lidar_radar)
