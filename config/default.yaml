@@ -68,6 +68,7 @@
       max_pending_pairs: 2       # pairs waiting for registration; when full the oldest is dropped (counted)
       state_file: ""             # YAML the estimate is saved to and restored from; "" = none
       state_period: 30.0         # s between periodic saves of the state file
+      state_file_policy: move_aside  # unreadable or foreign state file: move_aside (start fresh) | strict (stop)
       publish_tf_static: true    # /tf_static when tf2_msgs is importable
       debug_images: true         # radar, translated, LiDAR and overlay BEV images
       diagnostics_period: 1.0    # s between /diagnostics messages

@@ -113,6 +113,9 @@ PARAMETERS = {p.name: p for p in [
     _p("node.state_file", "", "YAML file the estimate is saved to (on convergence, periodically, on shutdown) "
        "and restored from at start; empty: no state"),
     _p("node.state_period", 30.0, "s between periodic saves of the state file", range=(1.0, 3600.0)),
+    _p("node.state_file_policy", "move_aside", "a state file that cannot be read or belongs to another "
+       "configuration: move_aside (renamed <file>.unreadable-<UTC time>, said and counted; the node starts "
+       "fresh) or strict (the node does not start)", ("move_aside", "strict")),
     _p("node.publish_tf_static", True, "publish /tf_static (when tf2_msgs is importable)"),
     _p("node.debug_images", True, "publish debug BEV images (radar, translated, LiDAR, overlay)", dynamic=True),
     _p("node.diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),

@@ -29,12 +29,15 @@ import numpy as np
 from .bev import BevGrid
 from .frontend import BevPair, MotionFrontEnd
 from .register import mi_register, phase_register
-from .statistics import Measurement, RunningStatistics, StatisticsConfig, padded_table
+from .statistics import TABLE_COLUMNS, Measurement, RunningStatistics, StatisticsConfig, padded_table
 
 METHODS = ("mi", "phase")
 #: pairs drawn before the radar's mounting was known whose scans are kept, to be drawn again deskewed
 KEEP_SOURCES = 16
 REDRAWN = "; drawn again deskewed"
+#: the parameters a state file belongs to: restored only into a calibration with the same
+STATE_CONFIGURATION = ("lidar_frame", "radar_frame", "bev.size", "bev.resolution", "calibration.translator",
+                       "calibration.model")
 #: the standard errors' floor, per axis, in pixels of the BEV grid (x, y) and degrees per 0.5 m
 #: pixel (yaw): the registration's own bias, which no number of pairs averages away. Measured on
 #: held-out simulated drives (bench/honesty.py, docs/validation.md): up to 0.09 px and 0.07 deg on
@@ -46,6 +49,12 @@ SE_FLOOR_PX = (0.03, 0.03, 0.025)
 SE_FLOOR_SCATTER = 0.3
 #: s: the compensated time offset follows the estimate when they differ by more than this
 COMPENSATION_STEP = 0.002
+
+
+def defaults_of(name: str):
+    from .config import PARAMETERS
+
+    return PARAMETERS[name].default
 
 
 def statistics_config(params: dict, time_offset: bool = True) -> StatisticsConfig:
@@ -125,7 +134,7 @@ class Calibrator:
         self.sources: list = []  # (measurement, scans) of pairs drawn before the mounting was known
         self.redo: list = []  # their scans, to be drawn again (deskewed) and registered
         self.boot_estimate = None
-        self.restored_bootstrap_pairs = 0
+        self.restored = {"outside": 0, "bootstrap": 0, "redrawn": 0}  # the counts of pairs before a restart
         self.last_translated = None
         self.best_pair = None  # (lidar BEV, registered radar BEV, score) of the best accepted pair: Fig. 8
 
@@ -210,6 +219,12 @@ class Calibrator:
             self.last_pairs = (self.last_pairs + [(pair, radar)])[-self.keep_pairs:]
         return m
 
+    def _bootstrap_count(self) -> int:
+        return sum(m.reason.startswith("bootstrap") for m in self.skipped) + self.restored["bootstrap"]
+
+    def _redrawn_count(self) -> int:
+        return len(self.skipped) - self._outside() + self.restored["redrawn"]
+
     def _outside(self) -> int:
         """The pairs registered only outside the statistics (not drawn again deskewed)."""
         return sum(not m.reason.endswith(REDRAWN) for m in self.skipped)
@@ -243,36 +258,57 @@ class Calibrator:
     # ------------------------------------------------------------------ state
 
     def state(self) -> dict:
-        """What a restart needs to lose nothing: the estimate, the time offset compensated and every
-        measurement taken in."""
+        """What a restart needs to lose nothing: the estimate, the time offset compensated, every
+        measurement taken in, the bootstrap's while it runs, and the configuration they belong to."""
         return {"estimate": [float(v) for v in self.stats.estimate],
                 "time_offset": self.stats.time_offset, "time_offset_compensated": float(self.frontend.time_offset),
                 "bootstrap_estimate": None if self.boot_estimate is None else [float(v) for v in self.boot_estimate],
                 "measurements": self.stats.table(),  # (n, 10): TABLE_COLUMNS
-                "bootstrap_pairs": self._outside() + self.restored_bootstrap_pairs}  # every pair outside the statistics
+                "bootstrap_measurements": self.bootstrap.table() if self.bootstrap is not None
+                else np.zeros((0, len(TABLE_COLUMNS))),
+                "bootstrap_pairs": self._outside() + self.restored["outside"],  # every pair outside the statistics
+                "counts": {"bootstrap": self._bootstrap_count(), "redrawn": self._redrawn_count(),
+                           "deskew_modes": dict(self.modes)},
+                "configuration": self.configuration()}
+
+    def configuration(self) -> dict:
+        """What a saved state belongs to: its frames, BEV grid and translator (a state file of
+        another configuration is foreign to this one)."""
+        return {k: self.params.get(k, defaults_of(k)) for k in STATE_CONFIGURATION}
 
     def restore(self, state: dict) -> None:
-        """Take back :meth:`state`: the measurements with the decisions taken on them (a state file
-        from before those were saved: through the gating again), the radar's mounting is the
-        restored estimate (no bootstrap), the front end compensates the saved time offset."""
+        """Take back :meth:`state`, saved at any point: the measurements with the decisions taken on
+        them (a state file without those: through the gating again); the radar's mounting from the
+        restored estimate or the bootstrap's, else the bootstrap goes on from its saved pairs; the
+        front end compensates the saved time offset."""
         rows = padded_table(state.get("measurements", []))
-        decided = np.isfinite(rows[:, 5])
-        ms = [Measurement(t, x, y, yaw, score, bool(ok) if known else False,
-                          "" if ok or not known else "rejected before the restart", vx, vy, wz, offset)
-              for (t, x, y, yaw, score, ok, vx, vy, wz, offset), known in zip(rows.tolist(), decided)]
-        if decided.all():
-            self.stats.load(ms)
+        if np.isfinite(rows[:, 5]).all():
+            self.stats.load(self._measurements(rows))
         else:  # a file without the decisions: gated again, one by one
-            for m in ms:
+            for m in self._measurements(rows):
                 self.stats.add(m)
-        est = self.stats.estimate if self.stats.used else np.asarray(state.get("estimate", [np.nan] * 3), float)
+        boot = state.get("bootstrap_estimate")
+        est = self.stats.estimate if self.stats.used else np.asarray(
+            boot if boot is not None else state.get("estimate", [np.nan] * 3), float)
         if np.all(np.isfinite(est)):
-            self.boot_estimate = np.asarray(est, float)
+            self.boot_estimate = np.asarray(boot if boot is not None else est, float)
             self.frontend.estimate = tuple(float(v) for v in est)
             self.bootstrap = None
             self.frontend.keep_sources = False
+        elif self.bootstrap is not None:  # saved during the bootstrap: it goes on from there
+            self.bootstrap.load(self._measurements(state.get("bootstrap_measurements", [])))
         self.frontend.time_offset = float(state.get("time_offset_compensated", self.frontend.time_offset) or 0.0)
-        self.restored_bootstrap_pairs = int(state.get("bootstrap_pairs", 0))
+        counts = state.get("counts") or {}
+        self.restored = {"outside": int(state.get("bootstrap_pairs", 0)), "bootstrap": int(counts.get("bootstrap", 0)),
+                         "redrawn": int(counts.get("redrawn", 0))}
+        for mode, n in (counts.get("deskew_modes") or {}).items():
+            self.modes[mode] = self.modes.get(mode, 0) + int(n)
+
+    @staticmethod
+    def _measurements(rows) -> list[Measurement]:
+        return [Measurement(t, x, y, yaw, score, bool(ok) if ok == ok else False,
+                            "" if ok == 1 else ("rejected before the restart" if ok == ok else ""), vx, vy, wz, offset)
+                for t, x, y, yaw, score, ok, vx, vy, wz, offset in padded_table(rows).tolist()]
 
     # ------------------------------------------------------------------ output
 
@@ -291,7 +327,7 @@ class Calibrator:
             "time_offset_estimated": s["time_offset_estimated"], "time_offset_in_window": s["time_offset_in_window"],
             "time_offset_observable": s["time_offset_observable"],
             "pairs_used": s["pairs_used"],
-            "pairs_total": s["pairs_total"] + self._outside() + self.restored_bootstrap_pairs,
+            "pairs_total": s["pairs_total"] + self._outside() + self.restored["outside"],
             "converged": s["converged"],
             "advice": s["advice"],
             "parent_frame": str(self.params.get("lidar_frame", "lidar")),
@@ -299,8 +335,8 @@ class Calibrator:
             "mean": dict(zip(("x", "y", "yaw"), s["mean"])),
             "standard_error": dict(zip(("x", "y", "yaw"), s["standard_error"])),
             "method": self.method, "deskew_modes": dict(self.modes),
-            "bootstrap_pairs": sum(m.reason.startswith("bootstrap") for m in self.skipped),
-            "pairs_redrawn": len(self.skipped) - self._outside(),
+            "bootstrap_pairs": self._bootstrap_count(),
+            "pairs_redrawn": self._redrawn_count(),
             **({"pairs": [m.to_dict() for m in sorted(self.skipped + self.stats.measurements, key=lambda m: m.stamp)]}
                if with_pairs else {}),
         }

@@ -27,6 +27,8 @@ VERSION = 3
 _ACCEPTED = TABLE_COLUMNS.index("accepted")
 _ROW = ",".join(["%d" if k == _ACCEPTED else "%r" for k in range(len(TABLE_COLUMNS))]) + "\n"  # repr: exact
 _ROWS_PER_FORMAT = 4096
+#: the blocks of rows a state file holds: the statistics' measurements, and the bootstrap's (while it runs)
+TABLES = ("measurements", "bootstrap_measurements")
 
 
 # libyaml when PyYAML has it (faster than the pure-Python one), same text; the measurements bypass it
@@ -71,20 +73,21 @@ def write_state(path: str | Path, result: dict, state: dict) -> Path:
     if all(result.get(k) is not None and math.isfinite(result[k]) for k in ("x", "y", "yaw")):
         cmd = static_transform_command(result["x"], result["y"], result["yaw"], result["parent_frame"],
                                        result["child_frame"])
-    rest = {k: v for k, v in state.items() if k != "measurements"}
+    rest = {k: v for k, v in state.items() if k not in TABLES}
     doc = {"version": VERSION, "T_lidar_radar": _clean(summary), "static_transform_publisher": cmd,
            "state": _clean(rest), "measurement_columns": list(TABLE_COLUMNS)}
+    empty = np.zeros((0, len(TABLE_COLUMNS)))
     text = ("# radar_lidar_calib calibration state (written atomically; restored at start)\n"
             + yaml.dump(doc, Dumper=_DUMPER, sort_keys=False, default_flow_style=None, width=10_000)
-            + "measurements: |\n" + measurement_text(state.get("measurements", np.zeros((0, len(TABLE_COLUMNS))))))
+            + "".join(f"{key}: |\n" + measurement_text(state.get(key, empty)) for key in TABLES))
     write_text_atomic(path, text)
     return Path(path)
 
 
-def _measurement_table(doc: dict) -> np.ndarray:
-    """The (n, 10) measurements of a state file of any version."""
+def _measurement_table(doc: dict, key: str = "measurements") -> np.ndarray:
+    """The (n, 10) rows of block ``key`` of a state file of any version (version 1: measurements only)."""
     if doc.get("version") == 1:  # YAML lists: stamp, x, y, yaw, score[, accepted]
-        rows = doc["state"].get("measurements", [])
+        rows = doc["state"].get(key, [])
         if not isinstance(rows, list):
             raise ValueError(f"measurements {type(rows).__name__}")
         for row in rows:
@@ -97,15 +100,30 @@ def _measurement_table(doc: dict) -> np.ndarray:
         raise ValueError(f"version {doc.get('version')!r}")
     if tuple(doc.get("measurement_columns", ())) != columns:
         raise ValueError(f"measurement_columns {doc.get('measurement_columns')!r}, not {list(columns)}")
-    text = doc.get("measurements") or ""
+    return _rows(doc.get(key) or "", columns, key)
+
+
+def _rows(text, columns: tuple, key: str) -> np.ndarray:
     if not isinstance(text, str):
-        raise ValueError(f"measurements {type(text).__name__}, not comma-separated rows")
+        raise ValueError(f"{key} {type(text).__name__}, not comma-separated rows")
     if not text.strip():
         return np.zeros((0, len(TABLE_COLUMNS)))
     table = np.loadtxt(io.StringIO(text), delimiter=",", ndmin=2, dtype=float)
     if table.shape[1] != len(columns):
-        raise ValueError(f"measurements with {table.shape[1]} columns, not {len(columns)}")
+        raise ValueError(f"{key} with {table.shape[1]} columns, not {len(columns)}")
     return table if len(columns) == len(TABLE_COLUMNS) else padded_table(table)
+
+
+def move_aside(path: str | Path) -> Path:
+    """Rename a state file that cannot be used to ``<name>.unreadable-<UTC time>`` beside it (nothing
+    is deleted); returns the new path."""
+    from datetime import datetime, timezone
+
+    path = Path(path)
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
+    target = path.with_name(f"{path.name}.unreadable-{stamp}")
+    path.rename(target)
+    return target
 
 
 def read_state(path: str | Path) -> dict | None:
@@ -118,7 +136,8 @@ def read_state(path: str | Path) -> dict | None:
     try:
         doc = yaml.load(path.read_text(), Loader=_LOADER)
         state = dict(doc["state"])
-        state["measurements"] = _measurement_table(doc)
+        for key in TABLES:
+            state[key] = _measurement_table(doc, key)
         return state
     except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, ValueError) as exc:
         raise ConfigError(f"{path}: not a radar_lidar_calib state file ({type(exc).__name__}: {exc})") from exc

@@ -153,8 +153,8 @@ def test_state_file_round_trip_restores_the_statistics(tmp_path):
     (tmp_path / "junk.yaml").write_text("hello: [1, 2\n")
     with pytest.raises(ConfigError, match="junk.yaml: not a radar_lidar_calib state file"):
         read_state(tmp_path / "junk.yaml")
-    head, rows = path.read_text().split("measurements: |\n")
-    (tmp_path / "short.yaml").write_text(head + "measurements: |\n" + rows.split("\n", 1)[0].rsplit(",", 1)[0]
+    head, rows = path.read_text().split("\nmeasurements: |\n")
+    (tmp_path / "short.yaml").write_text(head + "\nmeasurements: |\n" + rows.split("\n", 1)[0].rsplit(",", 1)[0]
                                          + "\n" + rows.split("\n", 1)[1])  # a row without a column
     with pytest.raises(ConfigError, match="short.yaml: not a radar_lidar_calib state file"):
         read_state(tmp_path / "short.yaml")

@@ -35,11 +35,11 @@ from rclpy.node import Node
 
 from ..bev import BevGrid, to_uint8
 from ..datasets.sources import DEFAULT_TOPICS, MSGTYPES, MessageDecoder
-from ..errors import DecodeError
+from ..errors import ConfigError, DecodeError
 from ..messages import image_message, message_types
 from ..pipeline import KEEP_SOURCES, Calibrator, init_registration_worker, register_in_worker
 from ..plots import overlay_image
-from ..state_file import read_state, write_state
+from ..state_file import move_aside, read_state, write_state
 from ..transforms import quaternion
 from .common import BadInput, declare_parameters, latched_qos, main_for, sensor_qos, steady_timer
 
@@ -67,12 +67,9 @@ class CalibrationNode(Node):
         translator = make_translator(p["calibration.translator"], self.grid, p["calibration.model"] or None)
         self.cal = Calibrator(p, translator, p["calibration.method"])
         self.state_path = p["node.state_file"] or None
+        self.state_moved = None  # where an unreadable or foreign state file went
         if self.state_path:
-            state = read_state(self.state_path)
-            if state is not None:
-                self.cal.restore(state)
-                self.log.info(f"restored {len(state.get('measurements', []))} measurements from {self.state_path}: "
-                              f"estimate {np.round(self.cal.stats.estimate, 4).tolist()}")
+            self._restore(translator)
         self.decode = MessageDecoder(p)
         self.bad = BadInput(self.log)
         self.lock = threading.Lock()  # the Calibrator's statistics (worker) against the publishers
@@ -148,6 +145,36 @@ class CalibrationNode(Node):
         if self.cal.stats.used:
             self.publish_estimate()
         self.publish_mount()  # an initial guess or a restored estimate: radar_bev_node deskews at once
+
+    def _restore(self, translator) -> None:
+        """The state file, restored; an unreadable or foreign one is moved aside (or, with
+        ``node.state_file_policy: strict``, the node does not start)."""
+        try:
+            state = read_state(self.state_path)
+            if state is None:
+                return
+            saved = state.get("configuration") or {}
+            mine = self.cal.configuration()
+            differ = [f"{k} {saved[k]!r} (this node: {mine[k]!r})" for k in mine if k in saved and saved[k] != mine[k]]
+            if differ:
+                raise ConfigError(f"{self.state_path}: a state file of another configuration: {', '.join(differ)}")
+            self.cal.restore(state)
+        except Exception as exc:  # noqa: BLE001 -- unreadable, foreign, or not restorable: never the node's end
+            cause = exc if isinstance(exc, ConfigError) else ConfigError(
+                f"{self.state_path}: cannot be restored ({type(exc).__name__}: {exc})")
+            if self.params["node.state_file_policy"] == "strict":
+                raise cause from exc
+            self.cal = Calibrator(self.params, translator, self.params["calibration.method"])
+            try:
+                self.state_moved = move_aside(self.state_path)
+            except OSError as err:  # e.g. a read-only folder: the file stays, and is not written over
+                self.log.error(f"{cause}; it cannot be moved aside ({err}): starting fresh, without a state file")
+                self.state_path = None
+                return
+            self.log.error(f"{cause}; moved aside to {self.state_moved}; starting fresh")
+            return
+        self.log.info(f"restored {len(state.get('measurements', []))} measurements from {self.state_path}: "
+                      f"estimate {np.round(self.cal.stats.estimate, 4).tolist()}")
 
     # ------------------------------------------------------------------ input (executor thread)
 
@@ -492,6 +519,8 @@ class CalibrationNode(Node):
             values[f"age_s {topic}"] = round(now - t, 2)
         for k, v in self.bad.snapshot().items():
             values[f"bad_input {k}"] = v
+        if self.state_moved:
+            values["state_file_moved_aside"] = str(self.state_moved)
         return values
 
     def publish_diagnostics(self) -> None:
@@ -501,6 +530,8 @@ class CalibrationNode(Node):
         text = "converged" if values["converged"] else f"calibrating ({values['pairs_used']} pairs used)"
         if values["advice"]:
             text += f"; {values['advice']}"
+        if self.state_moved:
+            text += f"; the state file could not be restored and was moved aside to {self.state_moved}"
         if stale:
             text += f"; no message for over 2 s on {', '.join(stale)}"
         status = msg("diagnostic_msgs/msg/DiagnosticStatus")(
