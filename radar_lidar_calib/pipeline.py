@@ -47,6 +47,10 @@ SE_FLOOR_PX = (0.03, 0.03, 0.025)
 #: error of the estimate reached 1.2 times the per-pair scatter (a radar 3 m from the LiDAR and 1 m
 #: below it, in a parking lot), where the pixel floor alone left a converged estimate 5.8 cm off
 SE_FLOOR_SCATTER = 0.3
+#: s, in quadrature on the time offset's standard error: the estimate takes in any along-track bias of
+#: the registrations that grows with the speed; on those drives it differed from the true offset by
+#: up to 4 ms (14 ms on a 12 s one) where x and y stayed within their standard errors
+TIME_OFFSET_FLOOR = 0.003
 #: s: the compensated time offset follows the estimate when they differ by more than this
 COMPENSATION_STEP = 0.002
 
@@ -65,7 +69,8 @@ def statistics_config(params: dict, time_offset: bool = True) -> StatisticsConfi
                             estimate_time_offset=bool(time_offset and params.get("calibration.estimate_time_offset", True)),
                             time_offset=float(params.get("calibration.time_offset", 0.0)),
                             time_offset_window=float(params.get("calibration.time_offset_window", 0.1)),
-                            floor=floor, floor_scatter=SE_FLOOR_SCATTER, require_motion=True)
+                            floor=floor, floor_scatter=SE_FLOOR_SCATTER, time_offset_floor=TIME_OFFSET_FLOOR,
+                            require_motion=True)
 
 
 def register_pair(translator, grid, method: str, window, yaw_window: float, radar_bev, lidar_bev, start):

@@ -107,6 +107,7 @@ class StatisticsConfig:
     time_offset_window: float = 0.1   # s: the prior's standard deviation, and the range believed
     floor: tuple = (0.0, 0.0, 0.0)    # m, m, rad: added in quadrature to the standard errors ...
     floor_scatter: float = 0.0        # ... or this fraction of each axis's per-pair scatter, if larger
+    time_offset_floor: float = 0.0    # s: added in quadrature to the time offset's standard error
     hac_lags: int = 0                 # neighbours in the Newey-West covariance (0: 4 (n / 100)^(2/9))
     huber: float = 2.0                # the Huber threshold on a measurement's RMS standardised residual
     require_motion: bool = False      # converged only when most pairs' motion (twist) is known
@@ -241,21 +242,20 @@ def _sandwich(f: Fit, rows: np.ndarray, config: StatisticsConfig, free: slice, p
     return H, Hi @ M @ Hi
 
 
-def fit(rows: np.ndarray, config: StatisticsConfig, start: np.ndarray | None = None, iterations: int = 12) -> Fit:
+def fit(rows: np.ndarray, config: StatisticsConfig, iterations: int = 12) -> Fit:
     """The robust regression (see the module docstring) over accepted ``rows`` (n, 7:
-    :data:`_ACCEPTED_COLUMNS`, in time order), warm-started at ``start`` (x, y, yaw, tau).
+    :data:`_ACCEPTED_COLUMNS`, in time order), from their medians.
 
     **Observability.** The time offset is estimated only once the pairs' motion tells it: from
     ``min_pairs`` pairs on (the serial-correlation covariance of a handful of pairs is not to be
     trusted), when the data alone (the sandwich covariance without the prior) would know it to
-    better than half its window. Until then it stays at ``time_offset`` and :func:`covariance` carries the window's
-    uncertainty into x, y and yaw through their sensitivity to it, so weak and possibly spurious
-    information (noise in the twists, a slow drift of the registrations) cannot move it."""
+    better than half its window. Until then it stays at ``time_offset`` and :func:`covariance`
+    carries the window's uncertainty into x, y and yaw through their sensitivity to it, so weak and
+    possibly spurious information (noise in the twists, a slow drift of the registrations) cannot
+    move it."""
     n = len(rows)
     tau0 = float(config.time_offset)
-    if start is None or not np.all(np.isfinite(start)):
-        start = np.r_[robust_estimate(rows[:, :3]), tau0]
-    theta = np.asarray(start, float).copy()
+    theta = np.r_[robust_estimate(rows[:, :3]), tau0]
     if config.estimate_time_offset and n >= max(config.min_pairs, 5):
         f = Fit(*_irls(rows, config, theta, slice(0, 4), iterations), True)
         _, data_only = _sandwich(f, rows, config, slice(0, 4))
@@ -280,10 +280,12 @@ def covariance(f: Fit, rows: np.ndarray, config: StatisticsConfig) -> np.ndarray
     else:
         _, cov[:3, :3] = _sandwich(f, rows, config, slice(0, 3))
         if config.estimate_time_offset:
-            H, _ = _sandwich(f, rows, config, slice(0, 4))
+            H, _ = _normal_equations(f.theta, rows, _residuals(f.theta, rows), f.weights, f.scale, slice(0, 4))
             sens = np.r_[-np.linalg.pinv(H[:3, :3]) @ H[:3, 3], 1.0]  # d (x, y, yaw, tau) / d tau
             cov += np.outer(sens, sens) * window_var
     cov[:3, :3] += np.diag(np.maximum(np.asarray(config.floor, float), config.floor_scatter * f.scale) ** 2)
+    if f.time_offset_observable:
+        cov[3, 3] += float(config.time_offset_floor) ** 2
     return cov
 
 
