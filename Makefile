@@ -27,6 +27,7 @@ demo: venv
 bench: venv
 	$(PY) bench/bench_bev.py
 	$(PY) bench/bench_deskew.py
+	$(PY) bench/bench_odometry.py
 	$(PY) bench/bench_simulate.py
 	$(PY) -m pip install -q --disable-pip-version-check 'SimpleITK>=2.2'
 	$(PY) bench/bench_calibrate.py

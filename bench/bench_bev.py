@@ -62,7 +62,7 @@ def main():
     rows.append((f"PointCloud2 decode, {len(xyz) // 1000}k points", median_ms(lambda: scan_from_pointcloud2(msg))))
     print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, "
           f"{__import__('os').cpu_count()} cores, numpy {np.__version__}")
-    n_bins = radar._used_bins(scan, grid)
+    n_bins = radar.bins_in_grid(scan, grid)
     order, starts, _ = radar._forward_table(scan, grid, n_bins)
     print(f"forward propagation: {np.diff(np.r_[starts, order.size]).max()} samples in the busiest cell")
     print("| stage | median ms |\n|---|---|")

@@ -29,12 +29,15 @@ import numpy as np
 from .bev import BevGrid
 from .frontend import BevPair, MotionFrontEnd
 from .register import mi_register, phase_register
-from .statistics import TABLE_COLUMNS, Measurement, RunningStatistics, StatisticsConfig, padded_table
+from .statistics import (TABLE_COLUMNS, Measurement, RunningStatistics, StatisticsConfig, circular_median,
+                         padded_table, wrap)
 
 METHODS = ("mi", "phase")
 #: pairs drawn before the radar's mounting was known whose scans are kept, to be drawn again deskewed
 KEEP_SOURCES = 16
 REDRAWN = "; drawn again deskewed"
+#: after this many bootstrap pairs within BOOTSTRAP_SPREAD (rad) in yaw, the next search +- 10 deg around them
+BOOTSTRAP_AGREE, BOOTSTRAP_SPREAD = 4, np.radians(5.0)
 #: the parameters a state file belongs to: restored only into a calibration with the same
 STATE_CONFIGURATION = ("lidar_frame", "radar_frame", "bev.size", "bev.resolution", "calibration.translator",
                        "calibration.model")
@@ -179,9 +182,20 @@ class Calibrator:
             est = self.stats.estimate
             if pair is not None and self.bootstrap is None:
                 est = self.stats.predict(self._measurement(pair, *est, 1.0))
+        elif self.bootstrap is not None and self._bootstrap_agrees():
+            # the bootstrap's first pairs agree on the yaw: the rest search around it, not the full circle
+            est = self.bootstrap.estimate if pair is None else self.bootstrap.predict(self._measurement(pair, 0, 0, 0, 1.0))
         else:
             est = self.boot_estimate if self.boot_estimate is not None else self.initial
         return None if est is None or not np.all(np.isfinite(est)) else tuple(float(v) for v in est)
+
+    def _bootstrap_agrees(self) -> bool:
+        """Whether at least BOOTSTRAP_AGREE accepted bootstrap pairs put the yaw within
+        BOOTSTRAP_SPREAD of their median (a flipped or lost registration among them: no)."""
+        yaws = self.bootstrap.accepted[:, 2]
+        if len(yaws) < BOOTSTRAP_AGREE:
+            return False
+        return bool(np.all(np.abs(wrap(yaws - circular_median(yaws))) < BOOTSTRAP_SPREAD))
 
     @staticmethod
     def _measurement(pair: BevPair, x, y, yaw, score) -> Measurement:

@@ -385,6 +385,11 @@ class RunningStatistics:
         return self._used
 
     @property
+    def accepted(self) -> np.ndarray:
+        """The accepted measurements' rows (n, 7): x, y, yaw, vx, vy, wz, offset (a copy)."""
+        return self._values[: self._used].copy()
+
+    @property
     def rejected(self) -> int:
         return len(self.measurements) - self.used
 
