@@ -1,10 +1,10 @@
 """The motion front end: decoded scans, IMU and odometry in; deskewed, time-matched BEV pairs out.
 
 It composes the trajectory (gtsam fusion), the pairing under ``t_max`` and the deskewing of both
-scans of a pair to one common time, then draws both BEVs: the radar's in the radar frame (forward
-propagation of the deskewed samples, at its stamp), the LiDAR's in the LiDAR frame at the radar
-data's true time, ``stamp - time_offset`` (the radar's stamps are ``time_offset`` s late: once it
-is estimated, the pair is compensated for it). Each pair carries the LiDAR's planar twist there,
+scans of a pair to one common time, the radar data's true time ``stamp - time_offset`` (the
+radar's stamps are ``time_offset`` s late: once it is estimated, the pair is compensated for it),
+then draws both BEVs: the radar's in the radar frame (forward propagation of the deskewed
+samples), the LiDAR's in the LiDAR frame. Each pair carries the LiDAR's planar twist there,
 which the statistics need to tell the time offset from the translation. The calibration
 pipeline, the GAN's dataset builder and the nodes all use it. A pair is drawn once the trajectory
 covers it (IMU or odometry newer than its scans), or at once when the recording has neither (then
@@ -16,6 +16,7 @@ none has come within 1 s of the first LiDAR scan), ``lidar`` (KISS-ICP on the Li
 """
 from __future__ import annotations
 
+import dataclasses
 import sys
 from dataclasses import dataclass, field
 
@@ -34,6 +35,8 @@ from .transforms import matrix_from_xyzrpy
 
 #: s: how long a pair waits for the trajectory to cover it before it is drawn with what there is
 COVER_TIMEOUT = 1.0
+
+
 def _stderr(line: str) -> None:
     print(line, file=sys.stderr)
 
@@ -146,8 +149,6 @@ class MotionFrontEnd:
         """Deskew both scans of ``pair`` to the radar data's true time (its stamp minus
         :attr:`time_offset`: the radar's azimuth times are moved onto the trajectory's clock by it),
         and draw their BEVs."""
-        import dataclasses
-
         lidar = pair.lidar
         t_c = pair.radar_stamp
         t_true = t_c - self.time_offset

@@ -132,12 +132,8 @@ class EgoMotion:
 
     @property
     def waiting(self) -> bool:
-        """Whether a trajectory may still come from here (the LiDAR's odometry runs, or the topic is awaited)."""
-        return self.source == "lidar" or (self.source == "topic" and not self.odometry_seen)
-
-    @property
-    def wants_scans(self) -> bool:
-        """Whether LiDAR scans are of use here (a node can stop decoding them when not)."""
+        """Whether LiDAR scans are of use here and a trajectory may still come from them (the LiDAR's
+        odometry runs, or the topic is awaited); a node can stop decoding scans when not."""
         return self.source == "lidar" or (self.source == "topic" and not self.odometry_seen)
 
     def _start(self, why: str) -> bool:

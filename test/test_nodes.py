@@ -514,3 +514,29 @@ def test_in_bev_mode_the_bootstraps_pairs_are_registered_again_with_radar_bev_no
         calib.close()
         for n in (calib, radar_node):
             n.destroy_node()
+
+
+def test_trajectory_node_without_odometry_or_imu_publishes_the_lidars_own_odometry(ros):
+    """odometry.source topic, and no /odom and no IMU: after a second of clouds trajectory_node turns to
+    KISS-ICP on them and publishes its poses (a trajectory the BEV nodes can deskew with)."""
+    from radar_lidar_calib.lidar import pointcloud2_message
+    from radar_lidar_calib.messages import message_types
+    from radar_lidar_calib.nodes.trajectory_node import TrajectoryNode
+
+    ros()
+    sim = Simulation(SimConfig(scene="street_canyon", duration=2.0, seed=11))
+    node = TrajectoryNode()
+    try:
+        sent = []
+        node.pub.publish = sent.append
+        types = message_types("rclpy")
+        for k in range(sim.lidar_count):
+            node.on_cloud(pointcloud2_message(sim.lidar_scan(k), types, "t", organised=(64, 1024)))
+        assert node.ego.source == "lidar" and node.clouds is not None
+        assert len(sent) >= sim.lidar_count - 3  # the warm-up's poses come together, then one per cloud
+        stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in sent])
+        xy = np.array([[m.pose.pose.position.x, m.pose.pose.position.y] for m in sent])
+        speed = np.linalg.norm(np.diff(xy, axis=0), axis=1) / np.diff(stamps)
+        assert np.all(np.diff(stamps) > 0) and abs(np.median(speed) - np.median(sim.drive.speed(stamps - sim.start))) < 0.5
+    finally:
+        node.destroy_node()

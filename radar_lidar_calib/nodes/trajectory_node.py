@@ -46,7 +46,7 @@ class TrajectoryNode(Node):
         self.ego = EgoMotion(p, self.estimator, matrix_from_xyzrpy(p["lidar.mount"]), self.get_logger().info)
         self.last_imu = -np.inf  # stamp of the newest IMU sample
         self.clouds = None
-        if self.ego.wants_scans:
+        if self.ego.waiting:
             self.clouds = self.create_subscription(self.types.msg("sensor_msgs/msg/PointCloud2"), "/lidar/points",
                                                    self.on_cloud, sensor_qos(p, 5))
         self.pub_diag = self.create_publisher(self.types.msg("diagnostic_msgs/msg/DiagnosticArray"), "/diagnostics", 10)
@@ -59,13 +59,13 @@ class TrajectoryNode(Node):
             self.publish_odometry(self.ego.odometry(sample))
         except Exception as exc:  # noqa: BLE001 -- a bad message costs itself, never the node
             self.bad.report(exc, self.resolve_topic_name("/odom"))
-        if self.clouds is not None and not self.ego.wants_scans:  # an odometry topic: the clouds are not needed
+        if self.clouds is not None and not self.ego.waiting:  # an odometry topic: the clouds are not needed
             self.destroy_subscription(self.clouds)
             self.clouds = None
 
     def on_cloud(self, msg) -> None:
         topic = self.resolve_topic_name("/lidar/points")
-        if not self.ego.wants_scans:
+        if not self.ego.waiting:
             return
         try:
             scan = self.decode("lidar", msg, topic)
