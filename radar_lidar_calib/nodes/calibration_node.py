@@ -115,6 +115,7 @@ class CalibrationNode(Node):
 
             self.bev_front = BevFrontEnd(p)
             self.bev_front.keep_sources = self.cal.frontend.keep_sources  # the bootstrap's pairs, to redo
+            self.bev_front.time_offset = self.cal.frontend.time_offset  # a restored one included
             for sensor, topic in (("radar_bev_raw", "/radar/bev_raw"), ("radar_bev", "/radar/bev"),
                                   ("lidar_bev", "/lidar/bev")):
                 self.callbacks[sensor] = self._callback(sensor, topic)
@@ -145,6 +146,7 @@ class CalibrationNode(Node):
         if self.cal.stats.used:
             self.publish_estimate()
         self.publish_mount()  # an initial guess or a restored estimate: radar_bev_node deskews at once
+        self.publish_time_offset()
 
     def _restore(self, translator) -> None:
         """The state file, restored; an unreadable or foreign one is moved aside (or, with
