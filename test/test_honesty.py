@@ -12,8 +12,8 @@ from radar_lidar_calib.datasets.simulator import SimConfig
 from radar_lidar_calib.statistics import wrap
 
 DRIVES = {
-    # 30 s of a street, the radar 30 ms early: long enough to converge
-    "early_converging": "sim:street_canyon:21:30:mulran:radar_latency=-0.03",
+    # 30 s of a street, a radar 3 m from the LiDAR and 50 ms early: long enough to converge
+    "early_converging": "sim:street_canyon:24:30:large_offset:radar_latency=-0.05",
     # turns, 7-12 m/s, the radar 80 ms late
     "late_turning": "sim:street_canyon:41:15:mulran:radar_latency=0.08",
     # fast, sideways radar, stamped early
