@@ -4,7 +4,7 @@ Times a 400 x 3360 MulRan-layout scan (the demo scene's) into the default 300 x 
 grid, and a 130k-point cloud (KITTI sample points, repeated with jitter, or random points
 when ../shared/data is absent). "warm" is the steady state of a running node (the geometry
 tables are cached per sensor); "cold" includes building them (the first scan of a sensor).
-Prints a markdown table for README.
+Prints a markdown table for docs/benchmarks.md.
 """
 from __future__ import annotations
 

@@ -136,7 +136,7 @@ HEADER = ("| drive | translator | method | deskew | pairs used | mean x (m) | me
 
 
 def write_table(rows: list[Row], out_dir: Path) -> tuple[Path, Path]:
-    """``table.md`` (the README's Table 4) and ``table.csv`` in ``out_dir``."""
+    """``table.md`` (Table 4 of docs/validation.md) and ``table.csv`` in ``out_dir``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     md = out_dir / "table.md"

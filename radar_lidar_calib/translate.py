@@ -22,7 +22,7 @@ TRANSLATORS = ("cyclegan", "none", "median", "gaussian", "cnn", "cfar")
 
 
 def default_model_path() -> Path:
-    """The generator shipped with the package (trained on simulated drives, see README)."""
+    """The generator shipped with the package (trained on simulated drives, see docs/gan.md)."""
     return Path(__file__).resolve().parent / "models" / "default_generator.pt"
 
 

@@ -28,7 +28,7 @@ def test_the_paper_preset_has_the_parameters_of_tables_1_and_2():
     table_rows = [r for r in rows if r[0].count(".") == 1]  # the generator's own layers, blocks whole
     assert [r[2] for r in table_rows] == TABLE1 and parameter_count(g) == sum(TABLE1) == 11_365_633
     shapes = [r[1][1:] for r in table_rows]
-    # the real shapes (Table 1 prints some wrongly, see README)
+    # the real shapes (Table 1 prints some wrongly, see docs/design.md)
     assert shapes[:3] == [(64, 256, 256), (128, 128, 128), (256, 64, 64)]
     assert all(s == (256, 64, 64) for s in shapes[3:12])
     assert shapes[12:] == [(128, 128, 128), (64, 256, 256), (1, 256, 256)]
