@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/compare_radar.py [--figure docs/figures/simulator.png]
 
-Prints a markdown table (intensity statistics of the 8-bit scans) for README and draws a
+Prints a markdown table (intensity statistics of the 8-bit scans) for docs/design.md and draws a
 simulated radar scan (polar and BEV) beside a real Oxford scan, with the LiDAR BEV of the same
 simulated moment and the intensity histograms. Needs ../shared/data for the real scans.
 """

@@ -1,4 +1,4 @@
-"""Deskewing accuracy on simulated drives, per trajectory mode (the README table).
+"""Deskewing accuracy on simulated drives, per trajectory mode (the table of docs/validation.md).
 
     .venv/bin/python bench/deskew_accuracy.py [--scene street_canyon] [--seed 0] [--duration 12]
 

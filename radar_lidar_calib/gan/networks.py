@@ -5,7 +5,7 @@ the CycleGAN reference), reflection padding and a tanh output; ``k`` = ``width``
 and ``n`` = ``blocks`` (9). Discriminator (Table 2): C64-C128-C256-C512 (4 x 4 convolutions,
 LeakyReLU 0.2, instance norm from C128 on), stride 2 except C512, then a 4 x 4 convolution to one
 channel: each output cell sees a 70 x 70 patch. Where the tables contradict themselves (see
-README): the parameter counts are the truth, and these networks reproduce them exactly.
+docs/design.md): the parameter counts are the truth, and these networks reproduce them exactly.
 """
 from __future__ import annotations
 
