@@ -1,4 +1,4 @@
-"""Evidence for two radar preset facts, from the real samples in ../shared/data.
+"""Evidence for radar preset facts, from the real samples in ../shared/data.
 
     .venv/bin/python bench/check_presets.py
 
@@ -15,6 +15,8 @@
    step, 0.45 deg). The radar's yaw against the LiDAR on RADIATE, with the azimuths at the centre of
    each step and at its edge, beside the dataset's published rotation (about 0: the LiDAR frame has x
    to the right, y forward, so the forward radar is at +90 deg).
+3. **RADIATE's radar stamps are arrival times**: how far they stray from the line through them
+   (what ``datasets.radiate.regular_stamps`` stamps each sweep on).
 """
 from __future__ import annotations
 
@@ -100,6 +102,18 @@ def radiate_yaws(root: Path) -> dict:
     return out
 
 
+def radiate_stamp_jitter(root: Path) -> tuple[float, float, float]:
+    """RADIATE's radar arrival stamps about the line through them: (period s, lowest, highest residual s)."""
+    from radar_lidar_calib.datasets import radiate
+
+    times = radiate.read_frame_times(root / "radiate" / f"{radiate.RADAR_DIR}.txt")
+    frames = np.array(sorted(times), int)
+    arrival = np.array([times[f] for f in frames], float)
+    line = radiate.regular_stamps(frames, arrival)
+    resid = arrival - line
+    return float(np.diff(line).mean()), float(resid.min()), float(resid.max())
+
+
 def main() -> int:
     root = shared_data_dir()
     if root is None:
@@ -114,6 +128,9 @@ def main() -> int:
     print("RADIATE CTS350-X against the HDL-32E (published: +90 deg, the rotation about 0):")
     for name, (yaw, se, n) in radiate_yaws(root).items():
         print(f"  {name}: yaw {yaw:.2f} +- {se:.2f} deg ({n} pairs)")
+    period, lo, hi = radiate_stamp_jitter(root)
+    print(f"RADIATE radar arrival stamps about their line: a sweep every {period:.4f} s, "
+          f"{1e3 * lo:+.0f} to {1e3 * hi:+.0f} ms")
     return 0
 
 

@@ -63,8 +63,7 @@ def row(spec: str, translator: str, dump: Path | None = None) -> dict:
                                           and abs(tau_err) <= 3 * max(r["time_offset_std"], 1e-9))
     return {"spec": spec, "pairs": f"{r['pairs_used']}/{r['pairs_total']}", "err": err, "se": se,
             "tau": r["time_offset"], "tau_true": tau_true, "tau_std": r["time_offset_std"],
-            "converged": r["converged"], "honest": honest, "s": time.perf_counter() - t0,
-            "observable": r.get("advice", "") == ""}
+            "converged": r["converged"], "honest": honest, "s": time.perf_counter() - t0}
 
 
 def main(argv=None) -> int:

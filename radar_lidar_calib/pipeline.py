@@ -58,12 +58,6 @@ TIME_OFFSET_FLOOR = 0.003
 COMPENSATION_STEP = 0.002
 
 
-def defaults_of(name: str):
-    from .config import PARAMETERS
-
-    return PARAMETERS[name].default
-
-
 def statistics_config(params: dict, time_offset: bool = True) -> StatisticsConfig:
     """The statistics' settings from the parameters (``time_offset`` False: held at its value)."""
     res = float(params.get("bev.resolution", 0.5))
@@ -293,7 +287,9 @@ class Calibrator:
     def configuration(self) -> dict:
         """What a saved state belongs to: its frames, BEV grid and translator (a state file of
         another configuration is foreign to this one)."""
-        return {k: self.params.get(k, defaults_of(k)) for k in STATE_CONFIGURATION}
+        from .config import PARAMETERS
+
+        return {k: self.params.get(k, PARAMETERS[k].default) for k in STATE_CONFIGURATION}
 
     def restore(self, state: dict) -> None:
         """Take back :meth:`state`, saved at any point: the measurements with the decisions taken on
@@ -325,8 +321,9 @@ class Calibrator:
 
     @staticmethod
     def _measurements(rows) -> list[Measurement]:
-        return [Measurement(t, x, y, yaw, score, bool(ok) if ok == ok else False,
-                            "" if ok == 1 else ("rejected before the restart" if ok == ok else ""), vx, vy, wz, offset)
+        """Saved rows as measurements: accepted or rejected as decided (``accepted`` nan: not decided)."""
+        return [Measurement(t, x, y, yaw, score, ok == 1, "rejected before the restart" if ok == 0 else "",
+                            vx, vy, wz, offset)
                 for t, x, y, yaw, score, ok, vx, vy, wz, offset in padded_table(rows).tolist()]
 
     # ------------------------------------------------------------------ output

@@ -51,6 +51,10 @@ def test_converged_only_when_right(name):
     if name == "late_turning":  # the motion tells the offset: estimated, and the extrinsic with it
         assert result["time_offset_observable"] and abs(tau_err) < 0.01, info
         assert np.all(np.abs(err[:2]) < 0.06) and abs(math.degrees(err[2])) < 0.2, info
+        # once known, the front end compensates it: the last pairs were drawn at the radar data's time
+        tau = SimConfig.from_spec(DRIVES[name]).radar_time_offset
+        last = [p.get("time_offset", 0.0) for p in result["pairs"][-10:]]
+        assert np.all(np.abs(np.array(last) - tau) < 0.01), (info, last)
     if name in ("straight_constant", "slow_large_offset"):  # it cannot, and says so
         assert not result["converged"] and not result["time_offset_observable"], info
         assert result["time_offset_std"] == pytest.approx(0.1) and "vary the speed, or turn" in result["advice"], info

@@ -178,3 +178,41 @@ def test_motion_compensation_brings_a_pair_50_ms_apart_within_2_cm():
     truth = np.einsum("nij,nj->ni", T_az[az, :2, :2], raw.xy) + T_az[az, :2, 3]
     placed = apply(sim.drive.pose(t_c - sim.start) @ T_radar, np.column_stack([pts.xy, np.zeros(len(pts.xy))]))
     assert np.median(np.linalg.norm(placed[:, :2] - truth, axis=1)) < 0.02
+
+
+def test_a_late_radar_is_paired_at_its_data_time_once_its_lateness_is_compensated():
+    from radar_lidar_calib.bev import BevGrid
+    from radar_lidar_calib.config import defaults
+    from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
+    from radar_lidar_calib.datasets.sources import feed, simulation_samples
+    from radar_lidar_calib.frontend import MotionFrontEnd
+    from radar_lidar_calib.register import phase_register
+    from radar_lidar_calib.transforms import planar
+
+    spec = "sim:street_canyon:2:3:forward:speed=10:stops=0"
+    on_time = Simulation(SimConfig.from_spec(spec))
+    late = Simulation(SimConfig.from_spec(spec + ":radar_latency=0.08"))  # the same drive, radar stamps 80 ms late
+    params = {**defaults(), **on_time.parameters()}
+    truth = tuple(planar(on_time.rig.T_lidar_radar))
+
+    def pairs(sim, time_offset):
+        return {round(p.stamp - time_offset, 3): p for p in feed(
+            MotionFrontEnd({**params, "calibration.time_offset": time_offset}, truth), simulation_samples(sim))}
+
+    reference, compensated, naive = pairs(on_time, 0.0), pairs(late, 0.08), pairs(late, 0.0)
+    grid = BevGrid.from_params(params)
+    common = sorted(set(reference) & set(compensated))
+    assert len(common) >= 8 and all(compensated[t].time_offset == 0.08 for t in common)
+
+    def shift(a, b):  # m: how far apart two BEVs of one sensor are (phase correlation, yaw held)
+        r = phase_register(a, b, grid, yaw_window=np.radians(1.0), yaw_step=np.radians(0.5))
+        return float(np.hypot(r.x, r.y))
+
+    for t in common:
+        # compensated: both scans drawn where the sensors were when the radar's data was taken
+        assert shift(compensated[t].lidar_bev, reference[t].lidar_bev) < 0.15, t
+        assert shift(compensated[t].radar_bev, reference[t].radar_bev) < 0.15, t
+    # not compensated: the LiDAR is drawn 80 ms (0.8 m at 10 m/s) further along the road
+    late_by = [shift(naive[round(t + 0.08, 3)].lidar_bev, reference[t].lidar_bev)
+               for t in common if round(t + 0.08, 3) in naive]
+    assert len(late_by) >= 8 and np.median(late_by) > 0.6, late_by

@@ -14,6 +14,8 @@ from radar_lidar_calib.errors import DecodeError
 
 #: the dataset's published lever arm (config/default-calib.yaml: T = [0.6003, -0.120102, 0.250012] m), in the plane
 PUBLISHED_LEVER_ARM = math.hypot(0.6003, 0.120102)
+#: read as sideways: 0.60 m across the track (the LiDAR frame has x to the right)
+PUBLISHED_LATERAL = 0.6003
 
 
 @pytest.fixture(scope="module")
@@ -64,6 +66,7 @@ def test_calibrating_the_folder_and_its_bag_without_odometry(radiate, tmp_path, 
         se = math.hypot(r["standard_error"]["x"], r["standard_error"]["y"])
         assert abs(lever - PUBLISHED_LEVER_ARM) < 0.3 or abs(lever - PUBLISHED_LEVER_ARM) < 3 * se
         assert r["standard_error"]["y"] > 1.0 and r["standard_error"]["x"] < 0.2  # across the track it is known
+        assert abs(-r["x"] - PUBLISHED_LATERAL) < 0.1  # and it is the published one: the radar left of the LiDAR
     assert abs(folder["x"] - bag["x"]) < 0.05 and abs(folder["yaw"] - bag["yaw"]) < math.radians(0.2)
 
 

@@ -162,8 +162,8 @@ def _run_node(bag, params, state, log, seconds_after=8.0):
     try:
         time.sleep(6.0)  # rclpy and the worker process start
         if bag is not None:
-            subprocess.run([str(BIN / "bag_player"), str(bag), "--rate", "0.5"], check=True, timeout=120,
-                           capture_output=True)
+            subprocess.run([str(BIN / "bag_player"), str(bag), "--rate", "0.5", "--wait-for-subscribers", "30"],
+                           check=True, timeout=120, capture_output=True)
         time.sleep(seconds_after)
     finally:
         os.killpg(node.pid, signal.SIGINT)
