@@ -6,7 +6,8 @@ replayed into every configuration) or a folder written by ``radar-lidar-calib si
 ``bag`` or MulRan files, ``params.yaml`` and ``ground_truth.yaml``). Each row: the drive and the
 configuration; the pairs used of all; the mean and std over the accepted pairs of x, y (m) and
 yaw (deg), as the paper's Table 4; the robust estimate's error against the ground truth; the
-registration (translation included) milliseconds per pair; converged.
+registration (translation included) milliseconds per pair; converged; the deskew modes of the
+pairs (``table.csv`` only).
 """
 from __future__ import annotations
 
@@ -43,6 +44,7 @@ class Row:
     err_yaw_deg: float
     ms_per_pair: float
     converged: bool
+    deskew_modes: str = ""  # how the pairs were deskewed, e.g. "imu+odometry:14" ("none:14" with deskew off)
 
 
 def drive_samples(drive: str, params: dict) -> tuple[list, dict, tuple]:
@@ -97,7 +99,8 @@ def row_from_result(drive, translator, method, deskew, result, truth, ms) -> Row
                mean["x"], mean["y"], deg(mean["yaw"]) if len(a) else nan,
                std["x"], std["y"], deg(std["yaw"]) if len(a) > 1 else nan,
                result["x"] - truth[0], result["y"] - truth[1],
-               deg(float(wrap(result["yaw"] - truth[2]))) if len(a) else nan, ms, bool(result["converged"]))
+               deg(float(wrap(result["yaw"] - truth[2]))) if len(a) else nan, ms, bool(result["converged"]),
+               ";".join(f"{k}:{v}" for k, v in sorted(result["deskew_modes"].items())))
 
 
 def benchmark(drives, translators=("none", "cyclegan"), methods=("mi", "phase"), deskew=(True,),

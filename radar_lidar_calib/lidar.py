@@ -26,6 +26,9 @@ from .messages import MessageTypes, stamp_seconds
 POINTFIELD_DTYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
 DTYPE_POINTFIELD = {np.dtype(v).str[1:]: k for k, v in POINTFIELD_DTYPES.items()}
 TIME_FIELDS = ("t", "time", "timestamp")
+#: s: the farthest a point's time may lie from its cloud's stamp (a turn takes 0.05-0.2 s; farther,
+#: the time field is on another clock or garbage, and deskewing with it would be wrong)
+MAX_POINT_TIME_OFFSET = 1.0
 BEV_MODES = ("density", "occupancy", "intensity", "height")
 
 
@@ -104,9 +107,10 @@ def cloud_array(msg, names: tuple[str, ...], topic: str = "/lidar/points") -> np
     height, width = int(msg.height), int(msg.width)
     present = [n for n in names if n in fields]
     dtypes = [_field_dtype(fields[n], big, topic) for n in present]
-    for n, dt in zip(present, dtypes):
-        if int(fields[n].offset) + dt.itemsize > point_step:
-            raise DecodeError(topic, f"fields[{n}].offset", int(fields[n].offset),
+    for f in msg.fields:  # every field of a known type must fit in the point, read or not
+        code = POINTFIELD_DTYPES.get(int(f.datatype))
+        if code and int(f.offset) + np.dtype(code).itemsize * max(int(f.count), 1) > point_step:
+            raise DecodeError(topic, f"fields[{f.name}].offset", int(f.offset),
                               f"a field that fits in point_step {point_step}")
     if point_step <= 0:
         raise DecodeError(topic, "point_step", point_step, "> 0")

@@ -66,6 +66,27 @@ def test_each_mode_deskews_as_well_as_it_can(sim):
     assert abs(got["imu"][1] - raw[1]) < 0.1 * raw[1]  # rotation only: the drive is nearly straight
 
 
+def test_imu_only_deskews_the_turn_of_a_curve():
+    """Without odometry the IMU knows the rotation, not the velocity: in a curve (4 deg per LiDAR
+    turn) its window turns as the vehicle did and takes the rotation's share of the seam out;
+    the translation's (v T, about 1 m) stays."""
+    s = Simulation(SimConfig.from_spec("sim:street_canyon:4:3:mulran:start=0"))
+    T_body_lidar = s.rig.T_base("lidar")
+    est = estimator_for(s, True, False)
+    for k in (4, 8):
+        t0 = s.start + s.lidar_start(k)
+        w = est.window(t0, t0 + 0.1)
+        assert w.mode == "imu"
+        turned = planar(w.motion(T_body_lidar, t0, np.array([t0 + 0.1]))[0])
+        true = planar(np.linalg.inv(s.drive.pose(t0 - s.start) @ T_body_lidar)
+                      @ s.drive.pose(t0 + 0.1 - s.start) @ T_body_lidar)
+        assert abs(true[2]) > np.radians(3) and abs(turned[2] - true[2]) < 0.02 * abs(true[2]), (turned, true)
+        # no velocity: the LiDAR moves only by its lever arm's swing (12 cm here), not the vehicle's 1 m
+        assert np.hypot(*turned[:2]) < 0.2 < 0.9 < np.hypot(*true[:2])
+        raw, got = lidar_errors(s, k, Window(None, "none")), lidar_errors(s, k, w)
+        assert got[1] < 0.6 * raw[1] and got[1] > 0.7 * np.hypot(*true[:2]), (raw, got)
+
+
 def test_time_bins_cost_at_most_millimetres(sim):
     scan = sim.lidar_scan(30)
     w = _true_window(sim)

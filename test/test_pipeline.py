@@ -47,8 +47,13 @@ def test_the_bootstrap_finds_the_mounting_and_the_deskewed_pairs_the_extrinsic(t
     out = json.loads((tmp_path / "result.json").read_text())
     assert {"x", "y", "yaw", "std", "covariance", "pairs_used", "pairs_total", "converged", "parent_frame",
             "child_frame", "pairs"} <= set(out)
+    # the command's own estimate, against the truth (measured: +5.2 cm, +1.1 cm, +0.04 deg from 15 pairs)
+    err = np.array([out["x"] - truth[0], out["y"] - truth[1], np.degrees(np.angle(np.exp(1j * (out["yaw"] - truth[2]))))])
+    assert abs(err[0]) < 0.12 and abs(err[1]) < 0.06 and abs(err[2]) < 0.2, err
+    assert out["pairs_used"] >= 12 and np.all(np.abs(err[:2]) < 3 * np.array([out["std"]["x"], out["std"]["y"]]))
     printed = capsys.readouterr().out
     assert "T_lidar_radar" in printed and "ground truth:  x = 0.2041 m" in printed  # found beside the bag
+    assert f"T_lidar_radar: x = {out['x']:.4f} m, y = {out['y']:.4f} m" in printed  # it prints what it wrote
     import cv2
 
     for name in ("pairs.png", "convergence.png", "overlay.png"):
@@ -91,7 +96,13 @@ def test_benchmark_calibration_rows_against_the_ground_truth(tmp_path):
         assert int(r["pairs_used"]) >= 3, r
         assert float(r["err_x"]) == pytest.approx(float(r["mean_x"]) - truth_x, abs=0.3)
     on = [r for r in rows if r["deskew"] == "True"]
-    assert all(abs(float(r["err_x"])) < 0.3 for r in on)
+    off = [r for r in rows if r["deskew"] == "False"]
+    assert len(on) == len(off) == 2
+    for r in on:  # deskewed: within about 2 standard errors of a 15-pair drive (measured: 11 cm, 4 cm, 0.11 deg)
+        assert abs(float(r["err_x"])) < 0.15 and abs(float(r["err_y"])) < 0.08, r
+        assert abs(float(r["err_yaw_deg"])) < 0.2 and r["deskew_modes"] == f"imu+odometry:{r['pairs_total']}", r
+    for r in off:  # really not deskewed: every pair drawn raw, and the raw sweeps' lag in x (measured 1.6 m)
+        assert r["deskew_modes"] == f"none:{r['pairs_total']}" and float(r["err_x"]) > 1.0, r
 
 
 def test_a_short_recording_uses_its_bootstrap_pairs_too():

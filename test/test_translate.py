@@ -40,14 +40,39 @@ def test_translator_factory(tmp_path):
     assert set(TRANSLATORS) == {"cyclegan", "none", "median", "gaussian", "cnn", "cfar"}
 
 
-def test_the_shipped_generator_loads_for_the_default_grid_and_translates():
+def test_the_shipped_generator_turns_radar_into_the_lidar_image():
+    """On a drive held out from its training (Table 3's parking lot, seed 7), each translated pair,
+    put into the LiDAR frame with the true extrinsic, is nearer the LiDAR BEV than an empty image
+    (PSNR) and correlates with it twice as well as the raw radar does; turned by 90 deg it does not:
+    the structure is the scene's, not a texture."""
+    from skimage.metrics import peak_signal_noise_ratio as psnr
+
+    from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
+    from radar_lidar_calib.datasets.sources import feed, simulation_samples
+    from radar_lidar_calib.frontend import MotionFrontEnd
+    from radar_lidar_calib.register import warp
+    from radar_lidar_calib.transforms import planar
+
     grid = BevGrid.from_params(defaults())
     tr = make_translator("cyclegan", grid)
-    img = np.zeros((300, 300), np.float32)
-    out = tr(img)
-    assert out.shape == (300, 300) and 0 <= out.min() <= out.max() <= 1
     assert tr.metadata["grid"] == {"rows": 300, "cols": 300, "resolution": 0.5}
     assert "sim:" in " ".join(tr.metadata["data"]["sources"])  # trained on simulated drives, and says so
+    sim = Simulation(SimConfig(scene="parking_lot", duration=1.5, seed=7))
+    truth = tuple(planar(sim.rig.T_lidar_radar))
+    pairs = list(feed(MotionFrontEnd({**defaults(), **sim.parameters()}, truth), simulation_samples(sim)))
+    assert len(pairs) >= 4
+
+    def ncc(a, b):
+        a, b = a - a.mean(), b - b.mean()
+        return float((a * b).sum() / np.sqrt((a * a).sum() * (b * b).sum()))
+
+    for p in pairs[:4]:
+        out = tr(p.radar_bev)
+        assert out.shape == (300, 300) and out.dtype == np.float32 and 0 <= out.min() <= out.max() <= 1
+        assert 0.002 < np.mean(out > 0.1) < 0.05  # lit like a LiDAR BEV (about 1 %), not like radar (29 %)
+        aligned, raw, lidar = warp(out, grid, *truth), warp(p.radar_bev, grid, *truth), p.lidar_bev
+        assert psnr(lidar, aligned, data_range=1) > psnr(lidar, np.zeros_like(lidar), data_range=1) + 0.5
+        assert ncc(aligned, lidar) > max(0.35, 1.5 * ncc(raw, lidar)) and abs(ncc(np.rot90(aligned), lidar)) < 0.1
 
 
 def test_quality_metrics_and_table(tmp_path):

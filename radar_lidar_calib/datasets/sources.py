@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import BadInput, DecodeError
 from ..imu import imu_from_msg
-from ..lidar import SpinModel, scan_from_pointcloud2
+from ..lidar import MAX_POINT_TIME_OFFSET, SpinModel, scan_from_pointcloud2
 from ..messages import ns_seconds, rosbags_typestore
 from ..odometry import OdometrySample, odometry_from_msg
 from ..radar import RadarLayout, scan_from_image_msg
@@ -39,7 +39,8 @@ class MessageDecoder:
     ImuSample, ``odom`` Odometry -> OdometrySample. Anything unusable raises one
     :class:`~..errors.DecodeError` naming the topic, field and value:
 
-    - clouds without a finite point; radar scans that are all zeros, or of another shape than the
+    - clouds without a finite point, or with point times past :data:`~..lidar.MAX_POINT_TIME_OFFSET`
+      from the stamp; radar scans that are all zeros, or of another shape than the
       topic's first scan;
     - IMU samples that are not finite or past :data:`MAX_GYRO` / :data:`MAX_ACCEL`;
     - odometry that is not finite, or jumps faster than :data:`MAX_SPEED` from the last pose
@@ -91,6 +92,10 @@ class MessageDecoder:
         t = scan.times
         if not np.all(np.isfinite(t)):
             raise DecodeError(topic, "point times", "not finite", "finite per-point times")
+        far = float(np.abs(t - scan.stamp).max())
+        if far > MAX_POINT_TIME_OFFSET:
+            raise DecodeError(topic, "point times", f"up to {far:.3g} s from header.stamp",
+                              f"within {MAX_POINT_TIME_OFFSET:g} s of it (a time field on another clock?)")
         return scan
 
     def _imu(self, sample, topic):

@@ -1,0 +1,145 @@
+"""The mutation table of docs/validation.md: each line broken by hand, and the test that must catch it.
+
+Each row breaks one line of the package in a copy of the working tree and runs the test named
+for it; the break is caught when that test fails. The unbroken copy is run first: its tests must
+pass. Prints the table (markdown) and exits 1 if any break went uncaught.
+
+    .venv/bin/python bench/mutation_table.py [--only NAME ...]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# (name, file, the line as it is, the broken line, the test that must fail)
+MUTATIONS = [
+    ("CLI calibrate writes x = y = yaw = 0", "radar_lidar_calib/cli.py",
+     "    result = cal.result()\n    if not result[\"deskew_modes\"]",
+     "    result = {**cal.result(), \"x\": 0.0, \"y\": 0.0, \"yaw\": 0.0}\n    if not result[\"deskew_modes\"]",
+     "test/test_pipeline.py::test_the_bootstrap_finds_the_mounting_and_the_deskewed_pairs_the_extrinsic"),
+    ("the shipped translator returns zeros", "radar_lidar_calib/translate.py",
+     "        return y[0, 0].float().cpu().numpy().clip(0, 1)",
+     "        return np.zeros_like(y[0, 0].float().cpu().numpy())",
+     "test/test_translate.py::test_the_shipped_generator_turns_radar_into_the_lidar_image"),
+    ("PointCloud2: the data-size check deleted", "radar_lidar_calib/lidar.py",
+     "    if data.size < row_step * height:", "    if False:",
+     "test/test_fuzz.py::test_pointcloud2_decoding_of_plausible_and_perturbed_clouds"),
+    ("PointCloud2: point times on another clock accepted", "radar_lidar_calib/datasets/sources.py",
+     "        if far > MAX_POINT_TIME_OFFSET:", "        if False:",
+     "test/test_fuzz.py::test_pointcloud2_decoding_of_plausible_and_perturbed_clouds"),
+    ("PointCloud2: non-finite points kept", "radar_lidar_calib/datasets/sources.py",
+     "        if not ok.all():\n            self.dropped_points", "        if False:\n            self.dropped_points",
+     "test/test_fuzz.py::test_pointcloud2_decoding_of_plausible_and_perturbed_clouds"),
+    ("Navtech: metadata times need not increase", "radar_lidar_calib/radar.py",
+     "    if raw.size > 1 and not np.all(diffs > 0):", "    if False:",
+     "test/test_fuzz.py::test_navtech_radar_decoding_of_plausible_and_perturbed_scans"),
+    ("Navtech: encoder counts past the encoder's size accepted", "radar_lidar_calib/radar.py",
+     "    if encoder.size and (encoder.min() < 0 or encoder.max() >= encoder_size):", "    if False:",
+     "test/test_fuzz.py::test_navtech_radar_decoding_of_plausible_and_perturbed_scans"),
+    ("Navtech: the encoder's wrap not unwrapped", "radar_lidar_calib/radar.py",
+     "    return encoder + encoder_size * np.concatenate([[0], np.cumsum(wraps)])", "    return encoder",
+     "test/test_fuzz.py::test_navtech_radar_decoding_of_plausible_and_perturbed_scans"),
+    ("Navtech: times read as µs only", "radar_lidar_calib/radar.py",
+     "    for unit in (1e-6, 1e-9):", "    for unit in (1e-6,):",
+     "test/test_fuzz.py::test_navtech_radar_decoding_of_plausible_and_perturbed_scans"),
+    ("IMU: a NaN accepted", "radar_lidar_calib/datasets/sources.py",
+     "            if not np.all(np.isfinite(v)):\n                raise DecodeError(topic, field,",
+     "            if False:\n                raise DecodeError(topic, field,",
+     "test/test_fuzz.py::test_imu_decoding_accepts_only_finite_samples_within_the_limits"),
+    ("IMU: the range limit not applied", "radar_lidar_calib/datasets/sources.py",
+     "            if np.abs(v).max() > limit:", "            if False:",
+     "test/test_fuzz.py::test_imu_decoding_accepts_only_finite_samples_within_the_limits"),
+    ("odometry: a non-unit quaternion accepted", "radar_lidar_calib/datasets/sources.py",
+     "        if not np.all(np.isfinite(q)) or not 0.5 < np.linalg.norm(q) < 2.0:",
+     "        if not np.all(np.isfinite(q)):",
+     "test/test_fuzz.py::test_odometry_decoding_accepts_only_finite_rigid_poses"),
+    ("benchmark: a constant x in the error", "radar_lidar_calib/calibration_benchmark.py",
+     "               result[\"x\"] - truth[0], result[\"y\"] - truth[1],",
+     "               0.2 - truth[0], result[\"y\"] - truth[1],",
+     "test/test_pipeline.py::test_benchmark_calibration_rows_against_the_ground_truth"),
+    ("benchmark: the deskew-off rows deskewed", "radar_lidar_calib/calibration_benchmark.py",
+     "                    p = {**params, \"deskew.enabled\": bool(on)}", "                    p = {**params}",
+     "test/test_pipeline.py::test_benchmark_calibration_rows_against_the_ground_truth"),
+    ("benchmark: deskewing turned off", "radar_lidar_calib/calibration_benchmark.py",
+     "                    p = {**params, \"deskew.enabled\": bool(on)}",
+     "                    p = {**params, \"deskew.enabled\": False}",
+     "test/test_pipeline.py::test_benchmark_calibration_rows_against_the_ground_truth"),
+    ("IMU-only windows deskew nothing", "radar_lidar_calib/trajectory.py",
+     "            return Window(BSpline(poses), \"imu\")", "            return Window(None, \"imu\")",
+     "test/test_deskew.py::test_imu_only_deskews_the_turn_of_a_curve"),
+    ("LiDAR deskewed to its own start, not the radar's stamp", "radar_lidar_calib/frontend.py",
+     "            lidar_bev = scan_bev(deskew_lidar(lidar, window, self.T_body_lidar, t_ref=t_true,",
+     "            lidar_bev = scan_bev(deskew_lidar(lidar, window, self.T_body_lidar, t_ref=float(lt.min()),",
+     "test/test_pairing.py::test_a_late_radar_is_paired_at_its_data_time_once_its_lateness_is_compensated"),
+    ("the pair drawn at the stamp, not the radar data's time", "radar_lidar_calib/frontend.py",
+     "        t_true = t_c - self.time_offset", "        t_true = t_c",
+     "test/test_pairing.py::test_a_late_radar_is_paired_at_its_data_time_once_its_lateness_is_compensated"),
+    ("the estimated time offset never compensated", "radar_lidar_calib/pipeline.py",
+     "        if not c.estimate_time_offset or self.stats.used < 10:", "        if True:",
+     "test/test_honesty.py::test_converged_only_when_right[late_turning]"),
+    ("the exported model wraps F (LiDAR -> radar)", "radar_lidar_calib/gan/export.py",
+     "if k.startswith(\"G.\")})", "if k.startswith(\"F.\")})",
+     "test/test_gan.py::test_export_load_and_eager_agree_and_the_loader_refuses_what_it_must"),
+]
+
+
+def copy_tree(dest: Path) -> None:
+    """The working tree's files (tracked and new, not ignored) copied into ``dest``."""
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, check=True,
+                           capture_output=True, text=True).stdout.split()
+    for name in files:
+        src = ROOT / name
+        if src.is_file():
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / name)
+
+
+def run_tests(tree: Path, tests: list[str]) -> tuple[int, float]:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    t0 = time.monotonic()
+    rc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests], cwd=tree,
+                        env=env, capture_output=True).returncode
+    return rc, time.monotonic() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", nargs="+", metavar="NAME", help="rows whose name contains one of these")
+    args = ap.parse_args(argv)
+    rows = [m for m in MUTATIONS if not args.only or any(o in m[0] for o in args.only)]
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(tmp) / "base"
+        copy_tree(base)
+        for name, path, old, new, test in rows:
+            text = (base / path).read_text()
+            if text.count(old) != 1:
+                raise SystemExit(f"{name}: the line to break is not once in {path}: {old!r}")
+        rc, _ = run_tests(base, sorted({m[4] for m in rows}))
+        if rc != 0:
+            raise SystemExit(f"the unbroken tests fail (pytest exit {rc}): fix them first")
+        print("| broken line | file | caught by | caught | s |\n|---|---|---|---|---|")
+        missed = 0
+        for name, path, old, new, test in rows:
+            tree = Path(tmp) / "mutant"
+            shutil.copytree(base, tree)
+            target = tree / path
+            target.write_text(target.read_text().replace(old, new))
+            rc, seconds = run_tests(tree, [test])
+            caught = rc == 1  # a failing test; 2-5 would be a broken run, not a caught break
+            missed += not caught
+            print(f"| {name} | `{path}` | `{test.split('::')[0]}::{test.split('::')[1]}` "
+                  f"| {'yes' if caught else f'NO (exit {rc})'} | {seconds:.0f} |", flush=True)
+            shutil.rmtree(tree)
+    return 1 if missed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
