@@ -249,7 +249,8 @@ def fit(rows: np.ndarray, config: StatisticsConfig, iterations: int = 12) -> Fit
     **Observability.** The time offset is estimated only once the pairs' motion tells it: from
     ``min_pairs`` pairs on (the serial-correlation covariance of a handful of pairs is not to be
     trusted), when the data alone (the sandwich covariance without the prior) would know it to
-    better than half its window. Until then it stays at ``time_offset`` and :func:`covariance`
+    better than half its window, and never when every pair has the same twist (a speed held
+    exactly: the offset is then one unknown with the along-track translation). Until then it stays at ``time_offset`` and :func:`covariance`
     carries the window's uncertainty into x, y and yaw through their sensitivity to it, so weak and
     possibly spurious information (noise in the twists, a slow drift of the registrations) cannot
     move it."""
@@ -258,8 +259,11 @@ def fit(rows: np.ndarray, config: StatisticsConfig, iterations: int = 12) -> Fit
     theta = np.r_[robust_estimate(rows[:, :3]), tau0]
     if config.estimate_time_offset and n >= max(config.min_pairs, 5):
         f = Fit(*_irls(rows, config, theta, slice(0, 4), iterations), True)
-        _, data_only = _sandwich(f, rows, config, slice(0, 4))
-        if data_only[3, 3] < (0.5 * float(config.time_offset_window)) ** 2:
+        H, data_only = _sandwich(f, rows, config, slice(0, 4))
+        # what the offset adds beyond x, y, yaw (the Schur complement): nothing when the twist is the
+        # same in every pair, and then the pseudo-inverse's finite variance would mean nothing
+        told = H[3, 3] - H[3, :3] @ np.linalg.solve(H[:3, :3], H[:3, 3])
+        if told > 1e-9 * H[3, 3] and data_only[3, 3] < (0.5 * float(config.time_offset_window)) ** 2:
             return f
     theta[3] = tau0
     return Fit(*_irls(rows, config, theta, slice(0, 3), iterations), False)

@@ -176,3 +176,124 @@ def test_a_time_offset_outside_its_window_is_reported_not_clamped():
     s = stats.summary()
     assert s["time_offset"] > 0.2 and not s["time_offset_in_window"] and not s["converged"]
     assert "outside calibration.time_offset" in s["advice"]
+
+
+def _rows(vx, vy, wz, offset=0.0):
+    """Regression rows (x, y, yaw to be filled; the twist; the compensated offset)."""
+    n = len(vx)
+    return np.column_stack([np.zeros((n, 3)), vx, vy, wz, np.full(n, offset)])
+
+
+def test_the_standard_errors_are_the_estimates_own_scatter():
+    """Monte Carlo: 150 drives of 120 pairs with speed changes and turns, the radar 40 ms late, the
+    per-pair errors serially correlated (AR(1), rho 0.5). The fit is unbiased and the robust
+    sandwich with Newey-West is each parameter's scatter over the drives, to 25 % (Newey-West's
+    few lags undersell an AR(1) of 0.5 by about 14 %; errors taken as independent, by 42 %)."""
+    from scipy.signal import lfilter
+
+    from radar_lidar_calib.statistics import covariance, fit, predict, wrap
+
+    rng = np.random.default_rng(7)
+    n, drives = 120, 150
+    t = np.arange(n) * 0.25
+    rows = _rows(10 + 3 * np.sin(t / 4), 0.3 * np.sin(t / 5), 0.3 * np.sin(t / 3))
+    theta = np.array([0.6, -0.4, np.radians(30.0), 0.04])
+    clean = predict(theta, rows)
+    sigma = np.array([0.05, 0.05, np.radians(0.1)])
+    config = StatisticsConfig(estimate_time_offset=True)
+    err, se = [], []
+    for _ in range(drives):
+        e = lfilter([np.sqrt(1 - 0.25)], [1, -0.5], rng.normal(size=(n + 50, 3)), axis=0)[50:]  # unit-variance AR(1)
+        rows[:, :3] = clean + e * sigma
+        f = fit(rows, config)
+        assert f.time_offset_observable
+        d = f.theta - theta
+        d[2] = wrap(d[2])
+        err.append(d)
+        se.append(np.sqrt(np.diag(covariance(f, rows, config))))
+    err, se = np.array(err), np.array(se)
+    spread = err.std(axis=0, ddof=1)
+    assert np.all(np.abs(err.mean(axis=0)) < 3 * spread / np.sqrt(drives)), (err.mean(axis=0), spread)
+    assert np.all(np.abs(np.median(se, axis=0) / spread - 1) < 0.25), np.median(se, axis=0) / spread
+
+
+def test_the_floors_are_added_in_quadrature():
+    from radar_lidar_calib.statistics import covariance, fit, predict
+
+    rng = np.random.default_rng(8)
+    n = 100
+    t = np.arange(n) * 0.25
+    rows = _rows(10 + 3 * np.sin(t / 4), np.zeros(n), 0.3 * np.sin(t / 3))
+    rows[:, :3] = predict(np.array([0.6, -0.4, 0.5, 0.04]), rows) + rng.normal(size=(n, 3)) * [0.1, 0.01, 1e-4]
+    floor = np.array([0.01, 0.02, 0.001])
+    bare = StatisticsConfig(estimate_time_offset=True)
+    floored = StatisticsConfig(estimate_time_offset=True, floor=tuple(floor), floor_scatter=0.3, time_offset_floor=0.003)
+    f = fit(rows, floored)
+    assert 0.3 * f.scale[0] > floor[0] and 0.3 * f.scale[1] < floor[1]  # the scatter term wins in x, the floor in y
+    without, cov = covariance(f, rows, bare), covariance(f, rows, floored)
+    assert np.allclose(np.diag(cov)[:3], np.diag(without)[:3] + np.maximum(floor, 0.3 * f.scale) ** 2, rtol=1e-9)
+    assert cov[3, 3] == pytest.approx(without[3, 3] + 0.003 ** 2, rel=1e-9)
+
+
+def test_an_unobservable_offset_carries_its_window_into_the_along_track_axis():
+    """A forward LiDAR at one speed: x_i = x - v (tau - offset), so x moves by +v per second of
+    offset. The window's variance w^2 goes into x as v^2 w^2, with covariance v w^2; y, which the
+    offset does not touch, keeps its own."""
+    from radar_lidar_calib.statistics import covariance, fit, predict
+
+    rng = np.random.default_rng(9)
+    n, v, w = 100, 10.0, 0.1
+    rows = _rows(np.full(n, v), np.zeros(n), np.zeros(n))
+    rows[:, :3] = predict(np.array([0.6, -0.4, 0.5, 0.0]), rows) + rng.normal(size=(n, 3)) * [0.05, 0.05, 1e-3]
+    config = StatisticsConfig(estimate_time_offset=True, time_offset_window=w)
+    f = fit(rows, config)
+    assert not f.time_offset_observable and f.theta[3] == 0.0
+    cov = covariance(f, rows, config)
+    held = covariance(fit(rows, StatisticsConfig()), rows, StatisticsConfig())  # the offset fixed: the data alone
+    assert cov[3, 3] == pytest.approx(w ** 2) and cov[0, 3] == pytest.approx(v * w ** 2, rel=1e-6)
+    assert cov[0, 0] == pytest.approx(v ** 2 * w ** 2 + held[0, 0], rel=1e-6)
+    assert cov[1, 1] == pytest.approx(held[1, 1], rel=1e-6) and held[1, 1] > 0
+
+
+def test_the_offsets_prior_pulls_a_weakly_told_offset_toward_its_centre():
+    """Speeds that vary little tell the offset to about 40 ms: observable within a 0.1 s window,
+    and the window's prior (precision 1 / w^2) pulls the estimate toward its centre by the share
+    of the two precisions, as a Gaussian prior does; the variance is one over their sum."""
+    from radar_lidar_calib.statistics import covariance, fit, predict
+
+    rng = np.random.default_rng(10)
+    n, tau0, w = 150, -0.05, 0.1
+    t = np.arange(n) * 0.25
+    rows = _rows(10 + np.sin(t / 2), np.zeros(n), np.zeros(n))
+    rows[:, :3] = predict(np.array([0.6, -0.4, 0.5, 0.04]), rows) + rng.normal(size=(n, 3)) * [0.35, 0.05, 1e-3]
+    wide = StatisticsConfig(estimate_time_offset=True, time_offset=tau0, time_offset_window=10.0)
+    narrow = StatisticsConfig(estimate_time_offset=True, time_offset=tau0, time_offset_window=w)
+    fw, fn = fit(rows, wide), fit(rows, narrow)
+    assert fw.time_offset_observable and fn.time_offset_observable
+    data_precision = 1.0 / covariance(fw, rows, wide)[3, 3]
+    assert 0.02 < 1 / np.sqrt(data_precision) < 0.05
+    share = data_precision / (data_precision + 1 / w ** 2)
+    assert (fn.theta[3] - tau0) / (fw.theta[3] - tau0) == pytest.approx(share, abs=0.04)
+    assert covariance(fn, rows, narrow)[3, 3] == pytest.approx(1 / (data_precision + 1 / w ** 2), rel=0.15)
+
+
+def test_a_measurement_as_the_result_lists_it():
+    m = Measurement(12.5, 0.2, -0.1, 3.1, 0.4, accepted=False, reason="score 0.4 < 0.5", vx=-9.0, vy=0.1, wz=0.02,
+                    offset=0.03)
+    assert m.to_dict() == {"stamp": 12.5, "x": 0.2, "y": -0.1, "yaw": 3.1, "score": 0.4, "accepted": False,
+                           "reason": "score 0.4 < 0.5", "vx": -9.0, "vy": 0.1, "wz": 0.02, "time_offset": 0.03}
+    assert Measurement(1.0, 0.0, 0.0, 0.0, 1.0, accepted=True).to_dict() == {
+        "stamp": 1.0, "x": 0.0, "y": 0.0, "yaw": 0.0, "score": 1.0, "accepted": True}  # no twist known, no offset
+
+
+def test_the_gate_holds_each_axis_to_its_own_half_width():
+    stats = RunningStatistics(StatisticsConfig(gate=(0.5, 0.5, np.radians(2.0)), gate_after=5))
+    rng = np.random.default_rng(11)
+    for i in range(10):
+        assert stats.add(Measurement(float(i), 1.0 + 0.01 * rng.normal(), -2.0 + 0.01 * rng.normal(),
+                                     0.3 + 1e-4 * rng.normal(), 1.0)).accepted
+    off = {"x": (1.7, -2.0, 0.3), "y": (1.0, -1.3, 0.3), "yaw": (1.0, -2.0, 0.3 + np.radians(3.0))}
+    for axis, (x, y, yaw) in off.items():
+        m = stats.add(Measurement(20.0, x, y, yaw, 1.0))
+        assert not m.accepted and "gate" in m.reason, axis
+    assert stats.add(Measurement(21.0, 1.4, -1.65, 0.3 + np.radians(1.5), 1.0)).accepted  # inside on every axis
