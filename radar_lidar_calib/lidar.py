@@ -294,7 +294,14 @@ def _read_pcd(path: Path, spin: SpinModel | None, stamp: float) -> LidarScan:
                               f"POINTS x point size = {n_points * dtype.itemsize} bytes (truncated file?)")
         arr = np.frombuffer(blob, dtype=dtype, count=n_points, offset=pos)
     elif mode == "ascii":
-        table = np.loadtxt(blob[pos:].decode("ascii").splitlines(), ndmin=2)
+        try:
+            table = np.loadtxt(blob[pos:].decode("ascii", "replace").splitlines(), ndmin=2)
+        except ValueError as exc:
+            raise DecodeError(str(path), "data", str(exc).split("\n")[0], "rows of numbers") from None
+        width = sum(int(np.prod(dtype[name].shape)) or 1 for name in dtype.names)
+        if table.size and table.shape[1] != width:
+            raise DecodeError(str(path), "data", f"{table.shape[1]} values per point",
+                              f"{width} (the FIELDS' COUNTs)")
         arr = np.zeros(table.shape[0], dtype)
         col = 0
         for name in dtype.names:

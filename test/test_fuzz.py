@@ -53,6 +53,18 @@ def outcome(counts: Counter, name: str, result: str, perturbation: str = "none")
     event(f"{name}: {result}")
 
 
+def decoded(params: dict, sensor: str, msg, topic: str, counts: Counter, name: str, what: str, valid: bool = True):
+    """The decoder's sample of ``msg``, or None once its DecodeError is checked (it names the
+    topic; an unperturbed, ``valid`` message must not be refused)."""
+    try:
+        return MessageDecoder(params)(sensor, msg, topic)
+    except DecodeError as exc:
+        assert str(exc).startswith(topic + ": ")
+        assert what != "none" or not valid, f"a valid message was refused: {exc}"
+        outcome(counts, name, "refused", what)
+        return None
+
+
 # --------------------------------------------------------------------------- PointCloud2
 
 TIME_CODES = {"t": "u4", "time": "f4", "timestamp": "f8"}
@@ -152,12 +164,8 @@ def test_pointcloud2_decoding_of_plausible_and_perturbed_clouds(what):
     @given(cloud=clouds(what))
     def run(cloud):
         msg, expected = cloud
-        try:
-            scan = MessageDecoder(defaults())("lidar", msg, "/lidar/points")
-        except DecodeError as exc:
-            assert str(exc).startswith("/lidar/points: ")
-            assert what != "none" or not len(expected), f"a valid cloud was refused: {exc}"
-            outcome(counts, "PointCloud2", "refused", what)
+        scan = decoded(defaults(), "lidar", msg, "/lidar/points", counts, "PointCloud2", what, len(expected) > 0)
+        if scan is None:
             return
         assert what not in CLOUD_REFUSED, what
         n = len(scan.xyz)
@@ -171,6 +179,109 @@ def test_pointcloud2_decoding_of_plausible_and_perturbed_clouds(what):
     run()
     if what == "none":  # all but the clouds drawn without a finite point
         assert decoded_share(counts) > 0.8, counts
+
+
+# --------------------------------------------------------------------------- PCD files
+
+PCD_CODES = {"f4": ("F", 4), "f8": ("F", 8), "u1": ("U", 1), "u2": ("U", 2), "u4": ("U", 4), "i2": ("I", 2),
+             "i4": ("I", 4), "u8": ("U", 8), "i8": ("I", 8), "i1": ("I", 1)}
+PCD_PERTURBATIONS = ("truncate", "no_data_line", "compressed", "bad_type", "wide_x", "no_z")
+
+
+@st.composite
+def pcd_files(draw, what: str):
+    """(file bytes, expected xyz, expected times relative to the stamp or None): a PCD v0.7 file
+    with x, y, z and some of intensity, a time field, padding and a multi-count field."""
+    fields = [(a, draw(st.sampled_from(["f4", "f8"])), 1) for a in "xyz"]
+    if draw(st.booleans()):
+        fields.append(("intensity", draw(st.sampled_from(["f4", "u1", "u2", "f8"])), 1))
+    time_name = draw(st.sampled_from([None, "t", "time"]))
+    if time_name:
+        fields.append((time_name, {"t": "u4", "time": "f4"}[time_name], 1))
+    if draw(st.booleans()):
+        fields.append(("normal", "f4", 3))  # read past, not used
+    if draw(st.booleans()):
+        fields.append(("_", "u1", draw(st.integers(1, 4))))  # padding
+    fields = draw(st.permutations(fields))
+    n = draw(st.integers(1, 30))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    dtype = np.dtype([(name if name != "_" else "pad", "<" + code, (count,) if count > 1 else ())
+                      for name, code, count in fields])
+    arr = np.zeros(n, dtype)
+    for name, code, count in fields:
+        if name in "xyz":
+            arr[name] = np.round(rng.uniform(-80, 80, n), 3)
+        elif name == "t":
+            arr[name] = rng.integers(0, 100_000_000, n)
+        elif name == "time":
+            arr[name] = np.round(rng.uniform(0, 0.1, n), 4)
+        elif name == "intensity":
+            arr[name] = rng.integers(0, 200, n)
+    ascii_mode = draw(st.booleans())
+    mode = "ascii" if ascii_mode else "binary"
+    kinds = [PCD_CODES[c] for _, c, _ in fields]
+    if what == "bad_type":
+        kinds[draw(st.integers(0, len(kinds) - 1))] = ("F", 2)
+    names = [name for name, _, _ in fields]
+    counts = [count for _, _, count in fields]
+    if what == "wide_x":
+        counts[names.index("x")] = 2
+    if what == "no_z":
+        names[names.index("z")] = "w"
+    head = ["# .PCD v0.7 - Point Cloud Data file format", "VERSION 0.7", "FIELDS " + " ".join(names),
+            "SIZE " + " ".join(str(k[1]) for k in kinds), "TYPE " + " ".join(k[0] for k in kinds),
+            "COUNT " + " ".join(map(str, counts)), f"WIDTH {n}", "HEIGHT 1", "VIEWPOINT 0 0 0 1 0 0 0", f"POINTS {n}",
+            "DATA " + ("binary_compressed" if what == "compressed" else mode)]
+    if what == "no_data_line":
+        head = head[:-1]
+    text = "\n".join(head) + "\n"
+    if ascii_mode:
+        lines = [" ".join(str(v) for name in dtype.names for v in np.atleast_1d(arr[k][name]).tolist()) for k in range(n)]
+        body = "\n".join(lines) + "\n"
+        blob = (text + body).encode()
+    else:
+        blob = text.encode() + arr.tobytes()
+    if what == "truncate":
+        if ascii_mode:
+            what = "none"  # a shorter text is a valid file of fewer points
+        else:
+            blob = blob[: len(blob) - draw(st.integers(1, arr.itemsize * n))]
+    xyz = np.stack([arr[a].astype(np.float64) for a in "xyz"], axis=1)
+    rel = None if time_name is None else arr[time_name].astype(np.float64) * (1e-9 if time_name == "t" else 1.0)
+    return blob, xyz, rel, what
+
+
+@pytest.mark.parametrize("what", ("none",) + PCD_PERTURBATIONS)
+def test_pcd_files_decode_to_what_was_written_or_one_error(what, tmp_path_factory):
+    import tempfile
+
+    from radar_lidar_calib.lidar import read_lidar_file
+
+    counts = Counter()
+    folder = tmp_path_factory.mktemp("pcd")
+
+    @examples(what)
+    @given(pcd=pcd_files(what))
+    def run(pcd):
+        blob, xyz, rel, kind = pcd
+        with tempfile.NamedTemporaryFile(suffix=".pcd", dir=folder, delete=False) as f:
+            f.write(blob)
+        try:
+            scan = read_lidar_file(f.name, stamp=T0)
+        except DecodeError as exc:
+            assert str(exc).startswith(f.name + ": ")
+            assert kind != "none", f"a valid file was refused: {exc}"
+            outcome(counts, "PCD file", "refused", kind)
+            return
+        assert kind == "none", kind
+        assert np.allclose(scan.xyz, xyz, rtol=0, atol=1e-4) and len(scan.times) == len(xyz)
+        if rel is not None:
+            assert np.allclose(scan.times - T0, rel, rtol=0, atol=1e-6)
+        outcome(counts, "PCD file", "decoded", kind)
+
+    run()
+    if what == "none":
+        assert decoded_share(counts) == 1, counts
 
 
 # --------------------------------------------------------------------------- radar, Navtech metadata
@@ -244,12 +355,8 @@ def test_navtech_radar_decoding_of_plausible_and_perturbed_scans(config, what):
     @given(image=navtech_images(what))
     def run(image):
         msg, times, encoder, bins = image
-        try:
-            scan = MessageDecoder(params)("radar", msg, "/radar/polar")
-        except DecodeError as exc:
-            assert str(exc).startswith("/radar/polar: ")
-            assert what != "none", f"a valid scan was refused: {exc}"
-            outcome(counts, f"Navtech radar ({config})", "refused", what)
+        scan = decoded(params, "radar", msg, "/radar/polar", counts, f"Navtech radar ({config})", what)
+        if scan is None:
             return
         assert what == "none", what  # each perturbation breaks the scan
         rows = int(msg.height)
@@ -324,12 +431,8 @@ def test_imu_decoding_accepts_only_finite_samples_within_the_limits(what):
         imu = NS(header=header(), angular_velocity=v3(gyro), linear_acceleration=v3(accel),
                  orientation=NS(x=q[0], y=q[1], z=q[2], w=q[3]),
                  orientation_covariance=[-1.0 if quat is None else 0.01] + [0.0] * 8)
-        try:
-            sample = MessageDecoder(defaults())("imu", imu, "/imu/data")
-        except DecodeError as exc:
-            assert str(exc).startswith("/imu/data: ")
-            assert what != "none", f"a valid sample was refused: {exc}"
-            outcome(counts, "IMU", "refused", what)
+        sample = decoded(defaults(), "imu", imu, "/imu/data", counts, "IMU", what)
+        if sample is None:
             return
         assert np.array_equal(sample.gyro, gyro) and np.array_equal(sample.accel, accel)
         assert np.abs(sample.gyro).max() <= MAX_GYRO and np.abs(sample.accel).max() <= MAX_ACCEL
@@ -357,12 +460,8 @@ def test_odometry_decoding_accepts_only_finite_rigid_poses(what):
         q = NS(x=quat[0], y=quat[1], z=quat[2], w=quat[3])
         odom = NS(header=header(), child_frame_id="base_link", pose=NS(pose=NS(position=v3(position), orientation=q)),
                   twist=NS(twist=NS(linear=v3(twist), angular=v3((0.0, 0.0, 0.1)))))
-        try:
-            sample = MessageDecoder(defaults())("odom", odom, "/odom")
-        except DecodeError as exc:
-            assert str(exc).startswith("/odom: ")
-            assert what != "none", f"a valid pose was refused: {exc}"
-            outcome(counts, "Odometry", "refused", what)
+        sample = decoded(defaults(), "odom", odom, "/odom", counts, "Odometry", what)
+        if sample is None:
             return
         assert 0.5 < np.linalg.norm(quat) < 2.0, quat  # a quaternion far from unit length is garbage, not a rotation
         T = sample.T_frame_child

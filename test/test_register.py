@@ -127,3 +127,30 @@ def test_mi_on_simulated_translated_pairs_is_not_pulled_to_whole_pixels():
     assert on_whole_pixels(sharp) > 0.3 > 0.15 > on_whole_pixels(new), (on_whole_pixels(sharp), on_whole_pixels(new))
     assert abs(np.median(new[:, 0])) < 0.05 < abs(np.median(sharp[:, 0])), (np.median(new, 0), np.median(sharp, 0))
     assert np.std(new[:, 0]) < 0.129  # below the paper's per-pair std in x
+
+
+def test_mi_bins_limits_and_the_search_stays_in_its_window():
+    radar, lidar = _pair(1.23, -0.77, np.radians(17.3))
+    for bins in (2, 256):
+        assert mutual_information(radar, lidar, bins=bins) > 0
+    for bins in (1, 257):
+        with pytest.raises(ValueError, match="2 .. 256"):
+            mutual_information(radar, lidar, bins=bins)
+    # the truth 1.5 m and 3 deg outside the window around the start: the search stops at its edge
+    start, window = np.array([1.23 + 2.5, -0.77, np.radians(17.3 + 4.0)]), np.array([1.0, 1.0, np.radians(1.0)])
+    r = mi_register(radar, lidar, GRID, start=start, window=window)
+    assert np.all(np.abs([r.x, r.y, r.yaw] - start) <= window + 1e-9)
+    assert r.x - start[0] < -0.9 and r.yaw - start[2] < -np.radians(0.9)  # pulled to the edge nearest the truth
+
+
+def test_mi_registration_reads_images_as_clipped_to_0_1():
+    """Float BEVs may hold intensities above 1 or below 0 (32FC1): registration clips both to
+    [0, 1] first, so the result is that of the clipped images."""
+    radar, lidar = _pair(1.23, -0.77, np.radians(17.3))
+    rng = np.random.default_rng(3)
+    loud_radar = radar * rng.uniform(1.0, 6.0, radar.shape).astype(np.float32) - 0.5 * (radar == 0)
+    loud_lidar = lidar * rng.uniform(1.0, 6.0, lidar.shape).astype(np.float32) - 0.5 * (lidar == 0)
+    start = (1.0, -0.5, np.radians(17.0))
+    a = mi_register(loud_radar, loud_lidar, GRID, start=start)
+    b = mi_register(np.clip(loud_radar, 0, 1), np.clip(loud_lidar, 0, 1), GRID, start=start)
+    assert (a.x, a.y, a.yaw, a.score) == (b.x, b.y, b.yaw, b.score)
