@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 # CPU build of torch, pinned: an unpinned torch pulls a multi-GB CUDA build.
 TORCH  := torch==2.13.0
 
-.PHONY: venv test demo bench clean
+.PHONY: venv test demo bench mutate mutation-table clean
 
 venv: $(STAMP)
 
@@ -32,5 +32,18 @@ bench: venv
 	$(PY) -m pip install -q --disable-pip-version-check 'SimpleITK>=2.2'
 	$(PY) bench/bench_calibrate.py
 
+# By hand, not in CI: mutation testing of the core stages ([mutmut] in setup.cfg), then the
+# per-module scores. All of them take hours on 2 cores; `make mutate MODULES="statistics register"`
+# runs those modules only (results are kept in mutants/, and a rerun checks only what changed).
+# `make mutation-table`: the hand-made breaks of docs/validation.md, each against its test.
+MODULES ?=
+mutate: venv
+	$(PY) -m pip install -q --disable-pip-version-check --no-build-isolation -e '.[mutate]'
+	$(VENV)/bin/mutmut run --max-children 2 $(foreach m,$(MODULES),"radar_lidar_calib.$(m)*")
+	$(PY) bench/mutation_scores.py
+
+mutation-table: venv
+	$(PY) bench/mutation_table.py
+
 clean:
-	rm -rf $(VENV) build install log demo_out *.egg-info
+	rm -rf $(VENV) build install log demo_out mutants *.egg-info

@@ -49,6 +49,7 @@ setup(
         "ros": ROS_WHEELS,
         "test": ["pytest>=7", "hypothesis>=6"],
         "bench": ["SimpleITK>=2.2"],  # bench/bench_calibrate.py's Mattes-MI comparison
+        "mutate": ["mutmut==3.10.0"],  # make mutate
     },
     zip_safe=False,
     entry_points={
