@@ -38,18 +38,19 @@ def main(argv=None) -> int:
     if not results:
         print(f"no mutmut results under {args.mutants}: run `make mutate` first", file=sys.stderr)
         return 1
-    print("| module | mutants | killed | timeout | survived | no tests | score |\n|---|---|---|---|---|---|---|")
+    print("| module | mutants | checked | killed | timeout | survived | no tests | score |\n|---|---|---|---|---|---|---|---|")
     totals = Counter()
     for module, status in results.items():
         c = Counter(status.values())
         totals.update(c)
         tested = c["killed"] + c["timeout"] + c["survived"]
         score = f"{100 * (c['killed'] + c['timeout']) / tested:.0f} %" if tested else "-"
-        print(f"| `{module}` | {len(status)} | {c['killed']} | {c['timeout']} | {c['survived']} | {c['no tests']} "
-              f"| {score} |")
+        print(f"| `{module}` | {len(status)} | {len(status) - c['not checked']} | {c['killed']} | {c['timeout']} "
+              f"| {c['survived']} | {c['no tests']} | {score} |")
     tested = totals["killed"] + totals["timeout"] + totals["survived"]
-    print(f"| all | {sum(totals.values())} | {totals['killed']} | {totals['timeout']} | {totals['survived']} "
-          f"| {totals['no tests']} | {100 * (totals['killed'] + totals['timeout']) / max(tested, 1):.0f} % |")
+    print(f"| all | {sum(totals.values())} | {sum(totals.values()) - totals['not checked']} | {totals['killed']} "
+          f"| {totals['timeout']} | {totals['survived']} | {totals['no tests']} "
+          f"| {100 * (totals['killed'] + totals['timeout']) / max(tested, 1):.0f} % |")
     if args.survivors:
         for module, status in results.items():
             by_function = defaultdict(list)

@@ -224,13 +224,16 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
         procs.append(_start("calibration_node", *calib_args, log=logs["calibration_node_2"]))
         again = _listen(60)  # published at start from the state, without any data
         back = again["extrinsic"]
-        assert abs(back["x"] - e["x"]) < 0.03 and abs(back["y"] - e["y"]) < 0.03
-        assert abs(back["yaw"] - e["yaw"]) < math.radians(0.1)
         # and the statistics go on from the saved ones: every pair used before the kill, gated alike
         from radar_lidar_calib.config import file_params
 
         offline = Calibrator({**defaults(), **file_params(tmp_path / "rec" / "params.yaml")})
         offline.restore(saved)
+        # what it publishes is the saved estimate (pairs still queued when `e` was heard may have moved it since)
+        r = offline.result()
+        assert abs(back["x"] - r["x"]) < 1e-4 and abs(back["y"] - r["y"]) < 1e-4
+        assert abs(math.remainder(back["yaw"] - r["yaw"], 2 * math.pi)) < 1e-5
+        assert abs(back["x"] - e["x"]) < 0.15 and abs(back["y"] - e["y"]) < 0.15
         assert offline.stats.used >= int(d["pairs_used"]), (offline.stats.used, d)
         assert int(again["diagnostics"]["pairs_used"]) == offline.stats.used, (again["diagnostics"], offline.stats.used)
     finally:

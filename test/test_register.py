@@ -154,3 +154,13 @@ def test_mi_registration_reads_images_as_clipped_to_0_1():
     a = mi_register(loud_radar, loud_lidar, GRID, start=start)
     b = mi_register(np.clip(loud_radar, 0, 1), np.clip(loud_lidar, 0, 1), GRID, start=start)
     assert (a.x, a.y, a.yaw, a.score) == (b.x, b.y, b.yaw, b.score)
+
+
+def test_the_registration_score_is_the_pearson_correlation():
+    from radar_lidar_calib.register import ncc
+
+    rng = np.random.default_rng(4)
+    a = rng.uniform(2, 3, (40, 50)).astype(np.float32)  # far from zero mean: the centring matters
+    b = (0.5 * a + rng.normal(0, 0.2, a.shape) + 7).astype(np.float32)
+    assert ncc(a, b) == pytest.approx(np.corrcoef(a.ravel(), b.ravel())[0, 1], rel=1e-6)
+    assert ncc(a, np.full_like(a, 3.0)) == 0.0  # nothing to correlate with

@@ -188,7 +188,8 @@ def test_the_standard_errors_are_the_estimates_own_scatter():
     """Monte Carlo: 150 drives of 120 pairs with speed changes and turns, the radar 40 ms late, the
     per-pair errors serially correlated (AR(1), rho 0.5). The fit is unbiased and the robust
     sandwich with Newey-West is each parameter's scatter over the drives, to 25 % (Newey-West's
-    few lags undersell an AR(1) of 0.5 by about 14 %; errors taken as independent, by 42 %)."""
+    4 lags undersell an AR(1) of 0.5 by about 14 % in theory, 16-20 % here; errors taken as
+    independent would undersell it by 42 %)."""
     from scipy.signal import lfilter
 
     from radar_lidar_calib.statistics import covariance, fit, predict, wrap
@@ -201,7 +202,7 @@ def test_the_standard_errors_are_the_estimates_own_scatter():
     clean = predict(theta, rows)
     sigma = np.array([0.05, 0.05, np.radians(0.1)])
     config = StatisticsConfig(estimate_time_offset=True)
-    err, se = [], []
+    err, se, scales = [], [], []
     for _ in range(drives):
         e = lfilter([np.sqrt(1 - 0.25)], [1, -0.5], rng.normal(size=(n + 50, 3)), axis=0)[50:]  # unit-variance AR(1)
         rows[:, :3] = clean + e * sigma
@@ -211,10 +212,14 @@ def test_the_standard_errors_are_the_estimates_own_scatter():
         d[2] = wrap(d[2])
         err.append(d)
         se.append(np.sqrt(np.diag(covariance(f, rows, config))))
+        scales.append(f.scale)
+    # the residual scale is each axis's noise (the MAD of a normal, made consistent)
+    assert np.median(scales, axis=0) == pytest.approx(sigma, rel=0.1)
     err, se = np.array(err), np.array(se)
     spread = err.std(axis=0, ddof=1)
     assert np.all(np.abs(err.mean(axis=0)) < 3 * spread / np.sqrt(drives)), (err.mean(axis=0), spread)
-    assert np.all(np.abs(np.median(se, axis=0) / spread - 1) < 0.25), np.median(se, axis=0) / spread
+    ratio = np.median(se, axis=0) / spread  # measured: 0.80, 0.81, 0.84, 0.84
+    assert np.all(np.abs(ratio - 1) < 0.25), ratio
 
 
 def test_the_floors_are_added_in_quadrature():
@@ -297,3 +302,79 @@ def test_the_gate_holds_each_axis_to_its_own_half_width():
         m = stats.add(Measurement(20.0, x, y, yaw, 1.0))
         assert not m.accepted and "gate" in m.reason, axis
     assert stats.add(Measurement(21.0, 1.4, -1.65, 0.3 + np.radians(1.5), 1.0)).accepted  # inside on every axis
+
+
+def _steady(config, n=30, yaw=0.1, twist=True, seed=12):
+    """``n`` consistent measurements (x 0.5, y -0.3, ``yaw``; 1 cm, 0.02 deg of noise), their twist known or not."""
+    rng = np.random.default_rng(seed)
+    stats = RunningStatistics(config)
+    for i in range(n):
+        extra = {"vx": 10.0 + np.sin(i), "vy": 0.0, "wz": 0.1 * np.cos(i)} if twist else {}
+        stats.add(Measurement(float(i), 0.5 + 0.01 * rng.normal(), -0.3 + 0.01 * rng.normal(),
+                              float(yaw + np.radians(0.02) * rng.normal()), 1.0, **extra))
+    return stats
+
+
+def test_converged_needs_the_motion_when_asked_and_exactly_min_pairs():
+    rule = dict(min_pairs=30, converge_se=(0.05, 0.05, np.radians(0.5)), stable_pairs=10)
+    moving = _steady(StatisticsConfig(require_motion=True, **rule)).summary()
+    assert moving["converged"] and moving["motion_known"] == 1.0 and not moving["advice"]  # 30 pairs: min_pairs
+    assert len(moving["estimate"]) == len(moving["std"]) == len(moving["standard_error"]) == 3
+    blind = _steady(StatisticsConfig(require_motion=True, **rule), twist=False).summary()
+    assert not blind["converged"] and blind["motion_known"] == 0.0 and "ego-motion" in blind["advice"]
+    assert _steady(StatisticsConfig(**rule), twist=False).summary()["converged"]  # not asked: not needed
+    assert not _steady(StatisticsConfig(**rule), n=29).summary()["converged"]
+
+
+def test_converged_needs_the_last_estimates_to_agree_on_every_axis():
+    """The stability rule on its own: the last ``stable_pairs`` estimates within ``converge_se`` of
+    each other, axis by axis, yaw across the +-pi seam."""
+    config = StatisticsConfig(converge_se=(0.05, 0.05, np.radians(0.5)), stable_pairs=10)
+    stats = _steady(config, yaw=np.pi - 1e-4)
+    assert stats.summary()["converged"]
+    base = np.array(stats._history[-1])
+    for axis, step in ((0, 0.01), (1, 0.01), (2, np.radians(0.1))):
+        history = np.repeat(base[None], 10, axis=0)
+        history[:, axis] += step * np.arange(10)  # drifting by 9 steps: past converge_se on this axis only
+        stats._history.clear()
+        stats._history.extend(history)
+        assert not stats.summary()["converged"], axis
+    seam = np.repeat(base[None], 10, axis=0)
+    seam[::2, 2] = -np.pi + 1e-4  # 0.01 deg either side of +-pi: agreeing
+    stats._history.clear()
+    stats._history.extend(seam)
+    assert stats.summary()["converged"]
+
+
+def test_an_offset_in_window_is_read_around_its_prior_centre():
+    rng = np.random.default_rng(13)
+    n, truth, tau = 150, np.array([0.2, 0.02, np.radians(-178.8)]), 0.52
+    t = np.arange(n) * 0.25
+    ms = _pairs_with_motion(rng, n, 10 + 2.5 * np.sin(t / 4), 0.25 * np.sin(t / 3), truth, tau)
+    stats = RunningStatistics(StatisticsConfig(estimate_time_offset=True, time_offset=0.5, time_offset_window=0.1))
+    for m in ms:
+        stats.add(m)
+    s = stats.summary()
+    assert abs(s["time_offset"] - tau) < 0.01 and s["time_offset_in_window"] and not s["advice"]
+
+
+def test_the_summary_of_nothing_and_the_mean_and_std_of_the_pairs():
+    import json
+
+    nan_free = lambda d: json.loads(json.dumps(d).replace("NaN", "null"))  # noqa: E731  nan == nan, for the comparison
+    c = StatisticsConfig(time_offset=0.02)
+    assert nan_free(RunningStatistics(c).summary()) == nan_free({
+        "pairs_used": 0, "pairs_rejected": 0, "pairs_total": 0, "time_offset_estimated": False, "advice": "",
+        "estimate": [np.nan] * 3, "mean": [np.nan] * 3, "std": [np.nan] * 3, "standard_error": [np.nan] * 3,
+        "covariance": np.full((3, 3), np.nan).tolist(), "time_offset": 0.02, "time_offset_std": np.nan,
+        "covariance_with_time_offset": np.full((4, 4), np.nan).tolist(), "time_offset_in_window": True,
+        "time_offset_observable": False, "motion_known": 0.0, "converged": False})
+    xs, ys, yaws = np.array([0.1, 0.3, 0.2, 0.6]), np.array([-1.0, -1.2, -0.9, -1.1]), np.array([3.1, -3.1, 3.12, 3.13])
+    stats = RunningStatistics(StatisticsConfig(gate_after=10))
+    _feed(stats, xs, ys, yaws)
+    s = stats.summary()
+    d = (yaws - np.pi + np.pi) % (2 * np.pi) - np.pi  # about pi
+    assert s["mean"][:2] == pytest.approx([xs.mean(), ys.mean()])
+    assert s["std"][:2] == pytest.approx([xs.std(ddof=1), ys.std(ddof=1)])
+    assert abs((s["mean"][2] - np.pi + np.pi) % (2 * np.pi) - np.pi - np.angle(np.exp(1j * d).mean())) < 1e-9
+    assert s["std"][2] == pytest.approx(np.std(np.angle(np.exp(1j * (yaws - s["mean"][2]))), ddof=1))
