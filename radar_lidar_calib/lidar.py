@@ -298,14 +298,13 @@ def _read_pcd(path: Path, spin: SpinModel | None, stamp: float) -> LidarScan:
             table = np.loadtxt(blob[pos:].decode("ascii", "replace").splitlines(), ndmin=2)
         except ValueError as exc:
             raise DecodeError(str(path), "data", str(exc).split("\n")[0], "rows of numbers") from None
-        width = sum(int(np.prod(dtype[name].shape)) or 1 for name in dtype.names)
-        if table.size and table.shape[1] != width:
+        widths = [int(np.prod(dtype[name].shape)) or 1 for name in dtype.names]  # values per field
+        if table.size and table.shape[1] != sum(widths):
             raise DecodeError(str(path), "data", f"{table.shape[1]} values per point",
-                              f"{width} (the FIELDS' COUNTs)")
+                              f"{sum(widths)} (the FIELDS' COUNTs)")
         arr = np.zeros(table.shape[0], dtype)
         col = 0
-        for name in dtype.names:
-            width = int(np.prod(dtype[name].shape)) or 1
+        for name, width in zip(dtype.names, widths):
             arr[name] = table[:, col] if width == 1 else table[:, col:col + width]
             col += width
     else:

@@ -250,10 +250,10 @@ def fit(rows: np.ndarray, config: StatisticsConfig, iterations: int = 12) -> Fit
     ``min_pairs`` pairs on (the serial-correlation covariance of a handful of pairs is not to be
     trusted), when the data alone (the sandwich covariance without the prior) would know it to
     better than half its window, and never when every pair has the same twist (a speed held
-    exactly: the offset is then one unknown with the along-track translation). Until then it stays at ``time_offset`` and :func:`covariance`
-    carries the window's uncertainty into x, y and yaw through their sensitivity to it, so weak and
-    possibly spurious information (noise in the twists, a slow drift of the registrations) cannot
-    move it."""
+    exactly: the offset is then one unknown with the along-track translation). Until then it stays
+    at ``time_offset`` and :func:`covariance` carries the window's uncertainty into x, y and yaw
+    through their sensitivity to it, so weak and possibly spurious information (noise in the
+    twists, a slow drift of the registrations) cannot move it."""
     n = len(rows)
     tau0 = float(config.time_offset)
     theta = np.r_[robust_estimate(rows[:, :3]), tau0]
