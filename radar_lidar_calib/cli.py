@@ -97,7 +97,7 @@ def _params(args) -> dict:
     """Defaults, then a recording's own (a RADIATE folder's layout), then --config."""
     from .datasets.radiate import PARAMETERS, is_radiate
 
-    inputs = [getattr(args, "input", None)] + list(getattr(args, "inputs", None) or [])
+    inputs = [getattr(args, "input", None)] + list(getattr(args, "inputs", None) or getattr(args, "recordings", None) or [])
     own = PARAMETERS if any(i and is_radiate(i) for i in inputs) else {}
     return {**defaults(), **own, **(file_params(args.config) if getattr(args, "config", None) else {})}
 
@@ -109,13 +109,14 @@ def cmd_train(args) -> int:
     params = _params(args)
     dataset = _load_dataset(args.inputs, params, not args.quiet)
     if args.save_dataset:
-        print(f"dataset: {dataset.save(args.save_dataset)} ({len(dataset)} pairs)")
+        print(f"dataset: {dataset.save(args.save_dataset)} ({len(dataset.radar)} radar and {len(dataset.lidar)} "
+              "LiDAR images)")
     config = TrainConfig(preset=args.preset, epochs=args.epochs, batch_size=args.batch_size, crop=args.crop,
                          gan_mode=args.gan_mode, cycle_weight=args.cycle_weight,
                          identity_weight=args.identity_weight, seed=args.seed,
                          iterations_per_epoch=args.iterations_per_epoch, lr=args.lr, d_lr=args.d_lr,
                          min_structure=args.min_structure, radar_window=tuple(args.radar_window),
-                         lidar_blur=args.lidar_blur,
+                         lidar_blur=args.lidar_blur, balance_sources=args.balance_sources,
                          network={**({"d_norm": args.d_norm} if args.d_norm != "instance" else {}),
                                   **({"range_channel": True} if args.range_channel else {})})
     try:
@@ -124,21 +125,38 @@ def cmd_train(args) -> int:
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
     if result["rank"] == 0:
-        print(f"checkpoints: {Path(args.out)}/checkpoint_epoch_N.pt, latest.pt "
-              f"({len(dataset)} pairs, {result['world']} process(es))")
+        print(f"checkpoints: {Path(args.out)}/checkpoint_epoch_N.pt, latest.pt ({len(dataset.radar)} radar and "
+              f"{len(dataset.lidar)} LiDAR images, {result['world']} process(es))")
     return 0
 
 
-def _load_dataset(inputs, params, progress):
+def _load_dataset(inputs, params, progress, extrinsic=None):
     from .gan.data import load_inputs
 
     try:
-        return load_inputs(inputs, params, progress=progress)
+        return load_inputs(inputs, params, progress=progress, extrinsic=extrinsic)
     except Exception as exc:  # numpy, zip and rosbags errors of unreadable inputs
         if isinstance(exc, (DecodeError, ConfigError)):
             raise
         raise ConfigError(f"cannot build the BEV dataset from {' '.join(map(str, inputs))}: "
                           f"{type(exc).__name__}: {exc}") from exc
+
+
+def cmd_self_train(args) -> int:
+    import time
+
+    from .gan.self_train import self_train, summary_lines
+    from .report import ground_truth_beside
+
+    params = _params(args)
+    started = time.monotonic()
+    summary = self_train(args.recordings, args.out, params, args.preset, args.epochs, args.iterations_per_epoch,
+                         args.fresh, log=(lambda line: None) if args.quiet else print)
+    truth = ground_truth_beside(args.recordings[0]) if len(args.recordings) == 1 else None
+    for line in summary_lines(summary, truth):
+        print(line)
+    print(f"self-train: {time.monotonic() - started:.0f} s; {Path(args.out) / 'summary.json'}")
+    return 0
 
 
 def cmd_export(args) -> int:
@@ -164,7 +182,8 @@ def cmd_evaluate_translation(args) -> int:
     from .translate import export_translator, load_translator
 
     params = _params(args)
-    dataset = _load_dataset(args.inputs, params, not args.quiet)
+    extrinsic = None if args.extrinsic is None else (args.extrinsic[0], args.extrinsic[1], np.radians(args.extrinsic[2]))
+    dataset = _load_dataset(args.inputs, params, not args.quiet, extrinsic)
     if len(dataset) == 0:
         raise ConfigError(f"evaluate-translation: no time-matched pairs in {' '.join(args.inputs)}")
     if not dataset.has_aligned:
@@ -177,9 +196,8 @@ def cmd_evaluate_translation(args) -> int:
         models = generator_rows(args.checkpoints, grid=dataset.grid, floor=args.floor, tta=args.tta)
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
-    if args.model:
-        translator = load_translator(args.model, grid)
-        models[f"CycleGAN ({Path(args.model).name})"] = translator.batch
+    for path in args.model:
+        models[f"CycleGAN ({Path(path).name})"] = load_translator(path, grid).batch
     cnn_data = _load_dataset(args.cnn_train, params, not args.quiet)
     if not cnn_data.has_aligned:
         raise ConfigError("--cnn-train needs recordings with a known extrinsic (aligned pairs)")
@@ -318,7 +336,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.set_defaults(func=cmd_to_bag)
 
     inputs_help = ("recordings: ROS 1/2 bags, MulRan or RADIATE folders, sim:SCENE:SEED:DURATION[:RIG][:KEY=VALUE...] "
-                   "(simulated on the fly), or .npz datasets saved by --save-dataset")
+                   "(simulated on the fly), .npz datasets saved by --save-dataset, or one domain alone: radar:PATH or "
+                   "lidar:PATH[:config=FILE.yaml] (scan files, folders of them, RADIATE folders; e.g. the real radar "
+                   "scans of another vehicle: the CycleGAN is unpaired)")
     p = sub.add_parser("train", help="train the CycleGAN radar-to-LiDAR translator",
                        description="Train the CycleGAN (paper §3.3) on unpaired radar and LiDAR BEVs of the "
                                    "INPUTs (deskewed, time-matched). Writes OUT/checkpoint_epoch_N.pt and "
@@ -348,6 +368,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="train on radar levelled to clip((x - LO) / (HI - LO), 0, 1); export keeps it (default 0 1: off)")
     p.add_argument("--lidar-blur", type=float, default=0.0, metavar="PX",
                    help="train on LiDAR BEVs smoothed by a Gaussian of this sigma in px (default 0: off)")
+    p.add_argument("--balance-sources", action="store_true",
+                   help="draw the radar images of every INPUT equally often (a few real scans among simulated ones)")
     p.add_argument("--min-structure", type=float, default=0.02,
                    help="LiDAR crops with fewer non-empty pixels are drawn again")
     p.add_argument("--resume", metavar="CHECKPOINT")
@@ -355,6 +377,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-dataset", metavar="DATA.npz", help="also save the BEV pairs for later runs")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("self-train", help="train a generator for a new vehicle on its own recordings, in one command",
+                       description="Calibrate the RECORDINGs on the raw radar, train the CycleGAN on them with the "
+                                   "radar deskewed by that estimate, choose the checkpoint on held-out pairs, export it "
+                                   "(OUT/generator.pt), calibrate again with it and print both results. Resumable: "
+                                   "run it again to go on from the last finished stage.")
+    p.add_argument("recordings", nargs="+", metavar="RECORDING",
+                   help="ROS 1/2 bags, MulRan or RADIATE folders of the vehicle (radar, LiDAR; IMU and odometry help)")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--config", metavar="PARAMS.yaml", help="the vehicle's parameter file (radar.*, lidar.*, topics)")
+    p.add_argument("--preset", choices=list(NET_PRESETS), help="network size (default tiny: minutes on a CPU)")
+    p.add_argument("--epochs", type=int, help="training epochs (default 6)")
+    p.add_argument("--iterations-per-epoch", type=int, help="iterations per epoch (default 300)")
+    p.add_argument("--fresh", action="store_true", help="start again: remove what OUT holds")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_self_train)
 
     p = sub.add_parser("export", help="export a checkpoint's generator as a TorchScript model file",
                        description="Export the radar-to-LiDAR generator of a training checkpoint as TorchScript "
@@ -373,7 +411,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "INPUTs with a known extrinsic. Writes OUT/table.md, table.csv, figure.png.")
     p.add_argument("inputs", nargs="+", metavar="INPUT", help=inputs_help)
     p.add_argument("--checkpoints", nargs="*", default=[], metavar="CHECKPOINT")
-    p.add_argument("--model", metavar="MODEL.pt", help="an exported translator to add as a row")
+    p.add_argument("--model", nargs="+", default=[], metavar="MODEL.pt", help="exported translators to add as rows")
+    p.add_argument("--extrinsic", type=float, nargs=3, metavar=("X", "Y", "YAW_DEG"),
+                   help="T_lidar_radar that aligns the pairs of recordings without a ground_truth.yaml (say in "
+                        "your table how it was obtained)")
     p.add_argument("--cnn-train", nargs="+", required=True, metavar="INPUT",
                    help="training data of the CNN baseline (other drives than the INPUTs it is scored on)")
     p.add_argument("--cnn-steps", type=int, default=300)

@@ -261,3 +261,42 @@ def test_the_range_channel_is_each_cells_distance_and_travels_with_crops_trainin
         assert Translator(gen, tta=4, resolution=0.4)(torch.rand(1, 1, 36, 42)).shape == (1, 1, 36, 42)
     with pytest.raises(ValueError, match="resolution"):
         Translator(gen)
+
+
+def test_single_domain_sources_train_unpaired_and_balanced(tmp_path, samples):
+    """radar:PATH and lidar:PATH add one domain's BEVs (scan files, folders, RADIATE folders); a
+    dataset of them has more LiDAR than radar images, no aligned pairs, and trains; balanced, every
+    source's radar images are drawn equally often."""
+    from radar_lidar_calib.cli import main
+    from radar_lidar_calib.config import defaults
+    from radar_lidar_calib.gan.data import domain_dataset, load_inputs
+    from radar_lidar_calib.gan.train import source_weights
+
+    assert main(["simulate", "--duration", "1", "--seed", "3", "--format", "mulran", "--out", str(tmp_path / "m"),
+                 "--quiet"]) == 0
+    pngs = sorted((tmp_path / "m").rglob("*.png"))
+    bins = sorted((tmp_path / "m").rglob("*.bin"))
+    assert pngs and bins
+    radar = domain_dataset(f"radar:{pngs[0].parent}", defaults())  # a folder of MulRan polar PNGs, detected
+    lidar = domain_dataset(f"lidar:{bins[0].parent}", defaults())
+    assert radar.radar.shape == (len(pngs), 300, 300) and len(radar.lidar) == 0 and radar.radar.max() > 0
+    assert lidar.lidar.shape == (len(bins), 300, 300) and len(lidar.radar) == 0 and lidar.lidar.max() > 0
+    one = domain_dataset(f"radar:{pngs[0]}", defaults())  # one file
+    assert np.array_equal(one.radar[0], radar.radar[0])
+    both = load_inputs([f"radar:{pngs[0].parent}", f"radar:{pngs[0]}", f"lidar:{bins[0].parent}"], defaults())
+    assert len(both.radar) == len(pngs) + 1 and len(both.lidar) == len(bins) and not both.has_aligned
+    assert both.summary()["radar_images"] == len(pngs) + 1 and both.source.tolist() == [0] * len(pngs) + [1]
+    w = source_weights(both)
+    assert w[both.source == 0].sum() == pytest.approx(0.5) and w[-1] == pytest.approx(0.5)
+    cfg = TrainConfig(preset="tiny", epochs=1, crop=32, iterations_per_epoch=3, seed=0, balance_sources=True)
+    assert train(both, tmp_path / "run", cfg, progress=False, log=None)["history"][0]["cycle"] > 0
+    for bad, say in (("radar:", "radar:PATH or lidar:PATH"), (f"lidar:{pngs[0].parent}", "no lidar scans")):
+        with pytest.raises(ValueError, match=say):
+            domain_dataset(bad, defaults())
+    with pytest.raises(ValueError, match="1 LiDAR|0 LiDAR"):
+        train(radar, tmp_path / "none", cfg, progress=False, log=None)
+    if samples.get("radiate"):  # real scans: a RADIATE folder's radar alone, KITTI's LiDAR with its preset
+        kitti = Path(__file__).resolve().parent.parent / "config" / "kitti.yaml"
+        real = load_inputs([f"radar:{samples['radiate'][0]}", f"lidar:{samples['kitti'][0].parent}:config={kitti}"],
+                           defaults())
+        assert len(real.radar) == 18 and len(real.lidar) == 4 and real.radar.mean() > 5

@@ -1,12 +1,18 @@
 """BEV datasets for the CycleGAN: unpaired radar (X) and LiDAR (Y) images, and aligned pairs for evaluation.
 
-Built from recordings (bags, MulRan folders) or simulations through the same motion front end as
-the calibration (deskewed, time-matched under ``t_max``). Every pair keeps the radar BEV in the
+Built from recordings (bags, MulRan and RADIATE folders) or simulations through the same motion
+front end as the calibration (deskewed, time-matched under ``t_max``). Every pair keeps the radar BEV in the
 radar frame (what the calibration translates), the LiDAR BEV in the LiDAR frame, and, where the
 extrinsic is known (a simulation's ground truth, a ``ground_truth.yaml`` beside the recording,
 or the one given), the radar BEV warped into the LiDAR frame: the time-matched, aligned pair
 that Table 3's PSNR and SSIM compare. Images are stored as uint8 (``np.savez_compressed``, no
 pickles).
+
+CycleGAN is unpaired, so a domain may also come alone: ``radar:PATH`` or ``lidar:PATH`` (a scan
+file, a folder of them, or a RADIATE folder, optionally ``:config=FILE.yaml`` for that source's
+sensor parameters) adds that sensor's BEVs only (not deskewed: no motion is known), e.g. the real
+radar scans of a recording without LiDAR. Such a dataset holds a different number of radar and
+LiDAR images and no aligned pairs.
 """
 from __future__ import annotations
 
@@ -29,8 +35,9 @@ def align_radar(bev: np.ndarray, grid: BevGrid, x: float, y: float, yaw: float) 
 
 @dataclass
 class BevDataset:
-    """radar, lidar (N, H, W) uint8; aligned (N, H, W) uint8 or empty (0, H, W); stamps (N,) s;
-    source (N,) int index into ``sources``; grid (rows, cols, resolution)."""
+    """radar (N, H, W) and lidar (M, H, W) uint8 (M = N for time-matched pairs; either may be 0 for a
+    single domain); aligned (N, H, W) uint8 or empty (0, H, W); stamps (N,) s; source (N,) int index
+    into ``sources`` of each radar image; grid (rows, cols, resolution)."""
 
     radar: np.ndarray
     lidar: np.ndarray
@@ -45,7 +52,7 @@ class BevDataset:
 
     @property
     def has_aligned(self) -> bool:
-        return len(self.aligned) == len(self.radar) and len(self.radar) > 0
+        return len(self.aligned) == len(self.radar) == len(self.lidar) and len(self.radar) > 0
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
@@ -80,9 +87,10 @@ class BevDataset:
 
     def summary(self) -> dict:
         """What a model was trained on (goes into the exported file's metadata)."""
-        return {"pairs": len(self), "sources": list(self.sources), "grid": list(self.grid),
-                "radar_mean": float(self.radar.mean() / 255) if len(self) else 0.0,
-                "lidar_mean": float(self.lidar.mean() / 255) if len(self) else 0.0}
+        return {"pairs": len(self), "radar_images": len(self.radar), "lidar_images": len(self.lidar),
+                "sources": list(self.sources), "grid": list(self.grid),
+                "radar_mean": float(self.radar.mean() / 255) if len(self.radar) else 0.0,
+                "lidar_mean": float(self.lidar.mean() / 255) if len(self.lidar) else 0.0}
 
 
 def dataset_from_pairs(pairs, grid: BevGrid, name: str, extrinsic=None) -> BevDataset:
@@ -149,15 +157,69 @@ def recording_dataset(path: str | Path, params: dict, topics: dict | None = None
     return dataset_from_pairs(feed(fe, samples), fe.grid, str(path), extrinsic)
 
 
-def load_inputs(inputs, params: dict, progress: bool = False) -> BevDataset:
-    """One dataset from ``.npz`` datasets, ``sim:...`` specs, bags and MulRan folders."""
+DOMAINS = ("radar", "lidar")
+
+
+def domain_files(path: str | Path, domain: str) -> list[Path]:
+    """The scan files of ``domain`` at ``path``: the file itself, a RADIATE folder, or every radar
+    ``.png`` (LiDAR ``.bin`` / ``.pcd`` / ``.csv``) under a folder, sorted."""
+    from ..bev_files import LIDAR_SUFFIXES, RADAR_SUFFIXES
+    from ..datasets.radiate import is_radiate
+
+    path = Path(path)
+    if path.is_file() or is_radiate(path):
+        return [path]
+    suffixes = RADAR_SUFFIXES if domain == "radar" else LIDAR_SUFFIXES
+    return sorted(p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in suffixes) if path.is_dir() else []
+
+
+def domain_dataset(spec: str, params: dict) -> BevDataset:
+    """The BEVs of one domain, ``radar:PATH[:config=FILE]`` or ``lidar:PATH[:config=FILE]``: the
+    parameters, then a RADIATE folder's own, then FILE's. A radar layout is detected from the image
+    unless FILE gives ``radar.*``. Raises ValueError for an empty source or a bad spec."""
+    from ..bev import BevGrid
+    from ..bev_files import bev_images
+    from ..config import file_params
+    from ..datasets.radiate import PARAMETERS as RADIATE, is_radiate
+    from ..radar import RadarLayout
+
+    domain, _, rest = spec.partition(":")
+    path, _, option = rest.partition(":config=")
+    if domain not in DOMAINS or not path:
+        raise ValueError(f"{spec!r}: a single-domain source is radar:PATH or lidar:PATH[:config=FILE]")
+    given = file_params(option) if option else {}
+    params = {**params, **(RADIATE if is_radiate(path) else {}), **given}
+    explicit = is_radiate(path) or any(k.startswith("radar.") for k in given)
+    layout = RadarLayout.from_params(params) if explicit else None
+    files = domain_files(path, domain)
+    images = [img for _, kind, img in bev_images(files, params, layout, [params["bev.radar_propagation"]])
+              if kind.startswith(domain)]
+    if not images:
+        raise ValueError(f"{spec}: no {domain} scans found")
+    grid = BevGrid.from_params(params)
+    stack = np.array([to_uint8(img, 1.0) for img in images], np.uint8)
+    empty = np.zeros((0, grid.rows, grid.cols), np.uint8)
+    radar, lidar = (stack, empty) if domain == "radar" else (empty, stack)
+    return BevDataset(radar, lidar, empty.copy(), np.zeros(len(radar)), np.zeros(len(radar), np.int64), [spec],
+                      (grid.rows, grid.cols, grid.resolution))
+
+
+def load_inputs(inputs, params: dict, progress: bool = False, extrinsic=None) -> BevDataset:
+    """One dataset from ``.npz`` datasets, ``sim:...`` specs, bags, MulRan and RADIATE folders, and
+    single-domain ``radar:...`` / ``lidar:...`` sources; ``extrinsic`` (x, y, yaw) aligns the pairs of
+    recordings (else their ``ground_truth.yaml``)."""
     parts = []
     for item in inputs:
         item = str(item)
-        if item.startswith("sim:"):
+        if item.split(":", 1)[0] in DOMAINS:
+            parts.append(domain_dataset(item, params))
+        elif item.startswith("sim:"):
             parts.append(simulation_dataset(item, params, progress))
         elif item.endswith(".npz"):
             parts.append(BevDataset.load(item))
         else:
-            parts.append(recording_dataset(item, params, progress=progress))
+            from ..datasets.radiate import PARAMETERS as RADIATE, is_radiate
+
+            own = {**params, **RADIATE} if is_radiate(item) else params
+            parts.append(recording_dataset(item, own, extrinsic=extrinsic, progress=progress))
     return BevDataset.concatenate(parts)

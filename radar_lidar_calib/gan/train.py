@@ -52,6 +52,7 @@ class TrainConfig:
     pool_size: int = 50
     seed: int = 0
     iterations_per_epoch: int = 0      # 0: one pass over the radar images
+    balance_sources: bool = False      # radar images drawn so that each source is drawn equally often
     min_structure: float = 0.02        # LiDAR crops with fewer non-empty pixels are drawn again (up to 10 times)
     lidar_blur: float = 0.0            # px: LiDAR BEVs smoothed by a Gaussian of this sigma for training (0: off)
     radar_window: tuple = (0.0, 1.0)   # radar images levelled to clip((x - lo) / (hi - lo), 0, 1) (kept by export)
@@ -176,6 +177,14 @@ def dataset_ranges(dataset: BevDataset) -> np.ndarray:
     return range_image(int(rows), int(cols), float(res), (rows - 1) / 2.0, (cols - 1) / 2.0)[0, 0].numpy()
 
 
+def source_weights(dataset: BevDataset) -> np.ndarray:
+    """Probabilities over the radar images that draw every source equally often (a few real scans
+    among many simulated ones)."""
+    counts = np.bincount(dataset.source, minlength=max(1, int(dataset.source.max(initial=0)) + 1))
+    w = 1.0 / counts[dataset.source]
+    return w / w.sum()
+
+
 def _distributed():
     """(rank, world size) from torchrun's environment, initialising the process group."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
@@ -245,10 +254,12 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
     out_dir = Path(out_dir)
     if rank == 0:
         out_dir.mkdir(parents=True, exist_ok=True)
-    n = len(dataset)
-    if n < world:
-        raise ValueError(f"the training dataset holds {n} BEV pairs: fewer than the {world} processes")
+    n, n_lidar = len(dataset.radar), len(dataset.lidar)
+    if n < world or n_lidar == 0:
+        raise ValueError(f"the training dataset holds {n} radar and {n_lidar} LiDAR BEVs: it needs at least "
+                         f"{world} radar image(s) (one per process) and one LiDAR image")
     per_epoch = config.iterations_per_epoch or math.ceil(n / (config.batch_size * world))
+    weights = source_weights(dataset) if config.balance_sources else None
     ranges = dataset_ranges(dataset) if net_cfg.range_channel else None
     for epoch in range(start_epoch, config.epochs):
         factor = lr_factor(epoch, config.epochs)
@@ -258,7 +269,9 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
         rng = np.random.default_rng([config.seed, epoch, rank])
         pool_x.rng = random.Random(config.seed * 1000 + epoch * 10 + rank)
         pool_y.rng = random.Random(config.seed * 1000 + epoch * 10 + rank + 5)
-        order = np.random.default_rng([config.seed, epoch]).permutation(n)[rank::world]  # each rank its share
+        shuffle = np.random.default_rng([config.seed, epoch])
+        order = (shuffle.permutation(n) if weights is None else
+                 shuffle.choice(n, size=per_epoch * config.batch_size * world, p=weights))[rank::world]  # each rank its share
         sums = {k: 0.0 for k in ("G", "D", "cycle", "identity")}
         bar = range(per_epoch)
         if progress and rank == 0:
@@ -268,7 +281,7 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
         for it in bar:
             pick = order[(it * config.batch_size + np.arange(config.batch_size)) % len(order)]
             x, rx = _batch(dataset.radar, pick, config.crop, rng, window=config.radar_window, ranges=ranges)
-            y, ry = _batch(dataset.lidar, rng.integers(0, n, config.batch_size), config.crop, rng,
+            y, ry = _batch(dataset.lidar, rng.integers(0, n_lidar, config.batch_size), config.crop, rng,
                            config.min_structure, blur=config.lidar_blur, ranges=ranges)  # unpaired
             x, y = x.to(device), y.to(device)
             rx, ry = (None, None) if ranges is None else (rx.to(device), ry.to(device))
