@@ -28,6 +28,7 @@
       time_offset_window: 0.1    # s, believed within +- this of time_offset (outside: reported, not clamped)
       translator: none           # cyclegan | none | median | gaussian | cnn | cfar (radar BEV before registration)
       model: ""                  # TorchScript translator; "" with cyclegan = the shipped generator
+      translator_guard: true     # a learned translator's pair that lost the structure: registered on the raw radar
       method: mi                 # mi (phase correlation, then mutual information) | phase
     base_frame: base_link        # the body frame the odometry describes
     lidar_frame: lidar           # parent frame of the published extrinsic

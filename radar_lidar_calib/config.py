@@ -105,6 +105,8 @@ PARAMETERS = {p.name: p for p in [
     _p("calibration.translator", "none", "radar BEV translation before registration",
        ("cyclegan", "none", "median", "gaussian", "cnn", "cfar")),
     _p("calibration.model", "", "TorchScript translator file (cyclegan: empty = the shipped generator; cnn)"),
+    _p("calibration.translator_guard", True, "a learned translator's pair that lost the radar's structure is "
+       "registered on the raw radar instead (counted: translator_fallbacks)"),
     _p("calibration.method", "mi", "registration: mi (phase correlation, then mutual information) or phase",
        ("mi", "phase")),
     # the nodes

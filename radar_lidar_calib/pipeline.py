@@ -23,12 +23,14 @@ nodes drive the same object.
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import numpy as np
 
 from .bev import BevGrid
 from .frontend import BevPair, MotionFrontEnd
-from .register import mi_register, phase_register
+from .guard import MIN_LIT, coarse_registration, lit_fraction, misfit_advice, translation_kept
+from .register import mi_register
 from .statistics import (TABLE_COLUMNS, Measurement, RunningStatistics, StatisticsConfig, circular_median,
                          padded_table, wrap)
 
@@ -70,20 +72,42 @@ def statistics_config(params: dict, time_offset: bool = True) -> StatisticsConfi
                             require_motion=True)
 
 
-def register_pair(translator, grid, method: str, window, yaw_window: float, radar_bev, lidar_bev, start):
-    """(x, y, yaw, score, translated radar BEV) of one pair: translation, phase correlation (every
-    yaw without a ``start``, else +- 10 deg around it), then MI from there (method ``mi``). A pure
-    function of its arguments, so it can run in a worker process."""
-    radar = np.asarray(translator(radar_bev), np.float32)
-    if start is None:
-        coarse = phase_register(radar, lidar_bev, grid)
-    else:
-        coarse = phase_register(radar, lidar_bev, grid, yaw_center=float(start[2]),
-                                yaw_window=min(yaw_window, np.radians(10.0)))
+class PairRegistration(NamedTuple):
+    """One pair's registration: T_lidar_radar x, y (m), yaw (rad); the coarse score; the radar BEV
+    registered (translated, or the raw one where the guard fell back); whether it fell back."""
+
+    x: float
+    y: float
+    yaw: float
+    score: float
+    radar: np.ndarray
+    fallback: bool = False
+
+
+def register_pair(translator, grid, method: str, window, yaw_window: float, radar_bev, lidar_bev, start,
+                  guard: bool = False) -> PairRegistration:
+    """One pair: translation, phase correlation (every yaw without a ``start``, else +- 10 deg
+    around it), then MI from there (method ``mi``). With ``guard`` (a learned translator), a pair
+    whose translation did not keep the radar's structure is registered on the raw radar instead
+    (:mod:`.guard`). A pure function of its arguments, so it can run in a worker process."""
+    radar, raw = np.asarray(translator(radar_bev), np.float32), np.asarray(radar_bev, np.float32)
+    if guard and lit_fraction(radar) < MIN_LIT:  # nothing drawn: nothing to register
+        return _refined(raw, lidar_bev, grid, method, window, coarse_registration(raw, lidar_bev, grid, start, yaw_window),
+                        fallback=True)
+    reg = _refined(radar, lidar_bev, grid, method, window, coarse_registration(radar, lidar_bev, grid, start, yaw_window))
+    if guard:
+        coarse = coarse_registration(raw, lidar_bev, grid, start, yaw_window)
+        if not translation_kept(radar, reg[:3], (coarse.x, coarse.y, coarse.yaw), raw, lidar_bev, grid):
+            return _refined(raw, lidar_bev, grid, method, window, coarse, fallback=True)
+    return reg
+
+
+def _refined(radar, lidar_bev, grid, method, window, coarse, fallback: bool = False) -> PairRegistration:
+    """MI from the coarse registration (method ``mi``), else the coarse one."""
     reg = coarse
     if method == "mi":
         reg = mi_register(radar, lidar_bev, grid, start=(coarse.x, coarse.y, coarse.yaw), window=window)
-    return reg.x, reg.y, reg.yaw, coarse.score, radar
+    return PairRegistration(reg.x, reg.y, reg.yaw, coarse.score, radar, fallback)
 
 
 class Registrar:
@@ -103,7 +127,15 @@ class Registrar:
                                                p["calibration.model"] or None)
         cal = _settings(p)
         return register_pair(self._translator, BevGrid.from_params(p), p["calibration.method"], cal["window"],
-                             cal["yaw_window"], radar_bev, lidar_bev, start)
+                             cal["yaw_window"], radar_bev, lidar_bev, start, guarded(p, self._translator))
+
+
+def guarded(params: dict, translator) -> bool:
+    """Whether pairs translated by ``translator`` are guarded: a learned (TorchScript) one, with
+    ``calibration.translator_guard``."""
+    from .translate import TorchTranslator
+
+    return bool(params.get("calibration.translator_guard", True)) and isinstance(translator, TorchTranslator)
 
 
 def _settings(params: dict) -> dict:
@@ -124,6 +156,9 @@ class Calibrator:
         self.frontend.keep_sources = self.bootstrap is not None  # the bootstrap's pairs are drawn again
         self.grid = self.frontend.grid
         self.translator = translator or (lambda bev: bev)
+        self.guard = guarded(params, self.translator)
+        self.fallbacks = {"guarded": 0, "fallbacks": 0}  # the guard's pairs, and those registered on the raw radar
+        self.misfit_reported = False
         self.method = method
         settings = _settings(params)
         self.yaw_window, self.window = settings["yaw_window"], settings["window"]
@@ -165,9 +200,9 @@ class Calibrator:
 
     def process(self, pair: BevPair) -> Measurement:
         """Translate, register and take in one pair."""
-        x, y, yaw, score, radar = register_pair(self.translator, self.grid, self.method, self.window, self.yaw_window,
-                                                pair.radar_bev, pair.lidar_bev, self.start(pair))
-        return self.take(pair, x, y, yaw, score, radar)
+        reg = register_pair(self.translator, self.grid, self.method, self.window, self.yaw_window, pair.radar_bev,
+                            pair.lidar_bev, self.start(pair), self.guard)
+        return self.take(pair, reg.x, reg.y, reg.yaw, reg.score, reg.radar, reg.fallback)
 
     def start(self, pair: BevPair | None = None):
         """Where a pair's registration starts: the running estimate's prediction for the pair's
@@ -198,9 +233,14 @@ class Calibrator:
         return Measurement(pair.stamp, x, y, yaw, score, vx=vx, vy=vy, wz=wz,
                            offset=float(pair.time_offset - pair.radar_lag))
 
-    def take(self, pair: BevPair, x: float, y: float, yaw: float, score: float, radar=None) -> Measurement:
-        """Take in one pair's registration (from :func:`register_pair`, here or in a worker process)."""
+    def take(self, pair: BevPair, x: float, y: float, yaw: float, score: float, radar=None,
+             fallback: bool = False) -> Measurement:
+        """Take in one pair's registration (from :func:`register_pair`, here or in a worker process);
+        ``fallback``: the guard registered it on the raw radar."""
         self.modes[pair.mode] = self.modes.get(pair.mode, 0) + 1
+        if self.guard:
+            self.fallbacks["guarded"] += 1
+            self.fallbacks["fallbacks"] += bool(fallback)
         self.last_translated = radar
         lidar = pair.lidar_bev
         m = self._measurement(pair, x, y, yaw, score)
@@ -231,6 +271,16 @@ class Calibrator:
         if self.keep_pairs:
             self.last_pairs = (self.last_pairs + [(pair, radar)])[-self.keep_pairs:]
         return m
+
+    def translator_advice(self) -> str:
+        """'' while the translator fits; else the line that says it does not (:func:`.guard.misfit_advice`)."""
+        return misfit_advice(self.fallbacks["fallbacks"], self.fallbacks["guarded"])
+
+    def misfit_once(self) -> str:
+        """:meth:`translator_advice` the first time it says something, else '' (the line is told once)."""
+        line = "" if self.misfit_reported else self.translator_advice()
+        self.misfit_reported = self.misfit_reported or bool(line)
+        return line
 
     def _bootstrap_count(self) -> int:
         return sum(m.reason.startswith("bootstrap") for m in self.skipped) + self.restored["bootstrap"]
@@ -281,7 +331,7 @@ class Calibrator:
                 else np.zeros((0, len(TABLE_COLUMNS))),
                 "bootstrap_pairs": self._outside() + self.restored["outside"],  # every pair outside the statistics
                 "counts": {"bootstrap": self._bootstrap_count(), "redrawn": self._redrawn_count(),
-                           "deskew_modes": dict(self.modes)},
+                           "deskew_modes": dict(self.modes), "translator": dict(self.fallbacks)},
                 "configuration": self.configuration()}
 
     def configuration(self) -> dict:
@@ -318,6 +368,9 @@ class Calibrator:
                          "redrawn": int(counts.get("redrawn", 0))}
         for mode, n in (counts.get("deskew_modes") or {}).items():
             self.modes[mode] = self.modes.get(mode, 0) + int(n)
+        for key, n in (counts.get("translator") or {}).items():
+            if key in self.fallbacks:
+                self.fallbacks[key] += int(n)
 
     @staticmethod
     def _measurements(rows) -> list[Measurement]:
@@ -334,6 +387,7 @@ class Calibrator:
         keeps them in :meth:`state` instead)."""
         s = self.stats.summary()
         est = s["estimate"]
+        misfit = self.translator_advice()
         return {
             "x": est[0], "y": est[1], "yaw": est[2],
             "std": dict(zip(("x", "y", "yaw"), s["std"])),
@@ -345,7 +399,9 @@ class Calibrator:
             "pairs_used": s["pairs_used"],
             "pairs_total": s["pairs_total"] + self._outside() + self.restored["outside"],
             "converged": s["converged"],
-            "advice": s["advice"],
+            "advice": "; ".join(a for a in (misfit, s["advice"]) if a),
+            "translator_fallbacks": self.fallbacks["fallbacks"],
+            "translator_guarded": self.fallbacks["guarded"],
             "parent_frame": str(self.params.get("lidar_frame", "lidar")),
             "child_frame": str(self.params.get("radar_frame", "radar")),
             "mean": dict(zip(("x", "y", "yaw"), s["mean"])),
@@ -376,8 +432,18 @@ def calibrate_recording(path, params: dict, translator: str | None = None, model
         samples = tqdm(samples, desc="calibrate", unit="msg")
     for sensor, sample in samples:
         cal.add(sensor, sample)
+        _tell_misfit(cal)
     cal.flush()
+    _tell_misfit(cal)
     return cal
+
+
+def _tell_misfit(cal: Calibrator) -> None:
+    line = cal.misfit_once()
+    if line:
+        import sys
+
+        print(line, file=sys.stderr)
 
 
 # --------------------------------------------------------------------------- worker processes

@@ -367,6 +367,12 @@ def test_when_registration_is_slower_the_oldest_waiting_pair_is_dropped_and_coun
             waiting = [p.stamp for _, p in node.queue]
         assert waiting == [3.0, 4.0] and node.counts["pairs_dropped"] == 3
         assert node.diagnostics_values()["pairs_dropped"] == 3
+        # the translator guard's counts and its misfit line go out on /diagnostics too
+        values = node.diagnostics_values()
+        assert values["translator_fallbacks"] == values["translator_guarded"] == 0 and "does not fit" not in values["advice"]
+        node.cal.fallbacks.update(guarded=10, fallbacks=9)
+        values = node.diagnostics_values()
+        assert values["translator_fallbacks"] == 9 and "does not fit this radar: 9 of 10" in values["advice"]
     finally:
         node.close()
         node.destroy_node()

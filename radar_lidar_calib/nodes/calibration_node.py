@@ -308,9 +308,12 @@ class CalibrationNode(Node):
                 submitting = True
                 future = self._pool().submit(register_in_worker, pair.radar_bev, pair.lidar_bev, start)
                 submitting = False
-                x, y, yaw, score, radar = future.result(timeout=300)
+                reg = future.result(timeout=300)
                 with self.lock:
-                    m = self.cal.take(pair, x, y, yaw, score, radar)
+                    m = self.cal.take(pair, reg.x, reg.y, reg.yaw, reg.score, reg.radar, reg.fallback)
+                    misfit = self.cal.misfit_once()
+                    if misfit:
+                        self.get_logger().warning(misfit)
                     if self.bev_front is not None:  # the BEV pairs are compensated with the same time offset
                         self.bev_front.time_offset = self.cal.frontend.time_offset
                         self._hold()
@@ -496,7 +499,9 @@ class CalibrationNode(Node):
             "time_offset_ms": 1e3 * s["time_offset"], "time_offset_std_ms": 1e3 * s["time_offset_std"],
             "time_offset_compensated_ms": 1e3 * float(self.cal.frontend.time_offset),
             "time_offset_observable": s["time_offset_observable"],
-            "time_offset_in_window": s["time_offset_in_window"], "advice": s["advice"],
+            "time_offset_in_window": s["time_offset_in_window"],
+            "advice": "; ".join(a for a in (self.cal.translator_advice(), s["advice"]) if a),
+            "translator_fallbacks": self.cal.fallbacks["fallbacks"], "translator_guarded": self.cal.fallbacks["guarded"],
             "standard_error_x": s["standard_error"][0], "standard_error_y": s["standard_error"][1],
             "pairs_used": s["pairs_used"], "pairs_rejected": s["pairs_rejected"], "pairs_bootstrap": boot,
             "converged": s["converged"], "pairs_processed": self.counts["pairs_processed"],
