@@ -84,11 +84,11 @@ def test_quality_metrics_and_table(tmp_path):
     b[20, :] = 0.5
     psnr2, ssim2 = quality(b, a)
     assert psnr2 == pytest.approx(10 * np.log10(1 / (32 * 0.25 / 1024)), rel=1e-6) and ssim2 < 1
-    md, csv_path = write_table([{"method": "x", "psnr": 1.0, "ssim": 0.5, "lit": 0.01, "n": 1},
-                                {"method": "y", "psnr": 2.0, "ssim": 0.4, "lit": 0.02, "n": 1}], tmp_path)
+    md, csv_path = write_table([{"method": "x", "psnr": 1.0, "ssim": 0.5, "ncc": 0.7, "lit": 0.01, "n": 1},
+                                {"method": "y", "psnr": 2.0, "ssim": 0.4, "ncc": 0.2, "lit": 0.02, "n": 1}], tmp_path)
     text = md.read_text()
-    assert "| y | **2.00** | 0.4000 | 2.00 |" in text and "| x | 1.00 | **0.5000** | 1.00 |" in text
-    assert csv_path.read_text().splitlines()[0] == "method,psnr,ssim,lit,n"
+    assert "| y | **2.00** | 0.4000 | 0.200 | 2.00 |" in text and "| x | 1.00 | **0.5000** | **0.700** | 1.00 |" in text
+    assert csv_path.read_text().splitlines()[0] == "method,psnr,ssim,ncc,lit,n"
 
 
 def test_evaluation_rows_on_aligned_pairs():
@@ -104,7 +104,9 @@ def test_evaluation_rows_on_aligned_pairs():
     assert names == ["original radar", "median-filtered radar", "Gaussian-filtered radar", "CFAR-filtered radar",
                      "CNN-filtered radar", "empty image (all zeros)", "perfect", "LiDAR BEV (the target)"]
     best = max(rows[:-1], key=lambda r: r["ssim"])
-    assert best["method"] == "perfect" and best["ssim"] == pytest.approx(1.0)
+    assert best["method"] == "perfect" and best["ssim"] == pytest.approx(1.0) and best["ncc"] == pytest.approx(1.0)
+    empty = rows[-3]
+    assert empty["ncc"] == 0 and rows[0]["ncc"] > 0.3  # drawing nothing scores no correlation
     assert rows[-1]["lit"] == pytest.approx((lidar > 25).mean()) and rows[-3]["lit"] == 0
 
 

@@ -30,6 +30,18 @@ def quality(pred: np.ndarray, target: np.ndarray) -> tuple[float, float]:
             float(structural_similarity(target, pred, data_range=1.0)))
 
 
+def blurred_ncc(pred: np.ndarray, target: np.ndarray, sigma: float = 1.0) -> float:
+    """NCC of two images in [0, 1] blurred by ``sigma`` px: how well a translation lines up with the
+    LiDAR BEV in the registration's own terms (PSNR and SSIM reward drawing nothing on a 99 %
+    empty LiDAR BEV; this does not: an empty image scores 0)."""
+    import cv2
+
+    from ..register import ncc
+
+    a, b = (cv2.GaussianBlur(np.asarray(img, np.float32), (0, 0), sigma) for img in (pred, target))
+    return float(ncc(a, b))
+
+
 class DenoiserCNN(nn.Module):
     """The CNN baseline: a few 3 x 3 convolutions, image in [0, 1] -> image in [0, 1]."""
 
@@ -97,10 +109,11 @@ def evaluate(dataset: BevDataset, models: dict, cnn: nn.Module | None = None) ->
         rows[name] = fn(radar)
     table = []
     for name, images in rows.items():
-        scores = np.array([quality(p, t) for p, t in zip(images, lidar)])
+        scores = np.array([quality(p, t) + (blurred_ncc(p, t),) for p, t in zip(images, lidar)])
         table.append({"method": name, "psnr": float(scores[:, 0].mean()), "ssim": float(scores[:, 1].mean()),
-                      "lit": float((np.asarray(images) > 0.1).mean()), "n": len(images)})
-    table.append({"method": "LiDAR BEV (the target)", "psnr": float("inf"), "ssim": 1.0,
+                      "ncc": float(scores[:, 2].mean()), "lit": float((np.asarray(images) > 0.1).mean()),
+                      "n": len(images)})
+    table.append({"method": "LiDAR BEV (the target)", "psnr": float("inf"), "ssim": 1.0, "ncc": 1.0,
                   "lit": float((lidar > 0.1).mean()), "n": len(lidar)})
     return table
 
@@ -111,19 +124,21 @@ def write_table(rows: list[dict], out_dir: str | Path) -> tuple[Path, Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     scored = [r for r in rows if np.isfinite(r["psnr"])]
     best_p, best_s = max(r["psnr"] for r in scored), max(r["ssim"] for r in scored)
-    lines = ["| | PSNR (dB) | SSIM | lit (% of pixels > 0.1) |", "|---|---|---|---|"]
+    best_n = max((r.get("ncc", -1.0) for r in scored), default=-1.0)
+    lines = ["| | PSNR (dB) | SSIM | NCC (blurred 1 px) | lit (% of pixels > 0.1) |", "|---|---|---|---|---|"]
     for r in rows:
         if not np.isfinite(r["psnr"]):
-            lines.append(f"| {r['method']} | | | {100 * r['lit']:.2f} |")
+            lines.append(f"| {r['method']} | | | | {100 * r['lit']:.2f} |")
             continue
         p = f"**{r['psnr']:.2f}**" if r["psnr"] == best_p else f"{r['psnr']:.2f}"
         s = f"**{r['ssim']:.4f}**" if r["ssim"] == best_s else f"{r['ssim']:.4f}"
-        lines.append(f"| {r['method']} | {p} | {s} | {100 * r['lit']:.2f} |")
+        n = "" if "ncc" not in r else (f"**{r['ncc']:.3f}**" if r["ncc"] == best_n else f"{r['ncc']:.3f}")
+        lines.append(f"| {r['method']} | {p} | {s} | {n} | {100 * r['lit']:.2f} |")
     md = out_dir / "table.md"
     md.write_text("\n".join(lines) + "\n")
     csv_path = out_dir / "table.csv"
     with csv_path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["method", "psnr", "ssim", "lit", "n"])
+        w = csv.DictWriter(f, fieldnames=["method", "psnr", "ssim", "ncc", "lit", "n"])
         w.writeheader()
         w.writerows(rows)
     return md, csv_path

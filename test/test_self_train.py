@@ -1,0 +1,87 @@
+"""self-train: calibrate on the raw radar, train on the recording deskewed by that, choose the
+checkpoint on held-out pairs, export, calibrate again; every stage resumable."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from radar_lidar_calib.cli import main
+from radar_lidar_calib.errors import ConfigError
+from radar_lidar_calib.gan.self_train import HOLDOUT, combined, split
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory):
+    out = tmp_path_factory.mktemp("st") / "drive"
+    assert main(["simulate", "--scene", "open_campus", "--duration", "6", "--seed", "31", "--out", str(out),
+                 "--quiet"]) == 0
+    return out
+
+
+def test_combined_weighs_by_the_inverse_covariances_across_pi():
+    a = {"x": 1.0, "y": 0.0, "yaw": math.pi - 0.01, "covariance": np.diag([1.0, 1.0, 1e-4]).tolist(),
+         "converged": True, "pairs_used": 10}
+    b = {"x": 2.0, "y": 1.0, "yaw": -math.pi + 0.01, "covariance": np.diag([3.0, 1.0, 1e-4]).tolist(),
+         "converged": False, "pairs_used": 5}
+    c = combined([a, b, {"x": None, "y": None, "yaw": None, "covariance": None, "converged": False, "pairs_used": 0}])
+    assert c["x"] == pytest.approx(1.25) and c["y"] == pytest.approx(0.5)
+    assert abs(abs(c["yaw"]) - math.pi) < 1e-9 and not c["converged"] and c["pairs_used"] == 15
+    assert np.diag(c["covariance"])[0] == pytest.approx(0.75)
+    assert math.isnan(combined([])["x"])
+
+
+def test_self_train_runs_every_stage_and_goes_on_where_it_stopped(drive, tmp_path, capsys):
+    from radar_lidar_calib.bev import BevGrid
+    from radar_lidar_calib.datasets.recording import read_ground_truth
+    from radar_lidar_calib.gan.data import BevDataset
+    from radar_lidar_calib.translate import load_translator
+
+    out = tmp_path / "st"
+    args = ["self-train", str(drive / "bag"), "--config", str(drive / "params.yaml"), "--out", str(out),
+            "--iterations-per-epoch", "4"]
+    assert main(args + ["--epochs", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "raw radar" in printed and "CycleGAN" in printed and f"calibration.model:={out / 'generator.pt'}" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    truth = read_ground_truth(drive / "ground_truth.yaml").planar
+    assert summary["epoch"] == 1 and summary["model"] == str(out / "generator.pt")
+    for key in ("raw", "cyclegan"):
+        r = summary[key]
+        assert r["pairs_used"] > 0 and np.hypot(r["x"] - truth[0], r["y"] - truth[1]) < 0.5
+        assert abs(math.degrees(math.remainder(r["yaw"] - truth[2], 2 * math.pi))) < 1.0
+    # the dataset is the recording deskewed by the raw estimate; a fifth of it was held out
+    data = BevDataset.load(out / "dataset.npz")
+    train, held = split(data)
+    assert len(held) == len(data) // HOLDOUT and len(train) + len(held) == len(data) and data.has_aligned
+    translator = load_translator(out / "generator.pt", BevGrid(300, 300, 0.5))
+    assert str(drive / "bag") in " ".join(translator.metadata["data"]["sources"])
+    assert translator.metadata["tta"] == 4
+    choice = json.loads((out / "checkpoint_choice.json").read_text())
+    assert set(choice["held_out_ncc"]) == {"1"} and np.isfinite(choice["raw_radar_ncc"])
+    # again with more epochs: the raw calibration and the dataset are kept, training resumes at epoch 2
+    raw_file, first = out / "raw" / "result_0.json", out / "train" / "checkpoint_epoch_1.pt"
+    stamps = (raw_file.stat().st_mtime_ns, (out / "dataset.npz").stat().st_mtime_ns, first.stat().st_mtime_ns)
+    assert main(args + ["--epochs", "2"]) == 0
+    assert stamps == (raw_file.stat().st_mtime_ns, (out / "dataset.npz").stat().st_mtime_ns, first.stat().st_mtime_ns)
+    history = json.loads(__import__("torch").load(out / "train" / "latest.pt", weights_only=True)["history"])
+    assert [h["epoch"] for h in history] == [1, 2]
+    assert set(json.loads((out / "checkpoint_choice.json").read_text())["held_out_ncc"]) == {"1", "2"}
+    # nothing left to do: nothing is done again
+    model_stamp = (out / "generator.pt").stat().st_mtime_ns
+    assert main(args + ["--epochs", "2"]) == 0
+    assert (out / "generator.pt").stat().st_mtime_ns == model_stamp
+    assert "raw radar" in capsys.readouterr().out
+
+
+def test_self_train_says_what_is_wrong_in_one_line(tmp_path, capsys):
+    from radar_lidar_calib.datasets.bag import BagWriter
+    from radar_lidar_calib.gan.self_train import self_train
+
+    with pytest.raises(ConfigError, match="not found"):
+        self_train([tmp_path / "nothing"], tmp_path / "out", {})
+    with BagWriter(tmp_path / "empty", "mcap"):
+        pass  # a bag without a message
+    assert main(["self-train", str(tmp_path / "empty"), "--out", str(tmp_path / "out"), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "empty: radar topic = /radar/polar; expected one of the bag's topics: none" in err[0]
