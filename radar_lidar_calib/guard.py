@@ -27,8 +27,10 @@ GUARD_PIXELS, GUARD_YAW = 2.0, np.radians(1.5)
 GUARD_BLUR = 1.5
 #: fraction of a translated image's cells above 0.05 under which it is empty (nothing drawn)
 MIN_LIT = 1e-4
-#: after this many guarded pairs, more than MISFIT_SHARE of them falling back: the model does not fit
-MISFIT_PAIRS, MISFIT_SHARE = 8, 0.5
+#: after this many guarded registrations, more than MISFIT_SHARE of them falling back: the model does not
+#: fit (not fewer: the bootstrap's first 8, searching every yaw, are the hardest, and a model that fits
+#: can lose most of them)
+MISFIT_PAIRS, MISFIT_SHARE = 16, 0.5
 
 
 def lit_fraction(image: np.ndarray, level: float = 0.05) -> float:

@@ -57,8 +57,8 @@ def test_the_rules():
     assert poses_agree((0, 0, 0), (1.9, 0, 0), 1.0) and not poses_agree((0, 0, 0), (0, 0, np.radians(1.6)), 0.5)
     assert not poses_agree((0, 0, np.pi - 0.01), (0, 0, -np.pi + 0.1), 0.5)
     assert poses_agree((0, 0, np.pi - 0.01), (0, 0, -np.pi + 0.01), 0.5)
-    assert misfit_advice(7, 7) == ""  # too few pairs tell
-    assert misfit_advice(4, 8) == "" and "self-train" in misfit_advice(5, 8)
+    assert misfit_advice(15, 15) == ""  # too few pairs tell
+    assert misfit_advice(8, 16) == "" and "self-train" in misfit_advice(9, 16)
 
 
 def test_a_mirrored_translation_falls_back_to_the_raw_radar(drive, tmp_path):
@@ -109,17 +109,17 @@ def test_the_calibrator_counts_the_fallbacks_and_tells_a_misfit_once(drive, tmp_
     mirror = _model(Mirror(), tmp_path, "mirror")
     cal = Calibrator({**params, "calibration.initial_guess": list(truth)}, mirror, "phase")
     assert cal.guard
-    for p in pairs[:8]:
+    for p in pairs[:8] * 2:
         cal.process(p)
     r = cal.result()
-    assert r["translator_fallbacks"] == r["translator_guarded"] == 8
+    assert r["translator_fallbacks"] == r["translator_guarded"] == 16
     assert "does not fit this radar" in r["advice"] and "self-train" in r["advice"]
     assert "does not fit" in cal.misfit_once() and cal.misfit_once() == ""
     assert abs(r["x"] - truth[0]) < 0.5 and abs(r["y"] - truth[1]) < 0.5  # the raw radar's estimate stands
     # the counts survive a restart
     again = Calibrator({**params, "calibration.initial_guess": list(truth)}, mirror, "phase")
     again.restore(cal.state())
-    assert again.result()["translator_fallbacks"] == 8
+    assert again.result()["translator_fallbacks"] == 16
     # off, and for filters and the raw radar, there is no guard
     assert not Calibrator({**params, "calibration.translator_guard": False}, mirror).guard
     assert not Calibrator(params).guard and Calibrator(params).result()["translator_fallbacks"] == 0

@@ -370,9 +370,9 @@ def test_when_registration_is_slower_the_oldest_waiting_pair_is_dropped_and_coun
         # the translator guard's counts and its misfit line go out on /diagnostics too
         values = node.diagnostics_values()
         assert values["translator_fallbacks"] == values["translator_guarded"] == 0 and "does not fit" not in values["advice"]
-        node.cal.fallbacks.update(guarded=10, fallbacks=9)
+        node.cal.fallbacks.update(guarded=20, fallbacks=18)
         values = node.diagnostics_values()
-        assert values["translator_fallbacks"] == 9 and "does not fit this radar: 9 of 10" in values["advice"]
+        assert values["translator_fallbacks"] == 18 and "does not fit this radar: 18 of 20" in values["advice"]
     finally:
         node.close()
         node.destroy_node()
