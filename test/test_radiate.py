@@ -92,3 +92,21 @@ def test_kiss_icp_missing_says_so_once_and_falls_back(monkeypatch):
     assert ego.source == "none" and not ego.waiting
     assert said == ["odometry.source lidar: KISS-ICP is not installed (pip install kiss-icp); no odometry: the "
                     "scans are deskewed by the IMU alone, if there is one"]
+
+
+def test_the_shipped_generator_holds_on_this_real_radar(radiate, tmp_path):
+    """RADIATE was held out from the generator's training (its radar domain: simulated drives and the
+    Oxford and Boreas-RT scans): through it, most pairs are registered on the translation itself, and
+    the estimate is the raw radar's in yaw and across the track."""
+    assert main(["calibrate", str(radiate), "--output", str(tmp_path / "raw.json"), "--quiet"]) == 0
+    assert main(["calibrate", str(radiate), "--translator", "cyclegan", "--output", str(tmp_path / "gan.json"),
+                 "--quiet"]) == 0
+    raw, gan = (json.loads((tmp_path / f"{n}.json").read_text()) for n in ("raw", "gan"))
+    assert gan["pairs_used"] >= 12 and gan["pairs_total"] == 17
+    assert abs(math.degrees(gan["yaw"] - raw["yaw"])) < 1.0 and abs(gan["x"] - raw["x"]) < 0.15
+    assert gan["translator_guarded"] >= 17 and gan["translator_fallbacks"] <= 0.25 * gan["translator_guarded"]
+    assert "does not fit" not in gan["advice"] and raw["translator_fallbacks"] == raw["translator_guarded"] == 0
+    from radar_lidar_calib.translate import default_model_path, read_metadata
+
+    sources = " ".join(read_metadata(default_model_path())["data"]["sources"])
+    assert "radiate" not in sources.lower() and "oxford" in sources.lower()  # held out, and real radar was in
