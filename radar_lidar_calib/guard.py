@@ -1,14 +1,14 @@
 """The translator guard: per pair, whether a learned translation kept the radar's structure.
 
 A generator trained on another radar can destroy the structure of a scan (draw nothing, or draw
-walls where there are none): its registration then lands metres away, or turned. The guard
-registers the raw radar BEV too (phase correlation, the same yaw search), and where the two poses
-differ by more than :data:`GUARD_PIXELS` / :data:`GUARD_YAW` it asks the raw radar itself which
-pose is right: the mutual information of the raw radar BEV with the LiDAR BEV at either pose (both
-images blurred by :data:`GUARD_BLUR` px, so that a pose a pixel off is not punished). A pair whose
-translated pose loses, or whose translation is empty, is registered on the raw radar instead and
-counted (``translator_fallbacks``). A model that loses on most pairs does not fit the radar
-(:func:`misfit_advice`).
+walls where there are none): its registration then lands metres away, or turned. With the guard,
+``pipeline.register_pair`` registers the raw radar BEV too (phase correlation, the same yaw
+search), and where the two poses differ by more than :data:`GUARD_PIXELS` / :data:`GUARD_YAW` the
+raw radar itself says which pose is right: the mutual information of the raw radar BEV with the
+LiDAR BEV at either pose (both images blurred by :data:`GUARD_BLUR` px, so that a pose a pixel off
+is not punished). A pair whose translated pose loses, or whose translation is empty, is registered
+on the raw radar instead and counted (``translator_fallbacks``). A model that loses on most pairs
+does not fit the radar (:func:`misfit_advice`).
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from .bev import BevGrid
-from .register import Registration, _MiCost, phase_register, wrap_angle
+from .register import _MiCost, wrap_angle
 
 #: px of the BEV grid, rad: a translated pair's pose and the raw radar's own pose within this agree
 #: (no further test). Tight, because after the bootstrap a registration is held within
@@ -36,16 +36,6 @@ MISFIT_PAIRS, MISFIT_SHARE = 16, 0.5
 def lit_fraction(image: np.ndarray, level: float = 0.05) -> float:
     """Fraction of the cells of a BEV in [0, 1] above ``level``."""
     return float(np.count_nonzero(np.asarray(image) > level)) / max(1, np.asarray(image).size)
-
-
-def coarse_registration(radar_bev: np.ndarray, lidar_bev: np.ndarray, grid: BevGrid, start,
-                        yaw_window: float) -> Registration:
-    """Phase correlation of a radar BEV (raw or translated) onto the LiDAR BEV: every yaw without a
-    ``start``, else +- 10 deg (at most ``yaw_window``) around its yaw."""
-    if start is None:
-        return phase_register(radar_bev, lidar_bev, grid)
-    return phase_register(radar_bev, lidar_bev, grid, yaw_center=float(start[2]),
-                          yaw_window=min(yaw_window, np.radians(10.0)))
 
 
 def poses_agree(a, b, resolution: float) -> bool:

@@ -29,8 +29,8 @@ import numpy as np
 
 from .bev import BevGrid
 from .frontend import BevPair, MotionFrontEnd
-from .guard import MIN_LIT, coarse_registration, lit_fraction, misfit_advice, translation_kept
-from .register import mi_register
+from .guard import MIN_LIT, lit_fraction, misfit_advice, translation_kept
+from .register import Registration, mi_register, phase_register
 from .statistics import (TABLE_COLUMNS, Measurement, RunningStatistics, StatisticsConfig, circular_median,
                          padded_table, wrap)
 
@@ -100,6 +100,15 @@ def register_pair(translator, grid, method: str, window, yaw_window: float, rada
         if not translation_kept(radar, reg[:3], (coarse.x, coarse.y, coarse.yaw), raw, lidar_bev, grid):
             return _refined(raw, lidar_bev, grid, method, window, coarse, fallback=True)
     return reg
+
+
+def coarse_registration(radar_bev, lidar_bev, grid: BevGrid, start, yaw_window: float) -> Registration:
+    """Phase correlation of a radar BEV (raw or translated) onto the LiDAR BEV: every yaw without a
+    ``start``, else +- 10 deg (at most ``yaw_window``) around its yaw."""
+    if start is None:
+        return phase_register(radar_bev, lidar_bev, grid)
+    return phase_register(radar_bev, lidar_bev, grid, yaw_center=float(start[2]),
+                          yaw_window=min(yaw_window, np.radians(10.0)))
 
 
 def _refined(radar, lidar_bev, grid, method, window, coarse, fallback: bool = False) -> PairRegistration:
@@ -276,6 +285,10 @@ class Calibrator:
         """'' while the translator fits; else the line that says it does not (:func:`.guard.misfit_advice`)."""
         return misfit_advice(self.fallbacks["fallbacks"], self.fallbacks["guarded"])
 
+    def advice(self, summary: dict) -> str:
+        """What the data could not tell (the statistics' ``summary``), after the translator's misfit."""
+        return "; ".join(a for a in (self.translator_advice(), summary["advice"]) if a)
+
     def misfit_once(self) -> str:
         """:meth:`translator_advice` the first time it says something, else '' (the line is told once)."""
         line = "" if self.misfit_reported else self.translator_advice()
@@ -387,7 +400,6 @@ class Calibrator:
         keeps them in :meth:`state` instead)."""
         s = self.stats.summary()
         est = s["estimate"]
-        misfit = self.translator_advice()
         return {
             "x": est[0], "y": est[1], "yaw": est[2],
             "std": dict(zip(("x", "y", "yaw"), s["std"])),
@@ -399,7 +411,7 @@ class Calibrator:
             "pairs_used": s["pairs_used"],
             "pairs_total": s["pairs_total"] + self._outside() + self.restored["outside"],
             "converged": s["converged"],
-            "advice": "; ".join(a for a in (misfit, s["advice"]) if a),
+            "advice": self.advice(s),
             "translator_fallbacks": self.fallbacks["fallbacks"],
             "translator_guarded": self.fallbacks["guarded"],
             "parent_frame": str(self.params.get("lidar_frame", "lidar")),

@@ -500,7 +500,7 @@ class CalibrationNode(Node):
             "time_offset_compensated_ms": 1e3 * float(self.cal.frontend.time_offset),
             "time_offset_observable": s["time_offset_observable"],
             "time_offset_in_window": s["time_offset_in_window"],
-            "advice": "; ".join(a for a in (self.cal.translator_advice(), s["advice"]) if a),
+            "advice": self.cal.advice(s),
             "translator_fallbacks": self.cal.fallbacks["fallbacks"], "translator_guarded": self.cal.fallbacks["guarded"],
             "standard_error_x": s["standard_error"][0], "standard_error_y": s["standard_error"][1],
             "pairs_used": s["pairs_used"], "pairs_rejected": s["pairs_rejected"], "pairs_bootstrap": boot,
