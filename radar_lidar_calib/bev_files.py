@@ -16,8 +16,10 @@ RADAR_SUFFIXES = {".png"}
 LIDAR_SUFFIXES = {".bin", ".pcd", ".csv"}
 
 
-def bev_images(inputs, params: dict, layout, propagations) -> list[tuple[str, str, np.ndarray]]:
-    """(input, kind, image) for every input file: radar PNGs per propagation, LiDAR .bin/.pcd."""
+def bev_images(inputs, params: dict, layout, propagations,
+               sensors=("radar", "lidar")) -> list[tuple[str, str, np.ndarray]]:
+    """(input, kind, image) for every input file: radar PNGs per propagation, LiDAR .bin/.pcd; of a
+    RADIATE folder only the scans of ``sensors``."""
     from .datasets.radiate import is_radiate, radiate_samples, read_velodyne_csv
 
     grid = BevGrid.from_params(params)
@@ -25,7 +27,7 @@ def bev_images(inputs, params: dict, layout, propagations) -> list[tuple[str, st
     out = []
     for path in inputs:
         if is_radiate(path):  # a RADIATE sequence folder: every scan, named by its stamp
-            for sensor, scan in radiate_samples(path):
+            for sensor, scan in radiate_samples(path, sensors=sensors):
                 name = f"{Path(path).name}_{scan.stamp:.6f}"
                 if sensor == "radar":
                     out += [(name, f"radar_{prop}", polar_to_bev(scan, grid, prop)) for prop in propagations]

@@ -117,10 +117,17 @@ def radiate_records(folder: str | Path, regular_radar_stamps: bool = True):
     return sorted(records, key=lambda r: (r[1], r[2]))
 
 
-def radiate_samples(folder: str | Path, regular_radar_stamps: bool = True) -> Iterator[tuple[str, object]]:
-    """The folder's radar and LiDAR scans as (sensor, RadarScan | LidarScan), in arrival order."""
+def radiate_samples(folder: str | Path, regular_radar_stamps: bool = True,
+                    sensors=("radar", "lidar")) -> Iterator[tuple[str, object]]:
+    """The folder's scans of ``sensors`` as (sensor, RadarScan | LidarScan), in arrival order."""
     for stamp, _, sensor, path in radiate_records(folder, regular_radar_stamps):
-        yield sensor, read_radiate_radar(path, stamp) if sensor == "radar" else read_velodyne_csv(path, stamp)
+        if sensor in sensors:
+            yield sensor, read_radiate_radar(path, stamp) if sensor == "radar" else read_velodyne_csv(path, stamp)
+
+
+def with_own_parameters(params: dict, path) -> dict:
+    """``params`` with a RADIATE folder's own :data:`PARAMETERS` on top (as they are for anything else)."""
+    return {**params, **PARAMETERS} if is_radiate(path) else params
 
 
 def radiate_to_bag(folder: str | Path, out: str | Path, storage: str = "mcap", progress: bool = True) -> Path:

@@ -180,7 +180,7 @@ def domain_dataset(spec: str, params: dict) -> BevDataset:
     from ..bev import BevGrid
     from ..bev_files import bev_images
     from ..config import file_params
-    from ..datasets.radiate import PARAMETERS as RADIATE, is_radiate
+    from ..datasets.radiate import is_radiate, with_own_parameters
     from ..radar import RadarLayout
 
     domain, _, rest = spec.partition(":")
@@ -188,11 +188,11 @@ def domain_dataset(spec: str, params: dict) -> BevDataset:
     if domain not in DOMAINS or not path:
         raise ValueError(f"{spec!r}: a single-domain source is radar:PATH or lidar:PATH[:config=FILE]")
     given = file_params(option) if option else {}
-    params = {**params, **(RADIATE if is_radiate(path) else {}), **given}
+    params = {**with_own_parameters(params, path), **given}
     explicit = is_radiate(path) or any(k.startswith("radar.") for k in given)
     layout = RadarLayout.from_params(params) if explicit else None
     files = domain_files(path, domain)
-    images = [img for _, kind, img in bev_images(files, params, layout, [params["bev.radar_propagation"]])
+    images = [img for _, kind, img in bev_images(files, params, layout, [params["bev.radar_propagation"]], (domain,))
               if kind.startswith(domain)]
     if not images:
         raise ValueError(f"{spec}: no {domain} scans found")
@@ -218,8 +218,8 @@ def load_inputs(inputs, params: dict, progress: bool = False, extrinsic=None) ->
         elif item.endswith(".npz"):
             parts.append(BevDataset.load(item))
         else:
-            from ..datasets.radiate import PARAMETERS as RADIATE, is_radiate
+            from ..datasets.radiate import with_own_parameters
 
-            own = {**params, **RADIATE} if is_radiate(item) else params
-            parts.append(recording_dataset(item, own, extrinsic=extrinsic, progress=progress))
+            parts.append(recording_dataset(item, with_own_parameters(params, item), extrinsic=extrinsic,
+                                           progress=progress))
     return BevDataset.concatenate(parts)
