@@ -69,12 +69,17 @@ def warp(image: np.ndarray, grid: BevGrid, x: float, y: float, yaw: float,
 
 
 def ncc(a: np.ndarray, b: np.ndarray) -> float:
-    """Zero-mean normalised cross-correlation of two images (-1 .. 1)."""
-    a = np.asarray(a, np.float64).ravel()
-    b = np.asarray(b, np.float64).ravel()
-    a, b = a - a.mean(), b - b.mean()
-    den = np.sqrt(float(a @ a) * float(b @ b))
-    return float(a @ b / den) if den > 0 else 0.0
+    """Zero-mean normalised cross-correlation of two images (-1 .. 1; 0 when either is flat):
+    centred in the images' own float type, then BLAS dot products (8 x faster than centring in
+    float64 on 300 x 300; the same to 1e-6)."""
+    a, b = np.asarray(a), np.asarray(b)
+    if a.dtype.kind != "f" or b.dtype != a.dtype:
+        a, b = a.astype(np.float64), b.astype(np.float64)
+    a, b = a.ravel(), b.ravel()
+    a = a - a.dtype.type(a.mean(dtype=np.float64))
+    b = b - b.dtype.type(b.mean(dtype=np.float64))
+    den = np.sqrt(float(np.dot(a, a)) * float(np.dot(b, b)))
+    return float(np.clip(np.dot(a, b) / den, -1.0, 1.0)) if den > 0 else 0.0
 
 
 def _phase(a: np.ndarray, b: np.ndarray, window: np.ndarray, grid: BevGrid, yaw: float):
@@ -87,18 +92,75 @@ def _phase(a: np.ndarray, b: np.ndarray, window: np.ndarray, grid: BevGrid, yaw:
     return du, dv, ncc(aligned, b)
 
 
+#: the azimuth correlation (:func:`azimuth_correlation`): 1 deg bins, rings from this radius (m) out
+AZIMUTH_BINS, AZIMUTH_MIN_RADIUS = 360, 5.0
+#: rad: the yaw candidates of :func:`yaw_candidates` are at least this far apart
+CANDIDATE_SEPARATION = np.radians(4.0)
+
+
+def azimuth_correlation(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid) -> np.ndarray:
+    """(AZIMUTH_BINS,) how well the LiDAR image matches the radar image turned by yaw = 2 pi k /
+    AZIMUTH_BINS (rad, k the index): both resampled in polar coordinates about their sensor (the
+    image centre), each ring from AZIMUTH_MIN_RADIUS out made zero-mean, and the rings' circular
+    cross-correlations over azimuth summed, each weighted by its radius (one FFT per ring). A
+    turn of the radar image is a shift in azimuth; the translation between the sensors only
+    smears it, by about its length over the ring's radius (rad), hence the weights: its peaks are
+    the yaw candidates of a full-circle search."""
+    n_r = min(grid.rows, grid.cols) // 2
+    first = int(np.ceil(AZIMUTH_MIN_RADIUS / grid.resolution))
+    weight = np.sqrt(np.arange(first, n_r, dtype=np.float32))[:, None]  # in each image: the product weighs r
+    rings = []
+    for img in (radar, lidar):
+        polar = cv2.warpPolar(np.asarray(img, np.float32), (n_r, AZIMUTH_BINS), (grid.cols / 2, grid.rows / 2),
+                              n_r, cv2.INTER_LINEAR + cv2.WARP_POLAR_LINEAR)  # rows: azimuth, columns: radius (px)
+        ring = np.ascontiguousarray(polar[:, first:].T)
+        ring = (ring - ring.mean(axis=1, keepdims=True)) * weight
+        rings.append(cv2.dft(ring, flags=cv2.DFT_ROWS | cv2.DFT_COMPLEX_OUTPUT))
+    cross = cv2.mulSpectrums(rings[0], rings[1], cv2.DFT_ROWS, conjB=True).sum(axis=0, keepdims=True)
+    # warpPolar's azimuth runs clockwise in the image (row 0 forward, column 0 left), which is
+    # counterclockwise about the BEV's z: the radar ring a(t - yaw) correlates at index yaw
+    return cv2.idft(cross, flags=cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE).ravel()
+
+
+def yaw_candidates(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, n: int = 4, yaw_center: float = 0.0,
+                   yaw_window: float = np.pi) -> np.ndarray:
+    """The ``n`` best yaws (rad) of :func:`azimuth_correlation` within ``yaw_center +-
+    yaw_window``, best first, at least CANDIDATE_SEPARATION apart, each at the vertex of the
+    parabola through its bin and the two beside it."""
+    from scipy.ndimage import maximum_filter1d
+
+    cc = azimuth_correlation(radar, lidar, grid)
+    step = 2 * np.pi / len(cc)
+    yaws = np.arange(len(cc)) * step
+    inside = np.abs(wrap_angle(yaws - yaw_center)) <= yaw_window + 0.5 * step
+    span = max(1, int(round(CANDIDATE_SEPARATION / step)))
+    peaks = np.flatnonzero(inside & (cc >= maximum_filter1d(cc, 2 * span + 1, mode="wrap")))
+    peaks = peaks[np.argsort(-cc[peaks], kind="stable")][:n]
+    fm, f0, fp = cc[(peaks - 1) % len(cc)], cc[peaks], cc[(peaks + 1) % len(cc)]
+    curvature = fm - 2 * f0 + fp
+    offset = np.where(curvature < 0, 0.5 * (fm - fp) / np.where(curvature < 0, curvature, -1.0), 0.0)
+    return wrap_angle(yaws[peaks] + np.clip(offset, -0.5, 0.5) * step)
+
+
 def phase_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, yaw_center: float = 0.0,
-                   yaw_window: float = np.pi, yaw_step: float = np.radians(2.0)) -> Registration:
+                   yaw_window: float = np.pi, yaw_step: float = np.radians(2.0),
+                   search: str = "azimuth") -> Registration:
     """Rotation search with phase correlation for the translation (see the module docstring).
 
     ``yaw_window`` (rad): search ``yaw_center +- yaw_window`` (pi: any yaw, e.g. MulRan's
-    backwards LiDAR); the best candidate is refined twice, each time at the vertex of the
-    parabola through it and its neighbours at +- half and +- an eighth of ``yaw_step`` (6 phase
-    correlations, where a scan at a tenth of the step took 21).
+    backwards LiDAR). ``search`` ``azimuth``: the candidates are the best peaks of
+    :func:`azimuth_correlation` in the window (and, in a window, its centre), then from the best
+    one ``yaw_step`` at a time while the score rises (a peak the translation smeared, e.g. a
+    radar 3 m from the LiDAR among parked cars): about 10-14 phase correlations for any window;
+    ``exhaustive``: every ``yaw_step`` over the window (180 for the full circle). The best is
+    refined twice, each time at the vertex of the parabola through it and its neighbours at +-
+    half and +- an eighth of ``yaw_step``.
     """
+    if search not in SEARCHES:
+        raise ValueError(f"search {search!r} is not one of {SEARCHES}")
     a = np.asarray(radar, np.float32)
     b = np.asarray(lidar, np.float32)
-    window = cv2.createHanningWindow((grid.cols, grid.rows), cv2.CV_32F)
+    window = _hanning(grid.rows, grid.cols)
     best = (-1.0, 0.0, 0.0, 0.0)
 
     scores: dict[float, float] = {}
@@ -111,9 +173,24 @@ def phase_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, yaw_cent
                 best = (scores[yaw], yaw, du, dv)
         return scores[yaw]
 
-    n = max(1, int(np.ceil(2 * yaw_window / yaw_step)))
-    for yaw in yaw_center + np.linspace(-yaw_window, yaw_window, n, endpoint=yaw_window < np.pi):
+    full = yaw_window >= np.pi
+    if search == "azimuth":
+        candidates = yaw_candidates(a, b, grid, 4 if full else 2, yaw_center, yaw_window)
+        if not full:  # the window's own centre (the prediction) competes too
+            candidates = np.append(candidates, yaw_center)
+    else:
+        n = max(1, int(np.ceil(2 * yaw_window / yaw_step)))
+        candidates = yaw_center + np.linspace(-yaw_window, yaw_window, n, endpoint=not full)
+    for yaw in candidates:
         score(float(yaw))
+    if search == "azimuth":  # climb from the best candidate, a step at a time, while the score rises
+        c = best[1]
+        inside = [d for d in (yaw_step, -yaw_step) if full or abs(c + d - yaw_center) <= yaw_window]
+        d = max(inside, key=lambda d: score(c + d), default=0.0)
+        for _ in range(CLIMB_STEPS if d else 0):
+            if (not full and abs(c + d - yaw_center) > yaw_window) or score(c + d) <= score(c):
+                break
+            c += d
     for d in (yaw_step / 2, yaw_step / 8):  # refine: the vertex of the parabola through the best and +- d
         c = best[1]
         f0, fm, fp = score(c), score(c - d), score(c + d)
@@ -126,6 +203,18 @@ def phase_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, yaw_cent
     # the rotation in warp() is about the sensor (the image centre), so the shift is the translation
     return Registration(float(x), float(y), float(wrap_angle(yaw)), float(response),
                         np.array([grid.resolution / 4, grid.resolution / 4, yaw_step / 20]), "phase")
+
+
+SEARCHES = ("azimuth", "exhaustive")
+#: at most this many steps of ``yaw_step`` climbed from the best azimuth candidate
+CLIMB_STEPS = 5
+
+
+@lru_cache(maxsize=8)
+def _hanning(rows: int, cols: int) -> np.ndarray:
+    window = cv2.createHanningWindow((cols, rows), cv2.CV_32F)
+    window.flags.writeable = False
+    return window
 
 
 # --------------------------------------------------------------------------- mutual information

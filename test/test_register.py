@@ -164,3 +164,91 @@ def test_the_registration_score_is_the_pearson_correlation():
     b = (0.5 * a + rng.normal(0, 0.2, a.shape) + 7).astype(np.float32)
     assert ncc(a, b) == pytest.approx(np.corrcoef(a.ravel(), b.ravel())[0, 1], rel=1e-6)
     assert ncc(a, np.full_like(a, 3.0)) == 0.0  # nothing to correlate with
+
+
+def _counted_phase_correlations(monkeypatch):
+    import radar_lidar_calib.register as register
+
+    calls = []
+    real = register.cv2.phaseCorrelate
+    monkeypatch.setattr(register.cv2, "phaseCorrelate", lambda *a: calls.append(1) or real(*a))
+    return calls
+
+
+def _searched(pairs, truth, monkeypatch):
+    """Per pair, the yaw error (deg) of the azimuth and exhaustive full-circle searches, and the
+    phase correlations each took (on average)."""
+    calls = _counted_phase_correlations(monkeypatch)
+    err, cost = {"azimuth": [], "exhaustive": []}, {}
+    for search in err:
+        del calls[:]
+        for (radar, lidar), yaw in zip(pairs, truth):
+            reg = phase_register(radar, lidar, GRID, search=search)
+            err[search].append(np.degrees(np.angle(np.exp(1j * (reg.yaw - yaw)))))
+        cost[search] = len(calls) / len(pairs)
+    return {k: np.abs(v) for k, v in err.items()}, cost
+
+
+@pytest.mark.parametrize("scene,rig", [("street_canyon", "mulran"), ("parking_lot", "large_offset"),
+                                       ("feature_poor_road", "sideways")])
+def test_the_azimuth_search_is_as_accurate_as_the_exhaustive_one_at_a_tenth_of_the_cost(scene, rig, monkeypatch):
+    """A full-circle yaw search from the azimuth correlation's candidates, on simulated pairs of
+    three rigs (a radar behind, 3 m beside and 90 deg to the LiDAR): the yaw as close to the truth
+    as every-2-deg phase correlation finds it, with about 12 phase correlations instead of 186."""
+    from radar_lidar_calib.config import defaults
+    from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
+    from radar_lidar_calib.datasets.sources import simulation_samples
+    from radar_lidar_calib.pipeline import Calibrator
+    from radar_lidar_calib.transforms import planar
+
+    sim = Simulation(SimConfig(scene=scene, duration=3.0, seed=5, rig=rig))
+    cal = Calibrator({**defaults(), **sim.parameters()}, None, "phase", keep_pairs=8)
+    for sensor, sample in simulation_samples(sim, pairable_only=0.05):
+        cal.add(sensor, sample)
+    pairs = [(p.radar_bev, p.lidar_bev) for p, _ in cal.last_pairs]
+    assert len(pairs) >= 5
+    err, cost = _searched(pairs, [planar(sim.rig.T_lidar_radar)[2]] * len(pairs), monkeypatch)
+    ok = err["exhaustive"] < 5  # pairs the exhaustive search gets (a feature-poor road flips one)
+    assert ok.sum() >= len(pairs) - 1
+    assert np.all(err["azimuth"][ok] < err["exhaustive"][ok] + 0.5), err
+    assert np.median(err["azimuth"]) < np.median(err["exhaustive"]) + 0.1, err
+    assert cost["exhaustive"] >= 180 and cost["azimuth"] <= 20, cost
+
+
+def test_the_azimuth_search_on_real_radar_and_lidar_and_on_turned_oxford_scans(samples, monkeypatch):
+    """RADIATE (a real Navtech and HDL-32E): per pair, the azimuth search's yaw is as close to the
+    drive's calibrated yaw (raw radar, MI, every pair) as the exhaustive search's, at a tenth of
+    the phase correlations; Oxford: a scan registered onto the next one turned by a known yaw
+    (their own motion is under a degree) lands on that yaw, through any angle."""
+    from radar_lidar_calib.bev import BevGrid
+    from radar_lidar_calib.config import defaults
+    from radar_lidar_calib.datasets.radiate import PARAMETERS
+    from radar_lidar_calib.datasets.sources import recording_samples
+    from radar_lidar_calib.pipeline import Calibrator
+    from radar_lidar_calib.radar import polar_to_bev, read_radar_png
+
+    if not samples.get("radiate") or len(samples.get("oxford", [])) < 4:
+        pytest.skip("no RADIATE or Oxford sample in ../shared/data")
+    params = {**defaults(), **PARAMETERS}
+    assert BevGrid.from_params(params) == GRID
+    cal = Calibrator(params, None, "mi", keep_pairs=20)
+    for sensor, sample in recording_samples(samples["radiate"][0], params):
+        cal.add(sensor, sample)
+    cal.flush()
+    reference = cal.result()["yaw"]
+    pairs = [(p.radar_bev, p.lidar_bev) for p, _ in cal.last_pairs]
+    assert len(pairs) >= 12 and np.isfinite(reference)
+    err, cost = _searched(pairs, [reference] * len(pairs), monkeypatch)
+    assert np.median(err["azimuth"]) < np.median(err["exhaustive"]) + 0.2 and err["azimuth"].max() < 3.0, err
+    assert cost["exhaustive"] >= 180 and cost["azimuth"] <= 20, cost
+    # Oxford: scan k onto scan k + 1 turned by a known yaw
+    files = samples["oxford"][:4]
+    grid = BevGrid(300, 300, 0.5)
+    bevs = [polar_to_bev(read_radar_png(f), grid, "forward") for f in files]
+    for k, turn in enumerate(np.radians([37.0, -121.0, 178.0])):
+        lidar_like = warp(bevs[k + 1], grid, 0.0, 0.0, turn)
+        reg = phase_register(bevs[k], lidar_like, grid)
+        exhaustive = phase_register(bevs[k], lidar_like, grid, search="exhaustive")
+        assert abs(np.degrees(np.angle(np.exp(1j * (reg.yaw - exhaustive.yaw))))) < 1.0, (k, reg, exhaustive)
+        assert reg.score > 0.98 * exhaustive.score, (k, reg, exhaustive)
+        assert abs(np.degrees(np.angle(np.exp(1j * (reg.yaw - turn))))) < 3.0, (k, reg)  # and their own motion, small
