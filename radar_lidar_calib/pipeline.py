@@ -468,14 +468,31 @@ def init_registration_worker(params: dict) -> None:
     global _WORKER
     import signal
 
-    import torch
-
     from .nodes.common import fixed_mmap_threshold
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the node, which stops this process
-    torch.set_num_threads(1)
+    if params.get("calibration.translator") in ("cyclegan", "cnn"):  # a model: torch, on one thread
+        import torch
+
+        torch.set_num_threads(1)
     fixed_mmap_threshold()
     _WORKER = Registrar(params)
+
+
+def warm_registration_worker() -> float:
+    """In a worker made by :func:`init_registration_worker`, before the first pair: its translator
+    made (a model loaded) and one registration of a synthetic pair, so that the first real pair
+    pays no start-up (imports, caches; seconds on a 2-core machine). Returns the s it took."""
+    import time
+
+    t = time.perf_counter()
+    p = _WORKER.params
+    grid = BevGrid.from_params(p)
+    rng = np.random.default_rng(0)
+    lidar = np.zeros(grid.shape, np.float32)
+    lidar[rng.integers(0, grid.rows, 300), rng.integers(0, grid.cols, 300)] = 1.0
+    _WORKER(np.roll(lidar, 2, axis=0), lidar, None)
+    return time.perf_counter() - t
 
 
 def register_in_worker(radar_bev, lidar_bev, start):

@@ -311,6 +311,37 @@ def test_bag_player_keeps_the_timing_with_rate_start_and_clock(ros, tmp_path, ro
     assert len(clock) >= 100 and clock[-1] == pytest.approx(stamps[-1])
 
 
+def test_a_best_effort_subscriber_gets_every_large_scan_bag_player_plays(ros, tmp_path):
+    """Radar-sized images (1.3 MB) at 8 Hz played into a sensor-data (best effort) subscription, as
+    radar_bev_node's: every one arrives. The package's transport (bag_player and the nodes) gives
+    Fast DDS's shared memory a 32 MB segment; with its 512 kB one three in four were lost here."""
+    from radar_lidar_calib.datasets.bag import BagWriter
+    from radar_lidar_calib.messages import image_message, message_types
+    from radar_lidar_calib.nodes.common import sensor_qos
+    from sensor_msgs.msg import Image
+
+    n, types = 24, message_types("rosbags")
+    scan = np.random.default_rng(0).integers(0, 255, (400, 3360), dtype=np.uint8)
+    with BagWriter(tmp_path / "radar") as w:
+        for k in range(n):
+            ns = 1_600_000_000_000_000_000 + k * 125_000_000
+            w.write("/radar/polar", "sensor_msgs/msg/Image", ns, image_message(scan, ns * 1e-9, "radar", types))
+    ros()
+    node = rclpy.create_node("best_effort_check")
+    got = []
+    node.create_subscription(Image, "/radar/polar", lambda m: got.append(len(m.data)), sensor_qos(defaults(), 5))
+    player = subprocess.Popen([str(BIN / "bag_player"), str(tmp_path / "radar"), "--wait-for-subscribers", "20",
+                               "--quiet"], stderr=subprocess.PIPE, text=True)
+    end = time.monotonic() + 60
+    while player.poll() is None and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.02)
+    for _ in range(20):
+        rclpy.spin_once(node, timeout_sec=0.05)
+    node.destroy_node()
+    assert player.returncode == 0, player.stderr.read()
+    assert defaults()["node.sensor_qos"] == "sensor_data" and got == [scan.size] * n, (len(got), n)
+
+
 def test_bag_player_names_the_topics_of_the_bag_for_a_wrong_one(tmp_path):
     _imu_bag(tmp_path / "imu", seconds=0.1)
     out = subprocess.run([str(BIN / "bag_player"), str(tmp_path / "imu"), "--topics", "/imu"],
@@ -362,10 +393,16 @@ def test_when_registration_is_slower_the_oldest_waiting_pair_is_dropped_and_coun
         blank = np.zeros((300, 300), np.float32)
         pairs = [BevPair(float(k), blank, blank, float(k), float(k), "none") for k in range(5)]
         with node.wake:  # the worker cannot take one meanwhile: registration is "slower" than the input
-            for p in pairs:
+            for p in pairs:  # during the bootstrap the queue holds its 8 pairs: none is dropped
                 node._enqueue(p)
             waiting = [p.stamp for _, p in node.queue]
-        assert waiting == [3.0, 4.0] and node.counts["pairs_dropped"] == 3
+            node.queue.clear()
+            node.cal.bootstrap = None  # as once the bootstrap found the mounting
+            for p in pairs:
+                node._enqueue(p)
+            after = [p.stamp for _, p in node.queue]
+        assert waiting == [0.0, 1.0, 2.0, 3.0, 4.0] and node.cal.bootstrap_pairs == 8
+        assert after == [3.0, 4.0] and node.counts["pairs_dropped"] == 3
         assert node.diagnostics_values()["pairs_dropped"] == 3
         # the translator guard's counts and its misfit line go out on /diagnostics too
         values = node.diagnostics_values()
@@ -437,7 +474,8 @@ def test_a_burst_of_images_does_not_stay_resident_under_the_package_profile():
 
 def test_the_processes_that_hold_the_estimate_free_their_payloads(monkeypatch):
     """calibration_node and calibration_stack start with the profile; the BEV and trajectory nodes
-    (20 Hz clouds: new pages for every 4 MB payload cost CPU) keep rmw_fastrtps's defaults."""
+    (20 Hz clouds: new pages for every 4 MB payload cost CPU) keep rmw_fastrtps's memory policies
+    (the package's transport only)."""
     from radar_lidar_calib.nodes import (calibration_node, calibration_stack, lidar_bev_node, radar_bev_node,
                                          trajectory_node)
 
@@ -450,8 +488,8 @@ def test_the_processes_that_hold_the_estimate_free_their_payloads(monkeypatch):
 
 @pytest.mark.parametrize("free_payloads", [True, False])
 def test_main_for_sets_the_profile_before_rclpy_init_only_when_asked(monkeypatch, free_payloads):
-    """What rclpy.init (where the participant is made) sees: the package's profile, or no Fast DDS
-    setting at all."""
+    """What rclpy.init (where the participant is made) sees: the package's profile, or its transport
+    alone."""
     from radar_lidar_calib.nodes import common
 
     for key in common.FASTDDS_USER_SETTINGS:  # none set by the user; restored after the test
@@ -467,8 +505,11 @@ def test_main_for_sets_the_profile_before_rclpy_init_only_when_asked(monkeypatch
 
     assert common.main_for(Refuses, ["x"], "test", free_payloads=free_payloads) == 2
     profile = seen["FASTRTPS_DEFAULT_PROFILES_FILE"]
-    assert (profile is not None and Path(profile).name == "fastdds_profiles.xml"
-            and seen["RMW_FASTRTPS_USE_QOS_FROM_XML"] == "1") if free_payloads else not any(seen.values()), seen
+    if free_payloads:
+        assert Path(profile).name == "fastdds_profiles.xml" and seen["RMW_FASTRTPS_USE_QOS_FROM_XML"] == "1", seen
+    else:  # the transport only: rmw_fastrtps's own QoS and memory policies
+        assert Path(profile).name == "fastdds_transport.xml" and seen["RMW_FASTRTPS_USE_QOS_FROM_XML"] is None, seen
+    assert "<segment_size>33554432</segment_size>" in Path(profile).read_text()
 
 
 def test_in_bev_mode_the_bootstraps_pairs_are_registered_again_with_radar_bev_nodes_held_scans(ros):

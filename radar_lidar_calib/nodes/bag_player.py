@@ -164,6 +164,9 @@ def main(argv=None) -> int:
     except DecodeError as exc:
         print(f"bag_player: {exc}", file=sys.stderr)
         return 2
+    from .common import fastdds_profile
+
+    fastdds_profile(free_payloads=False)  # a segment that holds the scans: best-effort readers lose none
     rclpy.init(args=argv)
     node = rclpy.create_node("bag_player")
     try:

@@ -39,7 +39,8 @@ class BevNode(Node):
         self.poses = PoseBuffer()
         self.pending: deque = deque(maxlen=int(p["pairing.queue_size"]))
         self.deskew = bool(p["deskew.enabled"])
-        self.counts = {"published": 0, "deskewed": 0, "not_deskewed": 0, "dropped": 0}
+        self.counts = {"received": 0, "poses_received": 0, "published": 0, "deskewed": 0, "not_deskewed": 0,
+                       "dropped": 0}
         self.pub = self.create_publisher(self.types.Image, f"{self.sensor}/bev", 10)
         self.pub_diag = self.create_publisher(self.types.msg("diagnostic_msgs/msg/DiagnosticArray"), "/diagnostics", 10)
         steady_timer(self, float(p["node.diagnostics_period"]), self.publish_diagnostics)
@@ -58,6 +59,7 @@ class BevNode(Node):
 
     def on_scan(self, msg) -> None:
         topic = self.resolve_topic_name(self.in_topic)
+        self.counts["received"] += 1
         try:
             scan = self.decode(self.sensor, msg, topic)
         except Exception as exc:  # noqa: BLE001 -- a bad message costs itself, never the node
@@ -72,6 +74,7 @@ class BevNode(Node):
 
     def on_pose(self, msg) -> None:
         topic = self.resolve_topic_name(self.params["node.trajectory_topic"])
+        self.counts["poses_received"] += 1
         try:
             o = self.decode("odom", msg, topic)
         except Exception as exc:  # noqa: BLE001

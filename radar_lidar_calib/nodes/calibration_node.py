@@ -4,9 +4,11 @@ odometry in; the running estimate of T_lidar_radar out. It drives the same
 
 - The subscription callbacks only decode and queue; a front-end thread feeds the motion front
   end (pairs under ``t_max``, deskew, BEVs), so the executor never waits on computation.
-  Translation and registration run in a worker process (driven by a thread), fed by a queue of at most
+  Translation and registration run in a worker process (driven by a thread; started and warmed
+  up with the node, so the first pair waits for no import), fed by a queue of at most
   ``node.max_pending_pairs`` pairs: when it is full the **oldest waiting pair is dropped** (and
   counted), so the newest data is used, the queue never grows and the executor never stalls.
+  During the bootstrap it holds ``bootstrap_pairs``: the bootstrap drops none.
 - Published (``~`` = ``/radar_lidar_calibration``): ``~/extrinsic`` (TransformStamped) and
   ``~/extrinsic_pose`` (PoseWithCovarianceStamped), latched; ``~/measurement`` per accepted pair;
   ``/diagnostics`` every ``node.diagnostics_period``; debug images ``~/debug/{radar_bev,
@@ -21,9 +23,11 @@ odometry in; the running estimate of T_lidar_radar out. It drives the same
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing
 import queue
+import signal
 import threading
 import time
 from collections import deque
@@ -37,7 +41,8 @@ from ..bev import BevGrid, to_uint8
 from ..datasets.sources import DEFAULT_TOPICS, MSGTYPES, MessageDecoder
 from ..errors import ConfigError, DecodeError
 from ..messages import image_message, message_types
-from ..pipeline import KEEP_SOURCES, Calibrator, init_registration_worker, register_in_worker
+from ..pipeline import (KEEP_SOURCES, Calibrator, init_registration_worker, register_in_worker,
+                        warm_registration_worker)
 from ..plots import overlay_image
 from ..state_file import move_aside, read_state, write_state
 from ..transforms import quaternion
@@ -48,6 +53,26 @@ NAME = "radar_lidar_calibration"
 #: rest are dropped and counted (IMU, odometry and poses always go on: deskewing needs every one)
 SCANS = ("radar", "lidar", "radar_bev_raw", "radar_bev", "lidar_bev")
 SCANS_WAITING = 16
+
+
+@contextlib.contextmanager
+def _spawning_quietly():
+    """While the registration worker is spawned: SIGINT ignored (main thread only; a new Python
+    keeps an ignored SIGINT ignored, so a Ctrl-C to the process group while it imports is not its
+    end, nor a traceback in the log), and the node's script hidden from multiprocessing (the
+    worker imports the package's functions, not rclpy and the node again: a second less)."""
+    import __main__
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
+    script = __main__.__dict__.pop("__file__", None) if getattr(__main__, "__spec__", None) is None else None
+    try:
+        yield
+    finally:
+        if script is not None:
+            __main__.__file__ = script
+        if main_thread:
+            signal.signal(signal.SIGINT, old)
 
 
 def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
@@ -102,6 +127,7 @@ class CalibrationNode(Node):
                 self.log.info("tf2_msgs is not importable: /tf_static is not published (~/extrinsic is)")
         self.callbacks = {}  # sensor -> subscription callback (the tests feed them directly)
         self.arrived: dict[str, float] = {}  # topic -> monotonic time of its last good message
+        self.received: dict[str, int] = {}  # topic -> messages that arrived (good or bad)
         self.last_mode = None
         self.pub_mount = self.create_publisher(msg("geometry_msgs/msg/TransformStamped"), "~/radar_mount", latched)
         self.published_mount = None
@@ -136,6 +162,7 @@ class CalibrationNode(Node):
             self.saver = threading.Thread(target=self._save_periodically, name="state_saver", daemon=True)
             self.saver.start()
         self.pool = None
+        self.warm = None  # the worker's warm-up (a future): its s in /diagnostics once done
         self.registering = 0  # the pair in the worker now: pending as much as the queued ones
         self.pool_started, self.pool_backoff = 0.0, 0.0  # s: when the worker was made; wait before the next
         self._pool()
@@ -183,6 +210,7 @@ class CalibrationNode(Node):
     def _callback(self, sensor: str, topic: str):
         def callback(msg):
             name = self.resolve_topic_name(topic)
+            self.received[name] = self.received.get(name, 0) + 1
             try:
                 sample = self._decode(sensor, msg, name)
             except Exception as exc:  # noqa: BLE001 -- a bad message costs itself, never the node
@@ -283,8 +311,13 @@ class CalibrationNode(Node):
                 self.held.pop(min(self.held))
 
     def _enqueue(self, pair) -> None:
+        """Queue a pair for registration; when the queue is full the oldest waiting one goes (counted).
+        During the bootstrap the queue holds its pairs: none of them is dropped."""
+        limit = int(self.params["node.max_pending_pairs"])
+        if self.cal.bootstrap is not None:
+            limit = max(limit, self.cal.bootstrap_pairs)
         with self.wake:
-            while len(self.queue) >= int(self.params["node.max_pending_pairs"]):
+            while len(self.queue) >= limit:
                 self.queue.popleft()
                 self.counts["pairs_dropped"] += 1
             self.queue.append((time.monotonic(), pair))
@@ -367,9 +400,22 @@ class CalibrationNode(Node):
         no lock the executor and the front end need (the GIL included)."""
         if self.pool is None and self.running:
             self.pool_started = time.monotonic()
-            self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
-                                            initializer=init_registration_worker, initargs=(dict(self.params),))
+            with _spawning_quietly():
+                self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
+                                                initializer=init_registration_worker, initargs=(dict(self.params),))
+                # started now, not on the first pair: its imports and model take seconds, the bootstrap's pairs none
+                self.warm = self.pool.submit(warm_registration_worker)
         return self.pool
+
+    def _warm_s(self):
+        """s the registration worker took to start and warm up; 'starting' until then."""
+        warm = self.warm
+        if warm is None or not warm.done():
+            return "starting"
+        try:
+            return round(warm.result(), 2)
+        except Exception as exc:  # noqa: BLE001 -- a worker that failed: the pairs' errors say the rest
+            return f"failed: {type(exc).__name__}"
 
     def _stop_pool(self) -> None:
         pool, self.pool = self.pool, None
@@ -508,7 +554,7 @@ class CalibrationNode(Node):
             "pairs_dropped": self.counts["pairs_dropped"], "pairs_pending": len(self.queue) + self.registering,
             "latency_ms_mean": 1e3 * float(lat.mean()), "latency_ms_max": 1e3 * float(lat.max()),
             "deskew_modes": modes, "messages": self.counts["messages"], "inbox": self.inbox.qsize(),
-            "inbox_dropped": self.counts["inbox_dropped"],
+            "inbox_dropped": self.counts["inbox_dropped"], "worker_ready_s": self._warm_s(),
         }
         for k, v in getattr(pairer, "counts", {}).items():
             values[f"pairing_{k}"] = v
@@ -524,6 +570,8 @@ class CalibrationNode(Node):
         now = time.monotonic()
         for topic, t in list(self.arrived.items()):
             values[f"age_s {topic}"] = round(now - t, 2)
+        for topic, n in list(self.received.items()):
+            values[f"received {topic}"] = n
         for k, v in self.bad.snapshot().items():
             values[f"bad_input {k}"] = v
         if self.state_moved:

@@ -4,6 +4,11 @@ Parameters are :data:`~..config.PARAMETERS`, declared with their description, ch
 read-only flag (only ``dynamic`` ones may change at run time), read back and checked by
 :func:`~..config.validate` -- the same names and rules as the CLI. ``--ros-args --params-file F``
 and ``-p name:=value`` set them; topics are remapped with ``-r from:=to``.
+
+Every node process spins one SingleThreadedExecutor: the callbacks only decode, deskew and
+publish, and the calibration node registers in threads and a process of its own. A
+MultiThreadedExecutor's own bookkeeping (a wait set rebuilt and a thread-pool hand-off per
+callback, under the GIL) took 40-60 % of each node's CPU samples (py-spy, bench/realtime.py).
 """
 from __future__ import annotations
 
@@ -160,17 +165,21 @@ FASTDDS_USER_SETTINGS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROF
                          "RMW_FASTRTPS_USE_QOS_FROM_XML")
 
 
-def fastdds_profile(environ=None) -> str | None:
-    """Before ``rclpy.init``: point Fast DDS at the package's ``fastdds_profiles.xml`` (rmw_fastrtps's
-    defaults, but DataReader histories that free each sample's payload once it is taken), in
-    ``environ`` (default ``os.environ``). rmw_fastrtps keeps every reader's payloads for reuse,
-    as many as its history depth, each grown to the largest sample seen: a node starved for 3 s
-    kept 10 MB more for the rest of its life (images at 24 Hz), and 30 queued 1 MB images 29 MB.
-    The price: each payload's pages are new, about 3.7 ms of CPU per 4 MB message here (pro
-    rata 0.3 ms per 360 kB BEV), so the calibration node and the stack use it, the BEV nodes
-    (20 Hz clouds) not. Nothing happens under another RMW or where the user configured Fast DDS (any of
-    :data:`FASTDDS_USER_SETTINGS` set: set ``RMW_FASTRTPS_USE_QOS_FROM_XML=0`` to keep rmw's own
-    defaults). Returns the profile file when it was set, else None."""
+def fastdds_profile(environ=None, free_payloads: bool = True) -> str | None:
+    """Before ``rclpy.init``: point Fast DDS at one of the package's profiles, in ``environ``
+    (default ``os.environ``). Both give the shared-memory transport a 32 MB segment (Fast DDS's
+    is 512 kB): a writer's radar scan (1.3 MB) or cloud (1.6 MB) does not fit the default, and a
+    best-effort reader lost three of four of them (``fastdds_transport.xml``; the writer's side
+    is what matters: the nodes and bag_player). ``free_payloads``: ``fastdds_profiles.xml``
+    besides, rmw_fastrtps's defaults but DataReader histories that free each sample's payload
+    once it is taken. rmw_fastrtps keeps every reader's payloads for reuse, as many as its
+    history depth, each grown to the largest sample seen: a node starved for 3 s kept 10 MB
+    more for the rest of its life (images at 24 Hz), and 30 queued 1 MB images 29 MB. The
+    price: each payload's pages are new, about 3.7 ms of CPU per 4 MB message here (pro rata
+    0.3 ms per 360 kB BEV), so the calibration node and the stack use it, the BEV nodes (20 Hz
+    clouds) not. Nothing happens under another RMW or where the user configured Fast DDS (any
+    of :data:`FASTDDS_USER_SETTINGS` set: set ``RMW_FASTRTPS_USE_QOS_FROM_XML=0`` to keep rmw's
+    own defaults). Returns the profile file when it was set, else None."""
     import os
     from pathlib import Path
 
@@ -178,11 +187,12 @@ def fastdds_profile(environ=None) -> str | None:
     rmw = environ.get("RMW_IMPLEMENTATION") or "rmw_fastrtps_cpp"  # Jazzy's default
     if rmw not in ("rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp") or any(k in environ for k in FASTDDS_USER_SETTINGS):
         return None
-    path = Path(__file__).with_name("fastdds_profiles.xml")
+    path = Path(__file__).with_name("fastdds_profiles.xml" if free_payloads else "fastdds_transport.xml")
     if not path.is_file():
         return None
     environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(path)
-    environ["RMW_FASTRTPS_USE_QOS_FROM_XML"] = "1"  # else rmw sets its own memory policy over the file's
+    if free_payloads:
+        environ["RMW_FASTRTPS_USE_QOS_FROM_XML"] = "1"  # else rmw sets its own memory policy over the file's
     return str(path)
 
 
@@ -192,21 +202,21 @@ TRIM_PERIOD = 30.0
 
 def main_for(node_class, argv=None, name: str | None = None, free_payloads: bool = False) -> int:
     """Init rclpy with ``argv`` (ROS args included), spin ``node_class``; 0 on a clean stop,
-    2 on a configuration error (one line on stderr). ``free_payloads``: :func:`fastdds_profile`
-    first (the processes that hold the estimate for hours: their memory stays flat)."""
+    2 on a configuration error (one line on stderr). First :func:`fastdds_profile`: its transport
+    for every node, and ``free_payloads`` (the processes that hold the estimate for hours: their
+    memory stays flat)."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     fixed_mmap_threshold()
-    if free_payloads:
-        fastdds_profile()  # before the participant is made
+    fastdds_profile(free_payloads=free_payloads)  # before the participant is made
     rclpy.init(args=sys.argv if argv is None else argv)  # rclpy's own SIGINT / SIGTERM handlers shut it down
     nodes, executor = [], None
     try:
         classes = node_class if isinstance(node_class, (list, tuple)) else [node_class]
         nodes = [c() for c in classes]
         steady_timer(nodes[0], TRIM_PERIOD, release_free_memory)  # the node keeps its timers
-        executor = MultiThreadedExecutor()
+        executor = SingleThreadedExecutor()  # see the module docstring
         for n in nodes:
             executor.add_node(n)
         executor.spin()

@@ -70,6 +70,7 @@ class RadarBevNode(BevNode):
             image = polar_to_bev(scan, self.grid, str(self.params["bev.radar_propagation"]))
             self.pub_raw.publish(image_message(image.astype(np.float32), scan.stamp, str(self.params["radar_frame"]),
                                                self.types))
+            self.counts["published_raw"] = self.counts.get("published_raw", 0) + 1
         if window.spline is None or self.estimate is None:
             if window.spline is not None:
                 self.held.append(scan)

@@ -39,6 +39,7 @@ class TrajectoryNode(Node):
         self.create_subscription(Odometry, "/odom", self.on_odom, sensor_qos(p, 50))
         self.last = -np.inf
         self.published = 0
+        self.received = {"imu": 0, "odom": 0, "clouds": 0}
         self.frame, self.child = "odom", p["base_frame"]
         from ..datasets.sources import MessageDecoder
 
@@ -53,6 +54,7 @@ class TrajectoryNode(Node):
         steady_timer(self, float(p["node.diagnostics_period"]), self.publish_diagnostics)
 
     def on_odom(self, msg) -> None:
+        self.received["odom"] += 1
         try:
             sample = self.decode("odom", msg, self.resolve_topic_name("/odom"))
             self.frame = sample.frame_id or self.frame
@@ -65,6 +67,7 @@ class TrajectoryNode(Node):
 
     def on_cloud(self, msg) -> None:
         topic = self.resolve_topic_name("/lidar/points")
+        self.received["clouds"] += 1
         if not self.ego.waiting:
             return
         try:
@@ -85,6 +88,7 @@ class TrajectoryNode(Node):
                 self.last = o.stamp
 
     def on_imu(self, msg) -> None:
+        self.received["imu"] += 1
         try:
             sample = self.decode("imu", msg, self.resolve_topic_name("/imu/data"))
             self.estimator.add_imu(sample)
@@ -122,7 +126,7 @@ class TrajectoryNode(Node):
     def publish_diagnostics(self) -> None:
         e = self.estimator
         values = {"poses_published": self.published, "keys": len(e.keys), "resets": e.resets,
-                  "odometry_source": self.ego.source,
+                  "odometry_source": self.ego.source, **{f"received_{k}": v for k, v in self.received.items()},
                   **{f"dropped_{k}": v for k, v in e.dropped.items()}}
         publish_node_diagnostics(self, self.pub_diag, values, self.bad)
 

@@ -1,0 +1,278 @@
+"""Real time: a simulated drive played at rate 1 into the four node processes (the chain) and into
+calibration_stack (one process), with default parameters. Run by hand:
+
+    .venv/bin/python bench/realtime.py [--duration 20] [--scene street_canyon] [--seed 11]
+                                      [--deployments chain stack] [--out DIR] [-p NAME:=VALUE ...]
+
+The drive: a 4 Hz radar, a 10 Hz 64 x 1024 LiDAR, a 100 Hz IMU and 10 Hz odometry
+(`simulate`'s defaults), written as an mcap bag and played by ``bag_player``. For each
+deployment it prints the time to the first ~/extrinsic (from the start of the playback and
+from the first pair's data: the first radar sweep and the LiDAR turn after it), the pairs
+registered per second after it, the CPU per process (% of one core over the playback; the
+registration worker apart), and per stage the messages that arrived against those sent, and
+what each stage dropped (from each node's /diagnostics). ``-p`` adds a parameter to every node.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+BIN = Path(sys.executable).parent
+CHAIN = ("trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node")
+CALIBRATION = "radar_lidar_calibration"
+
+
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of ``pid`` (s); NaN when it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
+def children(pid: int) -> list[int]:
+    out = []
+    for task in Path("/proc").glob("[0-9]*"):
+        try:
+            if int((task / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(task.name))
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
+
+
+class Listener:
+    """The latched ~/extrinsic (wall time of the first) and every node's last /diagnostics, with
+    the calibration node's pairs_processed over time."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import TransformStamped
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        self.rclpy = rclpy
+        self.node = rclpy.create_node("realtime_bench")
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.first_extrinsic, self.extrinsic = None, None
+        self.status: dict[str, dict] = {}
+        self.processed: list[tuple[float, int]] = []
+        self.node.create_subscription(TransformStamped, f"/{CALIBRATION}/extrinsic", self.on_tf, latched)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, 50)
+        self.running = True
+        self.thread = threading.Thread(target=self.spin, daemon=True)
+        self.thread.start()
+
+    def spin(self):
+        while self.running and self.rclpy.ok():
+            self.rclpy.spin_once(self.node, timeout_sec=0.1)
+
+    def on_tf(self, msg):
+        now = time.monotonic()
+        if self.first_extrinsic is None:
+            self.first_extrinsic = now
+        q = msg.transform.rotation
+        self.extrinsic = (msg.transform.translation.x, msg.transform.translation.y, 2 * math.atan2(q.z, q.w))
+
+    def on_diag(self, msg):
+        for s in msg.status:
+            name = s.name.split(":")[0]
+            self.status[name] = {kv.key: kv.value for kv in s.values} | {"_level": s.level[0], "_message": s.message}
+            if name == CALIBRATION:
+                self.processed.append((time.monotonic(), int(self.status[name]["pairs_processed"])))
+
+    def reset(self):
+        self.first_extrinsic, self.extrinsic, self.status, self.processed = None, None, {}, []
+
+    def close(self):
+        self.running = False
+        self.thread.join(timeout=5)
+        self.node.destroy_node()
+
+
+def bag_counts(bag: Path) -> tuple[dict, float, float]:
+    """Messages per topic, the bag's duration (s) and the bag time (s from its start) of the
+    first pair's data: the end of the first radar sweep's message and the LiDAR turn after it."""
+    from rosbags.highlevel import AnyReader
+
+    counts, first_radar, first_pair = {}, None, None
+    with AnyReader([bag]) as reader:
+        start = reader.start_time
+        for conn, t, _ in reader.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            rel = (t - start) * 1e-9
+            if conn.topic == "/radar/polar" and first_radar is None:
+                first_radar = rel
+            if conn.topic == "/lidar/points" and first_radar is not None and first_pair is None and rel > first_radar:
+                first_pair = rel
+        duration = (reader.end_time - start) * 1e-9
+    return counts, duration, first_pair if first_pair is not None else 0.0
+
+
+def run_deployment(kind: str, rec: Path, extra: list[str], listener: Listener, log_dir: Path,
+                   profile: bool = False) -> dict:
+    ros_args = ["--ros-args", "--params-file", str(rec / "params.yaml"), *extra]
+    names = CHAIN if kind == "chain" else ("calibration_stack",)
+    logs = {n: open(log_dir / f"{kind}_{n}.log", "w") for n in names}
+    procs = {n: subprocess.Popen([str(BIN / n), *ros_args], stdout=logs[n], stderr=subprocess.STDOUT,
+                                 start_new_session=True) for n in names}
+    listener.reset()
+    counts, duration, first_pair = bag_counts(rec / "bag")
+    try:
+        expected = {"trajectory_node", "radar_bev_node", "lidar_bev_node", CALIBRATION}
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not expected <= set(listener.status):
+            time.sleep(0.2)
+        time.sleep(1.0)  # the registration worker starts
+        for n, p in procs.items():
+            if p.poll() is not None:
+                raise RuntimeError(f"{n} exited ({p.returncode}): see {log_dir / f'{kind}_{n}.log'}")
+        pids = {n: p.pid for n, p in procs.items()}
+        workers = {n: children(p.pid) for n, p in procs.items()}
+        cpu0 = {n: cpu_seconds(pid) for n, pid in pids.items()} | {
+            f"{n} (worker)": sum(cpu_seconds(c) for c in w) for n, w in workers.items() if w}
+        spies = [subprocess.Popen(["py-spy", "record", "--pid", str(pid), "--subprocesses", "--format", "raw",
+                                   "--rate", "50", "--nonblocking", "-o", str(log_dir / f"{kind}_{n}.profile.txt"),
+                                   "--duration", str(int(duration + 5))], stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL) for n, pid in pids.items()] if profile else []
+        listener.reset()
+        t0 = time.monotonic()
+        played = subprocess.run([str(BIN / "bag_player"), str(rec / "bag"), "--wait-for-subscribers", "10", "--quiet"],
+                                capture_output=True, text=True, timeout=duration + 120)
+        t_end = time.monotonic()
+        if played.returncode:
+            raise RuntimeError(f"bag_player: {played.stderr.strip()}")
+        workers = {n: sorted(set(w) | set(children(pids[n]))) for n, w in workers.items()}  # made on the first pair
+        cpu1 = {n: cpu_seconds(pid) for n, pid in pids.items()} | {
+            f"{n} (worker)": sum(cpu_seconds(c) for c in w) for n, w in workers.items() if w}
+        wall = t_end - t0
+        # the pairs still queued are registered: then the last counts
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            s = listener.status.get(CALIBRATION, {})
+            if s.get("pairs_pending") == "0" and s.get("inbox") == "0":
+                break
+            time.sleep(0.5)
+        time.sleep(1.5)
+        status = {k: dict(v) for k, v in listener.status.items()}
+        for spy in spies:
+            spy.wait(timeout=60)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGINT)
+        for p in procs.values():
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+        for f in logs.values():
+            f.close()
+    cal = status.get(CALIBRATION, {})
+    first = listener.first_extrinsic
+    # the playback started when its first message went out: about t0 (+ the player's own start)
+    start_play = t0 + max(0.0, wall - duration)
+    series = [(t, n) for t, n in listener.processed if t <= t_end]
+    after = [(t, n) for t, n in series if first is not None and t >= first]
+    rate = (after[-1][1] - after[0][1]) / (after[-1][0] - after[0][0]) if len(after) >= 2 and after[-1][0] > after[0][0] else float("nan")
+    return {
+        "deployment": kind, "wall_s": wall, "bag_s": duration,
+        "first_extrinsic_s": (first - start_play) if first else float("nan"),
+        "first_extrinsic_after_first_pair_s": (first - start_play - first_pair) if first else float("nan"),
+        "pairs_per_s_after_first": rate,
+        "pairs_processed": int(cal.get("pairs_processed", 0)), "pairs_used": int(cal.get("pairs_used", 0)),
+        "pairs_dropped": int(cal.get("pairs_dropped", 0)), "pairs_bootstrap": int(cal.get("pairs_bootstrap", 0)),
+        "radar_scans": counts.get("/radar/polar", 0),
+        "cpu_percent": {n: 100 * (cpu1[n] - cpu0.get(n, 0.0)) / wall for n in cpu1},
+        "sent": counts, "status": status, "extrinsic": listener.extrinsic,
+    }
+
+
+def stages(r: dict) -> list[tuple[str, str, str]]:
+    """(stage, arrived of sent, dropped) rows from the nodes' /diagnostics."""
+    st, sent = r["status"], r["sent"]
+    traj, rbev, lbev, cal = (st.get(n, {}) for n in ("trajectory_node", "radar_bev_node", "lidar_bev_node", CALIBRATION))
+    g = lambda d, k: int(d.get(k, 0))  # noqa: E731
+    rows = [("trajectory_node /imu/data", f"{g(traj, 'received_imu')} of {sent.get('/imu/data', 0)}", ""),
+            ("trajectory_node /odom", f"{g(traj, 'received_odom')} of {sent.get('/odom', 0)}", ""),
+            ("radar_bev_node /radar/polar", f"{g(rbev, 'received')} of {sent.get('/radar/polar', 0)}",
+             f"{g(rbev, 'dropped')} waiting for poses"),
+            ("lidar_bev_node /lidar/points", f"{g(lbev, 'received')} of {sent.get('/lidar/points', 0)}",
+             f"{g(lbev, 'dropped')} waiting for poses")]
+    for topic, node, key in (("/radar/bev_raw", rbev, "published_raw"), ("/radar/bev", rbev, "published"), ("/lidar/bev", lbev, "published"),
+                             ("/trajectory", traj, "poses_published")):
+        published = g(node, key)
+        rows.append((f"calibration node {topic}", f"{g(cal, f'received {topic}')} of {published}", ""))
+    rows.append(("calibration node front end", "", f"{g(cal, 'inbox_dropped')} scans (inbox full)"))
+    rows.append(("calibration node pairs", f"{g(cal, 'pairs_processed')} registered of {r['radar_scans']} radar scans",
+                 f"{g(cal, 'pairs_dropped')} (queue full)"))
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--scene", default="street_canyon")
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--deployments", nargs="+", default=["chain", "stack"], choices=["chain", "stack"])
+    ap.add_argument("--out", type=Path, default=None, help="keep the recording and the logs here")
+    ap.add_argument("--profile", action="store_true",
+                    help="py-spy (on PATH) samples every process: collapsed stacks in OUT/KIND_NODE.profile.txt")
+    ap.add_argument("-p", dest="params", action="append", default=[], metavar="NAME:=VALUE")
+    args = ap.parse_args()
+    out = args.out or Path(tempfile.mkdtemp(prefix="realtime_"))
+    out.mkdir(parents=True, exist_ok=True)
+    rec = out / "rec"
+    if not (rec / "bag").exists():
+        from radar_lidar_calib.datasets.recording import write_recording
+        from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
+
+        write_recording(Simulation(SimConfig(scene=args.scene, duration=args.duration, seed=args.seed)), rec, "mcap",
+                        progress=False)
+    import rclpy
+
+    os.environ.setdefault("ROS_DOMAIN_ID", str(50 + os.getpid() % 50))
+    rclpy.init()
+    listener = Listener()
+    extra = [a for p in args.params for a in ("-p", p)]
+    results = []
+    try:
+        for kind in args.deployments:
+            results.append(run_deployment(kind, rec, extra, listener, out, args.profile))
+    finally:
+        listener.close()
+        rclpy.try_shutdown()
+    print(f"\n{args.scene} seed {args.seed}, {args.duration:.0f} s at rate 1; {os.cpu_count()} cores; "
+          f"parameters: defaults{' ' + ' '.join(args.params) if args.params else ''}\n")
+    print("| deployment | first extrinsic after the first pair (s) | from the start (s) | pairs/s after it | "
+          "registered / radar scans | dropped pairs | CPU % of a core |")
+    print("|---|---|---|---|---|---|---|")
+    for r in results:
+        cpu = ", ".join(f"{n} {v:.0f}" for n, v in r["cpu_percent"].items())
+        print(f"| {r['deployment']} | {r['first_extrinsic_after_first_pair_s']:.1f} | {r['first_extrinsic_s']:.1f} | "
+              f"{r['pairs_per_s_after_first']:.2f} | {r['pairs_processed']} / {r['radar_scans']} | "
+              f"{r['pairs_dropped']} | {cpu} |")
+    for r in results:
+        print(f"\n{r['deployment']}: messages per stage (arrived of sent) and drops\n")
+        print("| stage | arrived | dropped |\n|---|---|---|")
+        for row in stages(r):
+            print("| " + " | ".join(row) + " |")
+    (out / "realtime.json").write_text(json.dumps(results, indent=1, default=str))
+    print(f"\nresults: {out / 'realtime.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
