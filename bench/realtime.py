@@ -148,16 +148,22 @@ def run_deployment(kind: str, rec: Path, extra: list[str], listener: Listener, l
                                    "--duration", str(int(duration + 5))], stdout=subprocess.DEVNULL,
                                   stderr=subprocess.DEVNULL) for n, pid in pids.items()] if profile else []
         listener.reset()
+        import resource
+
+        player0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.monotonic()
         played = subprocess.run([str(BIN / "bag_player"), str(rec / "bag"), "--wait-for-subscribers", "10", "--quiet"],
                                 capture_output=True, text=True, timeout=duration + 120)
         t_end = time.monotonic()
+        player1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         if played.returncode:
             raise RuntimeError(f"bag_player: {played.stderr.strip()}")
         workers = {n: sorted(set(w) | set(children(pids[n]))) for n, w in workers.items()}  # made on the first pair
         cpu1 = {n: cpu_seconds(pid) for n, pid in pids.items()} | {
             f"{n} (worker)": sum(cpu_seconds(c) for c in w) for n, w in workers.items() if w}
         wall = t_end - t0
+        cpu0["bag_player"] = player0.ru_utime + player0.ru_stime
+        cpu1["bag_player"] = player1.ru_utime + player1.ru_stime
         # the pairs still queued are registered: then the last counts
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
@@ -197,6 +203,7 @@ def run_deployment(kind: str, rec: Path, extra: list[str], listener: Listener, l
         "radar_scans": counts.get("/radar/polar", 0),
         "cpu_percent": {n: 100 * (cpu1[n] - cpu0.get(n, 0.0)) / wall for n in cpu1},
         "sent": counts, "status": status, "extrinsic": listener.extrinsic,
+        "pairs_processed_over_time": [(round(t - start_play, 2), n) for t, n in series],
     }
 
 

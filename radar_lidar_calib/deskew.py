@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .bev import BevGrid, max_per_cell
-from .lidar import LidarScan
+from .lidar import LidarBevStyle, LidarScan, scan_bev
 from .radar import RadarPoints, RadarScan, bins_in_grid
 from .trajectory import Window
 from .transforms import matrix_from_planar
@@ -53,9 +53,10 @@ def deskew_points(xyz: np.ndarray, times: np.ndarray, window: Window, T_body_sen
     else:  # a long span: evaluate only the bins that hold points
         M = window.motion(T_body_sensor, t_ref, t0 + (used + 0.5) * resolution)
         idx = inverse_idx
-    R, t = M[:, :3, :3], M[:, :3, 3]
-    out = np.einsum("nij,nj->ni", R[idx], xyz)
-    out += t[idx]
+    out = M[idx, :3, 3]  # per point, component by component: no (N, 3, 3) gather
+    for i in range(3):
+        for j in range(3):
+            out[:, i] += M[idx, i, j] * xyz[:, j]
     return out
 
 
@@ -68,6 +69,28 @@ def deskew_lidar(scan: LidarScan, window: Window, T_body_lidar: np.ndarray, t_re
     t_ref = float(times.min()) if t_ref is None and len(times) else (scan.stamp if t_ref is None else t_ref)
     return LidarScan(deskew_points(xyz, times, window, T_body_lidar, t_ref, resolution), scan.intensity[ok],
                      times, t_ref, scan.frame_id)
+
+
+#: m: before deskewing, a LiDAR point further than this (plus BEV_TILT of its horizontal range)
+#: outside the BEV's height band, or this much beyond the grid's reach (BEV_REACH), cannot land in
+#: the BEV after it (a sweep moves a point by v T, 1 m at 10 m/s, and tilts it by the pitch or
+#: roll turned meanwhile): :func:`deskewed_lidar_bev` does not move it. The ground near the
+#: sensor is most of a cloud: 41 % of a simulated OS1-64 turn is left out.
+BEV_MARGIN, BEV_TILT, BEV_REACH = 0.3, 0.02, 5.0
+
+
+def deskewed_lidar_bev(scan: LidarScan, window: Window, T_body_lidar: np.ndarray, grid: BevGrid,
+                       style: LidarBevStyle, t_ref: float, resolution: float = TIME_RESOLUTION) -> np.ndarray:
+    """The LiDAR BEV (:func:`.lidar.lidar_bev`) of the scan deskewed to ``t_ref`` (:func:`deskew_lidar`),
+    deskewing only the points that can land in it (see BEV_MARGIN)."""
+    xyz = scan.xyz
+    r = np.hypot(xyz[:, 0], xyz[:, 1])
+    margin = BEV_MARGIN + BEV_TILT * r
+    reach = grid.max_radius + BEV_REACH if style.max_range <= 0 else min(style.max_range, grid.max_radius) + BEV_REACH
+    near = (xyz[:, 2] > style.z_min - margin) & (xyz[:, 2] <= style.z_max + margin) & (r <= reach) \
+        & (r >= style.min_range - BEV_REACH)
+    kept = LidarScan(xyz[near], scan.intensity[near], scan.times[near], scan.stamp, scan.frame_id)
+    return scan_bev(deskew_lidar(kept, window, T_body_lidar, t_ref=t_ref, resolution=resolution), grid, style)
 
 
 def _radar_samples(scan: RadarScan, window: Window, T_body_radar: np.ndarray, t_ref: float, n_bins: int):

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bev import BevGrid
-from .deskew import deskew_lidar, deskew_radar_bev, radar_mount
+from .deskew import deskew_radar_bev, deskewed_lidar_bev, radar_mount
 from .imu import ImuSample
 from .lidar import LidarBevStyle, LidarScan, scan_bev
 from .lidar_odometry import EgoMotion
@@ -169,8 +169,8 @@ class MotionFrontEnd:
         if window.spline is None:
             lidar_bev = scan_bev(lidar, self.grid, self.style)
         else:
-            lidar_bev = scan_bev(deskew_lidar(lidar, window, self.T_body_lidar, t_ref=t_true,
-                                              resolution=self.resolution), self.grid, self.style)
+            lidar_bev = deskewed_lidar_bev(lidar, window, self.T_body_lidar, self.grid, self.style, t_true,
+                                           self.resolution)
         return BevPair(t_c, radar_bev, lidar_bev, pair.radar_stamp, pair.lidar_stamp, window.mode,
                        pair.radar if self.keep_scans else None, lidar if self.keep_scans else None, radar_deskewed,
                        window.twist(self.T_body_lidar, t_true), self.time_offset,

@@ -468,10 +468,11 @@ def init_registration_worker(params: dict) -> None:
     global _WORKER
     import signal
 
-    from .nodes.common import fixed_mmap_threshold
+    from .nodes.common import fixed_mmap_threshold, single_threaded_opencv
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the node, which stops this process
-    if params.get("calibration.translator") in ("cyclegan", "cnn"):  # a model: torch, on one thread
+    single_threaded_opencv()
+    if params.get("calibration.translator") in ("cyclegan", "cnn"):  # a model: torch
         import torch
 
         torch.set_num_threads(1)

@@ -111,3 +111,25 @@ def test_radar_mount_composes_the_lidar_mount_with_the_estimate():
     x, y, yaw = planar(rig.T_lidar_radar)
     T = radar_mount(rig.T_base("lidar"), x, y, yaw)
     assert np.allclose(planar(T), planar(rig.T_base("radar")), atol=1e-9)
+
+
+@pytest.mark.parametrize("rig", ["mulran", "sideways"])
+def test_the_lidar_bev_deskews_only_the_points_that_can_land_in_it(rig):
+    """deskewed_lidar_bev leaves the ground near the sensor and what lies beyond the grid out of
+    the deskewing, and draws the same BEV as deskewing every point, on a drive through curves
+    and with a time offset of 0.1 s between the scan and its reference time."""
+    from radar_lidar_calib.deskew import deskewed_lidar_bev
+    from radar_lidar_calib.lidar import LidarBevStyle, scan_bev
+
+    s = Simulation(SimConfig(scene="open_campus", duration=4.0, seed=2, rig=rig))
+    w, grid, style = _true_window(s), BevGrid(300, 300, 0.5), LidarBevStyle()
+    T = s.rig.T_base("lidar")
+    for k in (5, 17, 33):
+        scan = s.lidar_scan(k)
+        ok = np.isfinite(scan.xyz[:, 0])
+        for t_ref in (scan.stamp, scan.stamp + 0.1):
+            every = scan_bev(deskew_lidar(scan, w, T, t_ref=t_ref), grid, style)
+            assert np.array_equal(deskewed_lidar_bev(scan, w, T, grid, style, t_ref), every), (k, t_ref)
+    r = np.hypot(scan.xyz[ok, 0], scan.xyz[ok, 1])
+    near_ground = (scan.xyz[ok, 2] < style.z_min - 0.3 - 0.02 * r).mean()
+    assert near_ground > 0.25  # a quarter of the cloud or more is not moved

@@ -17,6 +17,8 @@ odometry in; the running estimate of T_lidar_radar out. It drives the same
   shutdown; restored at start (the estimate is published at once and the statistics go on).
 - The radar's time offset: estimated with the extrinsic; the one pairs are compensated with goes
   out latched on ``~/time_offset`` (std_msgs/Float64, s; radar_bev_node deskews with it).
+- ``/radar/bev_raw`` is subscribed to only while the radar's mounting is unknown (radar_bev_node
+  draws raw BEVs only for a subscriber).
 - Every pair counts: once the bootstrap has found the radar's mounting, the pairs drawn before it
   (at most ``KEEP_SOURCES``) are registered again, deskewed -- from their kept scans
   (``node.input: scans``), or (``bev``) as radar_bev_node publishes its held scans deskewed.
@@ -136,6 +138,7 @@ class CalibrationNode(Node):
         self.held: dict = {}  # radar stamp -> a bootstrap pair's scans, until its deskewed radar BEV comes (bev)
         self.redo: deque = deque()  # pairs drawn again: registered before the queue's, never dropped
         self.bev_front = None
+        self.raw_subscription = None  # /radar/bev_raw, while the radar's mounting is unknown
         if p["node.input"] == "bev":
             from ..frontend import BevFrontEnd
 
@@ -145,7 +148,11 @@ class CalibrationNode(Node):
             for sensor, topic in (("radar_bev_raw", "/radar/bev_raw"), ("radar_bev", "/radar/bev"),
                                   ("lidar_bev", "/lidar/bev")):
                 self.callbacks[sensor] = self._callback(sensor, topic)
-                self.create_subscription(self.types.Image, topic, self.callbacks[sensor], sensor_qos(p, 20))
+                if sensor == "radar_bev_raw" and self.cal.frontend.estimate is not None:
+                    continue  # the mounting is known (a guess or a restored state): the raw BEVs are not needed
+                sub = self.create_subscription(self.types.Image, topic, self.callbacks[sensor], sensor_qos(p, 20))
+                if sensor == "radar_bev_raw":
+                    self.raw_subscription = sub
             self.callbacks["pose"] = self._callback("pose", p["node.trajectory_topic"])
             self.create_subscription(msg("nav_msgs/msg/Odometry"), p["node.trajectory_topic"], self.callbacks["pose"],
                                      sensor_qos(p, 2000))
@@ -579,6 +586,10 @@ class CalibrationNode(Node):
         return values
 
     def publish_diagnostics(self) -> None:
+        if self.raw_subscription is not None and self.cal.frontend.estimate is not None:
+            # the bootstrap is over: radar_bev_node draws no raw BEV for a topic nobody takes
+            self.destroy_subscription(self.raw_subscription)
+            self.raw_subscription = None
         msg = self.types.msg
         values = self.diagnostics_values()
         stale = [k[6:] for k, v in values.items() if k.startswith("age_s ") and v > 2.0]

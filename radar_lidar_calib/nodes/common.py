@@ -196,6 +196,17 @@ def fastdds_profile(environ=None, free_payloads: bool = True) -> str | None:
     return str(path)
 
 
+def single_threaded_opencv() -> None:
+    """OpenCV on one thread in this process (it starts one per core), for the registration
+    worker: its warps and DFTs of 300 x 300 gain nothing from a second, and on 2 cores shared by
+    five processes a pool that waits spinning takes the CPU the others need (the chain went from
+    3.4 to 4.1 registered pairs/s, bench/realtime.py). The node processes keep OpenCV's pool:
+    there it works beside the GIL (calibration_stack fell from 4.1 to 1.4 pairs/s without it)."""
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 #: s between :func:`release_free_memory` calls in every node process
 TRIM_PERIOD = 30.0
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..deskew import deskew_lidar
+from ..deskew import deskewed_lidar_bev
 from ..lidar import LidarBevStyle, scan_bev
 from ..transforms import matrix_from_xyzrpy
 from .bev_base import BevNode
@@ -27,8 +27,7 @@ class LidarBevNode(BevNode):
         if window.spline is None:
             return scan_bev(scan, self.grid, self.style), False
         res = float(self.params["deskew.time_resolution"])
-        return scan_bev(deskew_lidar(scan, window, self.T_body_lidar, t_ref=scan.stamp, resolution=res),
-                        self.grid, self.style), True
+        return deskewed_lidar_bev(scan, window, self.T_body_lidar, self.grid, self.style, scan.stamp, res), True
 
 
 def main(argv=None) -> int:

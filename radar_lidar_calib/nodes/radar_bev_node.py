@@ -4,7 +4,8 @@ the scan's stamp (``radar/bev``, 32FC1), along trajectory_node's poses.
 Deskewing the radar needs its mounting, which is what is being calibrated: the node takes it
 from the latched ``/radar_lidar_calibration/radar_mount`` (T_lidar_radar: the bootstrap's, then
 the running estimate) with ``lidar.mount``, or from ``calibration.initial_guess``. Every scan goes
-out as it is on ``radar/bev_raw``; once the mounting is known, deskewed on ``radar/bev`` too.
+out as it is on ``radar/bev_raw`` while that has a subscriber (the calibration node's bootstrap);
+once the mounting is known, deskewed on ``radar/bev``.
 The scans of the bootstrap (the last ``KEEP_SOURCES``) are held until the mounting comes, and
 then go out deskewed as well, so that the calibration node can register them again. The
 radar's time offset (latched ``/radar_lidar_calibration/time_offset``, s) moves its azimuth
@@ -66,7 +67,7 @@ class RadarBevNode(BevNode):
         return float(scan.times.min()) - self.time_offset, float(scan.times.max()) - self.time_offset
 
     def bev(self, scan, window, raw: bool = True):
-        if raw:
+        if raw and self.pub_raw.get_subscription_count():  # the calibration node's bootstrap takes them
             image = polar_to_bev(scan, self.grid, str(self.params["bev.radar_propagation"]))
             self.pub_raw.publish(image_message(image.astype(np.float32), scan.stamp, str(self.params["radar_frame"]),
                                                self.types))
