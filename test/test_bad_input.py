@@ -418,3 +418,40 @@ def test_a_registration_worker_that_cannot_start_is_not_made_again_for_every_pai
     assert 2 <= len(made) <= 4, [round(t - t0, 2) for t in made]  # 1 s, then 2 s between tries
     assert node.bad.counts[f"registration {error}"] >= 2 and node.worker.is_alive()
     assert node.cal.result()["pairs_used"] == before["pairs_used"] == 25
+
+
+def _published_status(node, publish):
+    got = []
+    node.pub_diag.publish = got.append
+    publish()
+    (status,) = got[-1].status
+    return status.level[0], status.message
+
+
+def test_a_node_that_dropped_bad_input_in_the_last_10_s_warns_on_diagnostics_then_returns_to_ok(node):
+    """radar_bev_node (and every node through the same status) is WARN while bad input came within
+    10 s, naming the topic, field and value, and OK again 10 s after the last; the calibration node
+    puts the same line in its own status."""
+    from radar_lidar_calib.nodes.radar_bev_node import RadarBevNode
+
+    bev = RadarBevNode()
+    try:
+        now = [1000.0]
+        for n in (bev, node):
+            n.bad.clock, n.bad.say = (lambda: now[0]), (lambda text: None)
+        assert _published_status(bev, bev.publish_diagnostics) == (0, "ok")
+        bev.on_scan(_with(_radar(), encoding="rgb8"))
+        node.callbacks["radar"](_with(_radar(), encoding="rgb8"))
+        now[0] += 3.0
+        level, text = _published_status(bev, bev.publish_diagnostics)
+        assert level == 1 and "bad input dropped in the last 10 s" in text and "/radar/polar: encoding = rgb8" in text
+        assert "(1 so far)" in text, text
+        assert "/radar/polar: encoding = rgb8" in _published_status(node, node.publish_diagnostics)[1]
+        now[0] += 6.9  # 9.9 s after it: still
+        assert _published_status(bev, bev.publish_diagnostics)[0] == 1
+        now[0] += 0.2  # 10.1 s after it: OK again, the counter kept
+        assert _published_status(bev, bev.publish_diagnostics) == (0, "ok")
+        assert "bad input" not in _published_status(node, node.publish_diagnostics)[1]
+        assert bev.bad.counts["/radar/polar encoding"] == 1
+    finally:
+        bev.destroy_node()

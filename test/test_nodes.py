@@ -183,38 +183,53 @@ def _stop(procs):
 
 
 def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp_path):
+    """The four nodes as processes with the default parameters (the sensor-data QoS, two pending
+    pairs, no initial guess: the bootstrap), a bag played at rate 1: the first estimate within
+    10 s of the first pair's data, most of the pairs registered, and no sensor message lost;
+    then a SIGKILL, and the restarted node goes on from the state file."""
     sim = Simulation(SimConfig(scene="street_canyon", duration=10.0, seed=7))
     write_recording(sim, tmp_path / "rec", "mcap", progress=False)
     truth = sim.ground_truth(rate=1.0)["T_lidar_radar"]
     state = tmp_path / "state.yaml"
-    ros_args = ["--ros-args", "--params-file", str(tmp_path / "rec" / "params.yaml"),
-                "-p", "node.sensor_qos:=reliable",
-                "-p", "calibration.initial_guess:=[0.5, -0.2, -3.10]"]  # a CAD-like guess, 0.3 m and 1.7 deg off
-    calib_args = ros_args + ["-p", f"node.state_file:={state}", "-p", "node.state_period:=1.0",
-                             "-p", "node.max_pending_pairs:=100"]
+    ros_args = ["--ros-args", "--params-file", str(tmp_path / "rec" / "params.yaml")]
+    calib_args = ros_args + ["-p", f"node.state_file:={state}", "-p", "node.state_period:=1.0"]
     logs = {n: open(tmp_path / f"{n}.log", "w") for n in ("trajectory_node", "radar_bev_node", "lidar_bev_node",
-                                                           "calibration_node", "calibration_node_2", "counter")}
+                                                           "calibration_node", "calibration_node_2")}
     procs = [_start(n, *ros_args, log=logs[n]) for n in ("trajectory_node", "radar_bev_node", "lidar_bev_node")]
     calib = _start("calibration_node", *calib_args, log=logs["calibration_node"])
     procs.append(calib)
-    counter = subprocess.Popen([sys.executable, str(HERE / "helpers" / "topic_counter.py"), "60"],
-                               stdout=subprocess.PIPE, stderr=logs["counter"], text=True)
+    listener = subprocess.Popen([sys.executable, str(HERE / "helpers" / "extrinsic_listener.py"), "150", "14"],
+                                stdout=subprocess.PIPE, text=True)
     try:
         time.sleep(3)
-        # half speed: on a loaded 2-core machine the four nodes at full speed formed as few as 7 pairs
+        started = time.monotonic()
         played = subprocess.run([str(BIN / "bag_player"), str(tmp_path / "rec" / "bag"), "--wait-for-subscribers",
-                                 "20", "--rate", "0.5", "--quiet"], capture_output=True, text=True, timeout=180)
+                                 "20", "--quiet"], capture_output=True, text=True, timeout=180)
         assert played.returncode == 0, played.stderr
-        got = _listen()  # a separate, late subscriber: the extrinsic is latched
-        counts = json.loads(counter.communicate(timeout=120)[0].strip().splitlines()[-1])
+        got = json.loads(listener.communicate(timeout=200)[0].strip().splitlines()[-1])
         e, d = got["extrinsic"], got["diagnostics"]
         assert e["frame_id"] == "lidar" and e["child_frame_id"] == "radar"
         assert abs(e["x"] - truth["x"]) < 0.15 and abs(e["y"] - truth["y"]) < 0.15, (e, truth, d)
         assert abs(math.degrees(e["yaw"]) - truth["yaw_deg"]) < 0.5, (e, truth)
-        assert int(d["pairs_used"]) >= 8 and d["pairs_dropped"] == "0" and int(d["messages"]) > 500, json.dumps(d)
-        assert "imu+odometry" in d["deskew_modes"]
-        # the other nodes worked too: deskewed BEVs and the fused trajectory reached a subscriber
-        assert counts["/radar/bev"] >= 10 and counts["/lidar/bev"] >= 25 and counts["/trajectory"] > 300, counts
+        # the first pair's data is out 0.35 s into the bag (the first radar sweep and the LiDAR turn
+        # after it); counted from the player's start, which includes its wait for the subscribers
+        assert got["first_extrinsic_monotonic"] - (started + 0.35) < 10.0, (got["first_extrinsic_monotonic"] - started, d)
+        radar_scans, formed = sim.radar_count, int(d["pairing_pairs"])
+        registered = formed - int(d["pairs_dropped"])  # every pair formed but those the full queue dropped
+        print(f"first extrinsic {got['first_extrinsic_monotonic'] - started:.1f} s after the start; "
+              f"{registered} of {formed} pairs registered ({radar_scans} radar scans)")
+        # the goal is 60 %: on this 2-core machine 44-74 % in five runs (docs/nodes.md, real time)
+        assert formed >= 0.65 * radar_scans and registered >= 0.4 * formed and int(d["pairs_used"]) >= 8, json.dumps(d)
+        # the sensor-data QoS lost no scan on the way (the bootstrap's raw radar BEVs, then the deskewed ones)
+        assert int(d["received /radar/bev_raw"]) + int(d["received /radar/bev"]) >= radar_scans
+        assert int(d["received /lidar/bev"]) >= 0.9 * sim.lidar_count, json.dumps(d)
+        assert int(d["messages"]) > 500 and "imu+odometry" in d["deskew_modes"]
+        # the other nodes worked too: deskewed BEVs and the fused trajectory, each node by its /diagnostics
+        nodes = got["nodes"]
+        assert int(nodes["radar_bev_node"]["published"]) >= 10 and int(nodes["lidar_bev_node"]["deskewed"]) >= 25
+        assert int(nodes["trajectory_node"]["poses_published"]) > 300, nodes
+        assert int(nodes["radar_bev_node"]["received"]) == radar_scans, nodes  # none lost on the way
+        assert int(nodes["lidar_bev_node"]["received"]) == sim.lidar_count, nodes
         # SIGKILL: nothing is saved at the end, the periodic state file is whole and comes back
         time.sleep(1.5)
         os.killpg(calib.pid, signal.SIGKILL)
@@ -238,8 +253,8 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
         assert int(again["diagnostics"]["pairs_used"]) == offline.stats.used, (again["diagnostics"], offline.stats.used)
     finally:
         _stop(procs)
-        if counter.poll() is None:
-            counter.kill()
+        if listener.poll() is None:
+            listener.kill()
         for f in logs.values():
             f.close()
 

@@ -48,7 +48,8 @@ from ..pipeline import (KEEP_SOURCES, Calibrator, init_registration_worker, regi
 from ..plots import overlay_image
 from ..state_file import move_aside, read_state, write_state
 from ..transforms import quaternion
-from .common import BadInput, declare_parameters, latched_qos, main_for, sensor_qos, steady_timer
+from .common import (BadInput, bad_input_warning, declare_parameters, latched_qos, main_for, sensor_qos,
+                     steady_timer)
 
 NAME = "radar_lidar_calibration"
 #: the inputs that are scans (or BEVs); at most SCANS_WAITING of them wait for the front end, the
@@ -136,6 +137,8 @@ class CalibrationNode(Node):
         self.pub_offset = self.create_publisher(msg("std_msgs/msg/Float64"), "~/time_offset", latched)
         self.published_offset = None
         self.held: dict = {}  # radar stamp -> a bootstrap pair's scans, until its deskewed radar BEV comes (bev)
+        self.early: dict = {}  # radar stamp -> a deskewed BEV of before the mounting that came before its pair asked
+        self.raw_newest = -math.inf  # s: the newest raw radar BEV taken (bev)
         self.redo: deque = deque()  # pairs drawn again: registered before the queue's, never dropped
         self.bev_front = None
         self.raw_subscription = None  # /radar/bev_raw, while the radar's mounting is unknown
@@ -272,6 +275,17 @@ class CalibrationNode(Node):
             return []
         if (sensor == "radar_bev") != mount_known:
             return []  # before the mounting is known the raw BEVs count, after it the deskewed ones
+        if sensor == "radar_bev_raw":
+            self.raw_newest = max(self.raw_newest, stamp)
+        elif stamp <= self.raw_newest:
+            # a scan of before the mounting, deskewed now: its pair was formed raw (and, still queued,
+            # will be drawn again with this BEV), so it is not paired again: its old stamp would
+            # reset the pairing
+            with self.lock:
+                self.early[stamp] = data
+                while len(self.early) > KEEP_SOURCES:
+                    self.early.pop(min(self.early))
+            return []
         return self.bev_front.add_radar_bev(stamp, data, sensor == "radar_bev")
 
     # ------------------------------------------------------------------ front end (its own thread)
@@ -307,15 +321,23 @@ class CalibrationNode(Node):
             self.redo.extend(pairs)
             self.wake.notify()
 
-    def _hold(self) -> None:
+    def _hold(self) -> list:
         """(bev, under the lock) the pairs to draw again wait for radar_bev_node's deskewed BEVs of
-        their scans, which it publishes once it gets the mounting: held before that is published."""
+        their scans, which it publishes once it gets the mounting: held before that is published.
+        Returns those whose deskewed BEV came already (a pair still queued when it came)."""
         self.bev_front.keep_sources = self.cal.frontend.keep_sources
+        ready = []
         if self.cal.redo:
-            self.held.update((src.radar_stamp, src) for src in self.cal.redo)
+            for src in self.cal.redo:
+                image = self.early.pop(src.radar_stamp, None)
+                if image is not None:
+                    ready.append(self.bev_front.redraw(src, image))
+                else:
+                    self.held[src.radar_stamp] = src
             self.cal.redo = []
             while len(self.held) > KEEP_SOURCES:
                 self.held.pop(min(self.held))
+        return ready
 
     def _enqueue(self, pair) -> None:
         """Queue a pair for registration; when the queue is full the oldest waiting one goes (counted).
@@ -354,12 +376,16 @@ class CalibrationNode(Node):
                     misfit = self.cal.misfit_once()
                     if misfit:
                         self.get_logger().warning(misfit)
+                    redrawn = []
                     if self.bev_front is not None:  # the BEV pairs are compensated with the same time offset
                         self.bev_front.time_offset = self.cal.frontend.time_offset
-                        self._hold()
+                        redrawn = self._hold()
                     self.counts["pairs_processed"] += 1
                     self.last_stamp = pair.stamp
                     self.registering = 0
+                if redrawn:
+                    with self.wake:
+                        self.redo.extend(redrawn)
             except Exception as exc:  # a failed registration (or a lost worker, made again) costs one pair
                 self.registering = 0
                 if not self.running:
@@ -600,8 +626,11 @@ class CalibrationNode(Node):
             text += f"; the state file could not be restored and was moved aside to {self.state_moved}"
         if stale:
             text += f"; no message for over 2 s on {', '.join(stale)}"
+        bad = bad_input_warning(self.bad)
+        if bad:
+            text += f"; {bad}"
         status = msg("diagnostic_msgs/msg/DiagnosticStatus")(
-            level=bytes([0 if values["converged"] and not stale else 1]), name=f"{NAME}: T_lidar_radar",
+            level=bytes([0 if values["converged"] and not stale and not bad else 1]), name=f"{NAME}: T_lidar_radar",
             message=text,
             hardware_id=f"{self.params['lidar_frame']}->{self.params['radar_frame']}",
             values=[msg("diagnostic_msgs/msg/KeyValue")(key=k, value=str(v)) for k, v in values.items()])

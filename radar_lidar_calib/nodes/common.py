@@ -120,11 +120,22 @@ def steady_timer(node, period: float, callback):
     return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
+def bad_input_warning(bad: "BadInput") -> str:
+    """'' without bad input in the last RECENT_BAD_INPUT s, else the line a WARN status says: the
+    kinds dropped, each with its topic, field and value."""
+    from ..errors import RECENT_BAD_INPUT
+
+    recent = bad.recent()
+    return f"bad input dropped in the last {RECENT_BAD_INPUT:g} s: {'; '.join(recent)}" if recent else ""
+
+
 def publish_node_diagnostics(node, publisher, values: dict, bad: "BadInput", warn: str = "") -> None:
-    """One DiagnosticStatus named after ``node`` with ``values`` and its bad-input counts."""
+    """One DiagnosticStatus named after ``node`` with ``values`` and its bad-input counts: WARN with
+    ``warn`` or while bad input came in the last 10 s (:func:`bad_input_warning`), else OK."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
     values = {**values, **{f"bad_input {k}": v for k, v in bad.snapshot().items()}}
+    warn = "; ".join(w for w in (warn, bad_input_warning(bad)) if w)
     status = DiagnosticStatus(level=bytes([1 if warn else 0]), name=node.get_name(), message=warn or "ok",
                               values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
     arr = DiagnosticArray(status=[status])
