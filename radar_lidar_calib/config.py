@@ -112,6 +112,8 @@ PARAMETERS = {p.name: p for p in [
     # the nodes
     _p("node.max_pending_pairs", 2, "pairs waiting for registration; when full the oldest is dropped (counted)",
        range=(1, 100)),
+    _p("node.registration_workers", 1, "registration worker processes, each registering one pair at a time",
+       range=(1, 8)),
     _p("node.state_file", "", "YAML file the estimate is saved to (on convergence, periodically, on shutdown) "
        "and restored from at start; empty: no state"),
     _p("node.state_period", 30.0, "s between periodic saves of the state file", range=(1.0, 3600.0)),

@@ -407,7 +407,7 @@ def test_a_registration_worker_that_cannot_start_is_not_made_again_for_every_pai
         return node.pool
 
     node._stop_pool()  # the real worker goes; from now on every one made dies at once
-    node._pool, node._stop_pool = pool, lambda: setattr(node, "pool", None)
+    node._pool, node._stop_pool = pool, lambda failed=None: setattr(node, "pool", None)
     before = node.cal.result()
     image = np.zeros(node.grid.shape, np.float32)
     t0 = time.monotonic()
@@ -416,7 +416,7 @@ def test_a_registration_worker_that_cannot_start_is_not_made_again_for_every_pai
                                       lidar_twist=np.array([-10.0, 0.0, 0.0]), time_offset=0.0, radar_lag=0.0))
         time.sleep(0.1)
     assert 2 <= len(made) <= 4, [round(t - t0, 2) for t in made]  # 1 s, then 2 s between tries
-    assert node.bad.counts[f"registration {error}"] >= 2 and node.worker.is_alive()
+    assert node.bad.counts[f"registration {error}"] >= 2 and all(w.is_alive() for w in node.workers)
     assert node.cal.result()["pairs_used"] == before["pairs_used"] == 25
 
 

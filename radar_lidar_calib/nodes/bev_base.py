@@ -20,6 +20,8 @@ from .common import BadInput, declare_parameters, publish_node_diagnostics, sens
 COVER_TIMEOUT = 1.0
 #: s (of wall time) it waits when no newer data comes at all (the end of a replay)
 WALL_TIMEOUT = 5.0
+#: scans that may wait for the trajectory at once (at least: pairing.queue_size)
+PENDING_SCANS = 24
 
 
 class BevNode(Node):
@@ -37,7 +39,9 @@ class BevNode(Node):
         self.decode = MessageDecoder(p)
         self.bad = BadInput(self.get_logger())
         self.poses = PoseBuffer()
-        self.pending: deque = deque(maxlen=int(p["pairing.queue_size"]))
+        # scans waiting for the trajectory: COVER_TIMEOUT s of a 20 Hz LiDAR (a shorter queue dropped
+        # clouds whenever the poses came late on a loaded machine, long before they timed out)
+        self.pending: deque = deque(maxlen=max(int(p["pairing.queue_size"]), PENDING_SCANS))
         self.deskew = bool(p["deskew.enabled"])
         self.counts = {"received": 0, "poses_received": 0, "published": 0, "deskewed": 0, "not_deskewed": 0,
                        "dropped": 0}

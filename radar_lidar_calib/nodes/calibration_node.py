@@ -4,8 +4,9 @@ odometry in; the running estimate of T_lidar_radar out. It drives the same
 
 - The subscription callbacks only decode and queue; a front-end thread feeds the motion front
   end (pairs under ``t_max``, deskew, BEVs), so the executor never waits on computation.
-  Translation and registration run in a worker process (driven by a thread; started and warmed
-  up with the node, so the first pair waits for no import), fed by a queue of at most
+  Translation and registration run in ``node.registration_workers`` worker processes (each
+  driven by a thread; started and warmed up with the node, so the first pair waits for no
+  import), fed by a queue of at most
   ``node.max_pending_pairs`` pairs: when it is full the **oldest waiting pair is dropped** (and
   counted), so the newest data is used, the queue never grows and the executor never stalls.
   During the bootstrap it holds ``bootstrap_pairs``: the bootstrap drops none.
@@ -172,14 +173,17 @@ class CalibrationNode(Node):
             self.saver = threading.Thread(target=self._save_periodically, name="state_saver", daemon=True)
             self.saver.start()
         self.pool = None
-        self.warm = None  # the worker's warm-up (a future): its s in /diagnostics once done
-        self.registering = 0  # the pair in the worker now: pending as much as the queued ones
+        self.pool_lock = threading.Lock()
+        self.warm = None  # the workers' warm-ups (futures): their s in /diagnostics once done
+        self.registering = 0  # the pairs in the workers now: pending as much as the queued ones
         self.pool_started, self.pool_backoff = 0.0, 0.0  # s: when the worker was made; wait before the next
         self._pool()
         self.front = threading.Thread(target=self._front, name="front_end", daemon=True)
-        self.worker = threading.Thread(target=self._work, name="registration", daemon=True)
+        self.workers = [threading.Thread(target=self._work, name=f"registration_{k}", daemon=True)
+                        for k in range(int(p["node.registration_workers"]))]
         self.front.start()
-        self.worker.start()
+        for worker in self.workers:
+            worker.start()
         if self.cal.stats.used:
             self.publish_estimate()
         self.publish_mount()  # an initial guess or a restored estimate: radar_bev_node deskews at once
@@ -362,13 +366,15 @@ class CalibrationNode(Node):
                 if not self.running:
                     return
                 ready, pair = (time.monotonic(), self.redo.popleft()) if self.redo else self.queue.popleft()
-                self.registering = 1
+                self.registering += 1
             submitting = False  # an error while submitting is the pool's, not the registration's
+            pool = None
             try:
                 with self.lock:
                     start = self.cal.start(pair)
                 submitting = True
-                future = self._pool().submit(register_in_worker, pair.radar_bev, pair.lidar_bev, start)
+                pool = self._pool()
+                future = pool.submit(register_in_worker, pair.radar_bev, pair.lidar_bev, start)
                 submitting = False
                 reg = future.result(timeout=300)
                 with self.lock:
@@ -381,13 +387,15 @@ class CalibrationNode(Node):
                         self.bev_front.time_offset = self.cal.frontend.time_offset
                         redrawn = self._hold()
                     self.counts["pairs_processed"] += 1
-                    self.last_stamp = pair.stamp
-                    self.registering = 0
-                if redrawn:
-                    with self.wake:
+                    self.last_stamp = max(self.last_stamp, pair.stamp)
+                with self.wake:
+                    self.registering -= 1
+                    if redrawn:
                         self.redo.extend(redrawn)
+                        self.wake.notify_all()
             except Exception as exc:  # a failed registration (or a lost worker, made again) costs one pair
-                self.registering = 0
+                with self.wake:
+                    self.registering -= 1
                 if not self.running:
                     return
                 self.bad.report(exc, "registration")
@@ -395,7 +403,7 @@ class CalibrationNode(Node):
                     # a pool that failed may still hold the pair (a submit that raised keeps its
                     # work item): it goes, and a new one is made (after a wait, if it died young)
                     lived = time.monotonic() - self.pool_started
-                    self._stop_pool()
+                    self._stop_pool(pool)
                     if lived < 10.0:  # a worker that cannot even start: do not spawn one per pair
                         self.pool_backoff = min(2.0 * self.pool_backoff or 1.0, 30.0)
                         until = time.monotonic() + self.pool_backoff
@@ -418,7 +426,7 @@ class CalibrationNode(Node):
                 self.publish_time_offset()
                 self.latency.append(time.monotonic() - ready)
                 if self.get_parameter("node.debug_images").value:  # dynamic: read each time
-                    self.publish_debug(pair, radar)
+                    self.publish_debug(pair, reg.radar)
                 if self.state_path and not self.saved_converged and self.converged():
                     self.saved_converged = True
                     self.save_state()
@@ -429,29 +437,39 @@ class CalibrationNode(Node):
                 self.bad.report(exc, "publishing")
 
     def _pool(self) -> ProcessPoolExecutor:
-        """The registration worker process: translation and registration run there, so they hold
-        no lock the executor and the front end need (the GIL included)."""
-        if self.pool is None and self.running:
-            self.pool_started = time.monotonic()
-            with _spawning_quietly():
-                self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
-                                                initializer=init_registration_worker, initargs=(dict(self.params),))
-                # started now, not on the first pair: its imports and model take seconds, the bootstrap's pairs none
-                self.warm = self.pool.submit(warm_registration_worker)
-        return self.pool
+        """The registration worker processes (``node.registration_workers``): translation and
+        registration run there, so they hold no lock the executor and the front end need (the
+        GIL included); with two, two pairs are registered at once (on 2 cores shared with the other
+        nodes, as many pairs per second as one: bench/realtime.py)."""
+        with self.pool_lock:
+            if self.pool is None and self.running:
+                self.pool_started = time.monotonic()
+                n = int(self.params["node.registration_workers"])
+                with _spawning_quietly():
+                    self.pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"),
+                                                    initializer=init_registration_worker,
+                                                    initargs=(dict(self.params),))
+                    # started now, not on the first pair: imports and a model take seconds, the bootstrap's pairs none
+                    self.warm = [self.pool.submit(warm_registration_worker) for _ in range(n)]
+            return self.pool
 
     def _warm_s(self):
-        """s the registration worker took to start and warm up; 'starting' until then."""
+        """s the registration workers took to start and warm up; 'starting' until then."""
         warm = self.warm
-        if warm is None or not warm.done():
+        if warm is None or not all(w.done() for w in warm):
             return "starting"
         try:
-            return round(warm.result(), 2)
+            return round(max(w.result() for w in warm), 2)
         except Exception as exc:  # noqa: BLE001 -- a worker that failed: the pairs' errors say the rest
             return f"failed: {type(exc).__name__}"
 
-    def _stop_pool(self) -> None:
-        pool, self.pool = self.pool, None
+    def _stop_pool(self, pool=None) -> None:
+        """Stop the workers (all of them: a broken pool cannot be mended); ``pool``: only if it is
+        still that one (another registration thread may have made a new one meanwhile)."""
+        with self.pool_lock:
+            if pool is not None and self.pool is not pool:
+                return
+            pool, self.pool = self.pool, None
         if pool is not None:
             for proc in list(getattr(pool, "_processes", {}).values()):
                 proc.terminate()
@@ -667,7 +685,8 @@ class CalibrationNode(Node):
             self.wake.notify_all()
         self._stop_pool()  # a pair in flight is given up: the statistics stay as they are
         self.front.join(timeout=30)
-        self.worker.join(timeout=30)
+        for worker in self.workers:
+            worker.join(timeout=30)
         self.stopped.set()
         if self.saver is not None:
             self.saver.join(timeout=30)
