@@ -42,6 +42,13 @@ def cpu_seconds(pid: int) -> float:
         return float("nan")
 
 
+def machine_times() -> np.ndarray:
+    """/proc/stat's jiffies of all cores: (user+nice+system+irq+softirq, idle+iowait, steal). Steal
+    is the time the hypervisor ran others on this machine's cores: a shared VM's slow spells."""
+    v = [int(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:9]]
+    return np.array([v[0] + v[1] + v[2] + v[5] + v[6], v[3] + v[4], v[7]], float)
+
+
 def children(pid: int) -> list[int]:
     out = []
     for task in Path("/proc").glob("[0-9]*"):
@@ -151,11 +158,13 @@ def run_deployment(kind: str, rec: Path, extra: list[str], listener: Listener, l
         import resource
 
         player0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        machine0 = machine_times()
         t0 = time.monotonic()
         played = subprocess.run([str(BIN / "bag_player"), str(rec / "bag"), "--wait-for-subscribers", "10", "--quiet"],
                                 capture_output=True, text=True, timeout=duration + 120)
         t_end = time.monotonic()
         player1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        busy, idle, steal = machine_times() - machine0
         if played.returncode:
             raise RuntimeError(f"bag_player: {played.stderr.strip()}")
         workers = {n: sorted(set(w) | set(children(pids[n]))) for n, w in workers.items()}  # made on the first pair
@@ -204,6 +213,8 @@ def run_deployment(kind: str, rec: Path, extra: list[str], listener: Listener, l
         "cpu_percent": {n: 100 * (cpu1[n] - cpu0.get(n, 0.0)) / wall for n in cpu1},
         "sent": counts, "status": status, "extrinsic": listener.extrinsic,
         "pairs_processed_over_time": [(round(t - start_play, 2), n) for t, n in series],
+        "machine_percent": {k: 100 * v / (busy + idle + steal) for k, v in (("busy", busy), ("idle", idle),
+                                                                             ("steal", steal))},
     }
 
 
@@ -264,13 +275,14 @@ def main() -> int:
     print(f"\n{args.scene} seed {args.seed}, {args.duration:.0f} s at rate 1; {os.cpu_count()} cores; "
           f"parameters: defaults{' ' + ' '.join(args.params) if args.params else ''}\n")
     print("| deployment | first extrinsic after the first pair (s) | from the start (s) | pairs/s after it | "
-          "registered / radar scans | dropped pairs | CPU % of a core |")
-    print("|---|---|---|---|---|---|---|")
+          "registered / radar scans | dropped pairs | CPU % of a core | machine busy / idle / stolen % |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in results:
         cpu = ", ".join(f"{n} {v:.0f}" for n, v in r["cpu_percent"].items())
+        m = r["machine_percent"]
         print(f"| {r['deployment']} | {r['first_extrinsic_after_first_pair_s']:.1f} | {r['first_extrinsic_s']:.1f} | "
               f"{r['pairs_per_s_after_first']:.2f} | {r['pairs_processed']} / {r['radar_scans']} | "
-              f"{r['pairs_dropped']} | {cpu} |")
+              f"{r['pairs_dropped']} | {cpu} | {m['busy']:.0f} / {m['idle']:.0f} / {m['steal']:.0f} |")
     for r in results:
         print(f"\n{r['deployment']}: messages per stage (arrived of sent) and drops\n")
         print("| stage | arrived | dropped |\n|---|---|---|")

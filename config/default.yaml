@@ -67,6 +67,7 @@
       bev_saturation: 8.0        # points per cell for a full-scale density pixel
     node:
       max_pending_pairs: 2       # pairs waiting for registration; when full the oldest is dropped (counted)
+      registration_workers: 2    # registration worker processes, each registering one pair at a time
       state_file: ""             # YAML the estimate is saved to and restored from; "" = none
       state_period: 30.0         # s between periodic saves of the state file
       state_file_policy: move_aside  # unreadable or foreign state file: move_aside (start fresh) | strict (stop)

@@ -112,7 +112,7 @@ PARAMETERS = {p.name: p for p in [
     # the nodes
     _p("node.max_pending_pairs", 2, "pairs waiting for registration; when full the oldest is dropped (counted)",
        range=(1, 100)),
-    _p("node.registration_workers", 1, "registration worker processes, each registering one pair at a time",
+    _p("node.registration_workers", 2, "registration worker processes, each registering one pair at a time",
        range=(1, 8)),
     _p("node.state_file", "", "YAML file the estimate is saved to (on convergence, periodically, on shutdown) "
        "and restored from at start; empty: no state"),

@@ -439,8 +439,8 @@ class CalibrationNode(Node):
     def _pool(self) -> ProcessPoolExecutor:
         """The registration worker processes (``node.registration_workers``): translation and
         registration run there, so they hold no lock the executor and the front end need (the
-        GIL included); with two, two pairs are registered at once (on 2 cores shared with the other
-        nodes, as many pairs per second as one: bench/realtime.py)."""
+        GIL included); with two (the default), one registers while the node takes in the other's
+        result, and the worker is not idle in between."""
         with self.pool_lock:
             if self.pool is None and self.running:
                 self.pool_started = time.monotonic()
