@@ -176,8 +176,8 @@ def phase_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, yaw_cent
     full = yaw_window >= np.pi
     if search == "azimuth":
         candidates = yaw_candidates(a, b, grid, 4 if full else 2, yaw_center, yaw_window)
-        if not full:  # the window's own centre (the prediction) competes too
-            candidates = np.append(candidates, yaw_center)
+        if not full:  # beside the window's centre (no wrap between them), which competes too
+            candidates = np.append(yaw_center + wrap_angle(candidates - yaw_center), yaw_center)
     else:
         n = max(1, int(np.ceil(2 * yaw_window / yaw_step)))
         candidates = yaw_center + np.linspace(-yaw_window, yaw_window, n, endpoint=not full)

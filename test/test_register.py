@@ -252,3 +252,14 @@ def test_the_azimuth_search_on_real_radar_and_lidar_and_on_turned_oxford_scans(s
         assert abs(np.degrees(np.angle(np.exp(1j * (reg.yaw - exhaustive.yaw))))) < 1.0, (k, reg, exhaustive)
         assert reg.score > 0.98 * exhaustive.score, (k, reg, exhaustive)
         assert abs(np.degrees(np.angle(np.exp(1j * (reg.yaw - turn))))) < 3.0, (k, reg)  # and their own motion, small
+
+
+@pytest.mark.parametrize("search", ["azimuth", "exhaustive"])
+def test_a_search_around_a_start_across_the_seam_at_180_deg(search):
+    """A start at +179 deg for a yaw of -178.77 deg (4.2 deg apart across +-180): the window's
+    candidates, climb and refinement do not wrap apart from its centre."""
+    truth = (0.204, 0.020, np.radians(-178.77))
+    radar, lidar = _pair(*truth)
+    reg = phase_register(radar, lidar, GRID, yaw_center=np.radians(179.0), yaw_window=np.radians(10), search=search)
+    assert abs(np.degrees(np.angle(np.exp(1j * (reg.yaw - truth[2]))))) < 0.5, np.degrees(reg.yaw)
+    assert np.hypot(reg.x - truth[0], reg.y - truth[1]) < 0.5
