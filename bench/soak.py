@@ -161,6 +161,8 @@ def main() -> int:
                        "feed_lag_s": round(feed_lag[0], 2),
                        **{f"rss_mb {n}": round(rss_mb(p.pid), 1) for n, p in procs.items()},
                        "rss_mb calibration_node alone": round(rss_mb(procs["calibration_node"].pid, False), 1),
+                       # of which shared memory (Fast DDS's segments, as far as touched)
+                       "shmem_mb calibration_node alone": round(status_mb(procs["calibration_node"].pid, "RssShmem"), 1),
                        **{k: diag.get(k, "") for k in ("latency_ms_mean", "latency_ms_max", "pairs_processed",
                                                        "pairs_dropped", "pairs_used", "inbox", "inbox_dropped")}}
                 rows.append(row)
