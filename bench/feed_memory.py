@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -27,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from memory_common import (stall, stall_times, status_mb, synthetic_bevs,  # noqa: E402 (bench/, the script's folder)
-                           warm_up_s)
+from memory_common import (cpu_seconds, stall, stall_times, status_mb, stop_processes,  # noqa: E402 (bench/)
+                           synthetic_bevs, warm_up_s)
 
 TOPICS = ("/lidar/bev", "/radar/bev", "/radar/bev_raw")
 
@@ -82,15 +81,6 @@ def bare_subscriber() -> None:
     rclpy.spin(node)
 
 
-def cpu_s(pid: int) -> float:
-    """User + system CPU seconds process ``pid`` has used (its own threads, not its children)."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):
-        return float("nan")
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mode", choices=("bare", "node", "_bare_subscriber"), required=True)
@@ -142,7 +132,7 @@ def main() -> int:
                 stall(proc.pid, args.stall_s)
             samples.append((time.monotonic() - start, status_mb(proc.pid, "VmRSS")))
             print(f"{samples[-1][0]:6.0f} s  RSS {samples[-1][1]:6.1f} MB  anon "
-                  f"{status_mb(proc.pid, 'RssAnon'):6.1f} MB  CPU {cpu_s(proc.pid):6.1f} s  "
+                  f"{status_mb(proc.pid, 'RssAnon'):6.1f} MB  CPU {cpu_seconds(proc.pid):6.1f} s  "
                   f"pairs {diag.get('pairs_processed', '-')}", flush=True)
             time.sleep(10)
         warm = warm_up_s(args.stalls)
@@ -153,12 +143,7 @@ def main() -> int:
     finally:
         stop.set()
         feeder.join(timeout=10)
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
+        stop_processes([proc], timeout=60)
         executor.shutdown()
         spinner.join(timeout=10)
         listener.destroy_node()

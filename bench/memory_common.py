@@ -1,9 +1,11 @@
-"""What the memory benches share: a process's /proc status in MB, the synthetic BEV pair they feed,
-and stalling a process."""
+"""What the benches that run the nodes share: a process's /proc status in MB, its CPU seconds and
+children, the synthetic BEV pair the memory benches feed, stalling a process, and stopping the
+node processes."""
 from __future__ import annotations
 
 import os
 import signal
+import subprocess
 import time
 from pathlib import Path
 
@@ -19,6 +21,42 @@ def status_mb(pid: int | str = "self", key: str = "VmRSS") -> float:
     except OSError:
         pass
     return float("nan")
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds process ``pid`` has used (its own threads, not its children); NaN
+    when it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
+def children(pid: int) -> list[int]:
+    """The processes ``pid`` started, and theirs (e.g. the calibration node's registration workers)."""
+    out = []
+    for task in Path("/proc").glob("[0-9]*"):
+        try:
+            if int((task / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(task.name))
+                out += children(int(task.name))
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
+
+
+def stop_processes(procs, timeout: float = 30.0) -> None:
+    """SIGINT to each process group of ``procs`` (Popen, started with start_new_session) still
+    running, then SIGKILL to those not gone within ``timeout`` s."""
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
 
 
 def synthetic_bevs(shape: tuple[int, int], seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -18,7 +18,6 @@ import argparse
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -28,18 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from memory_common import children, cpu_seconds, stop_processes  # noqa: E402 (bench/, the script's folder)
+
 BIN = Path(sys.executable).parent
 CHAIN = ("trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node")
 CALIBRATION = "radar_lidar_calibration"
-
-
-def cpu_seconds(pid: int) -> float:
-    """utime + stime of ``pid`` (s); NaN when it is gone."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):
-        return float("nan")
 
 
 def machine_times() -> np.ndarray:
@@ -47,17 +40,6 @@ def machine_times() -> np.ndarray:
     is the time the hypervisor ran others on this machine's cores: a shared VM's slow spells."""
     v = [int(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:9]]
     return np.array([v[0] + v[1] + v[2] + v[5] + v[6], v[3] + v[4], v[7]], float)
-
-
-def children(pid: int) -> list[int]:
-    out = []
-    for task in Path("/proc").glob("[0-9]*"):
-        try:
-            if int((task / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
-                out.append(int(task.name))
-        except (OSError, ValueError, IndexError):
-            pass
-    return out
 
 
 class Listener:
@@ -185,14 +167,7 @@ def run_deployment(kind: str, rec: Path, extra: list[str], listener: Listener, l
         for spy in spies:
             spy.wait(timeout=60)
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
+        stop_processes(procs.values())
         for f in logs.values():
             f.close()
     cal = status.get(CALIBRATION, {})

@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import os
-import signal
 import subprocess
 import sys
 import threading
@@ -28,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from memory_common import stall, stall_times, status_mb, warm_up_s  # noqa: E402 (bench/, the script's folder)
+from memory_common import children, stall, stall_times, status_mb, stop_processes, warm_up_s  # noqa: E402 (bench/, the script's folder)
 
 NODES = ("trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node")
 
@@ -44,18 +42,6 @@ def rss_slope(rows: list[dict], node: str) -> float:
         return float("nan")
     t = np.array([r["t_s"] for r in rows]) / 60.0
     return float(np.polyfit(t, np.array([r[f"rss_mb {node}"] for r in rows]), 1)[0])
-
-
-def children(pid: int) -> list[int]:
-    out = []
-    for task in Path("/proc").glob("[0-9]*"):
-        try:
-            if int((task / "stat").read_text().split(")")[1].split()[1]) == pid:
-                out.append(int(task.name))
-                out += children(int(task.name))
-        except (OSError, ValueError, IndexError):
-            pass
-    return out
 
 
 feed_lag = [0.0]  # s the stream is behind real time (the largest so far)
@@ -170,14 +156,7 @@ def main() -> int:
     finally:
         stop.set()
         feeder.join(timeout=10)
-        for p in procs.values():
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
+        stop_processes(procs.values(), timeout=60)
         listener.destroy_node()
         rclpy.try_shutdown()
     with open(args.out, "w", newline="") as f:

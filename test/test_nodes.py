@@ -232,6 +232,8 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
         assert int(nodes["trajectory_node"]["poses_published"]) > 300, nodes
         assert int(nodes["radar_bev_node"]["received"]) == radar_scans, nodes  # none lost on the way
         assert int(nodes["lidar_bev_node"]["received"]) == sim.lidar_count, nodes
+        # raw radar BEVs only while the bootstrap takes them (the subscription goes once the mounting is known)
+        assert 8 <= int(nodes["radar_bev_node"]["published_raw"]) <= radar_scans // 2, nodes
         # SIGKILL: nothing is saved at the end, the periodic state file is whole and comes back
         time.sleep(1.5)
         os.killpg(calib.pid, signal.SIGKILL)
@@ -296,6 +298,20 @@ def _imu_bag(path, seconds=2.0, rate=100, ros1=False):
     return n
 
 
+def _play_into(node, bag, *args):
+    """``bag_player BAG ARGS`` (after its subscribers), ``node`` spun meanwhile and a second after;
+    then the node is destroyed and the player must have succeeded."""
+    player = subprocess.Popen([str(BIN / "bag_player"), str(bag), *args, "--wait-for-subscribers", "20", "--quiet"],
+                              stderr=subprocess.PIPE, text=True)
+    end = time.monotonic() + 60
+    while player.poll() is None and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.02)
+    for _ in range(20):
+        rclpy.spin_once(node, timeout_sec=0.05)
+    node.destroy_node()
+    assert player.returncode == 0, player.stderr.read()
+
+
 @pytest.mark.parametrize("ros1", [False, True], ids=["ros2-mcap", "ros1"])
 def test_bag_player_keeps_the_timing_with_rate_start_and_clock(ros, tmp_path, ros1):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -310,15 +326,7 @@ def test_bag_player_keeps_the_timing_with_rate_start_and_clock(ros, tmp_path, ro
     node.create_subscription(Imu, "/imu/data", lambda m: got.append((time.monotonic(), m)),
                              QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE))
     node.create_subscription(Clock, "/clock", lambda m: clock.append(m.clock.sec + 1e-9 * m.clock.nanosec), 500)
-    player = subprocess.Popen([str(BIN / "bag_player"), str(bag), "--rate", "2", "--start", "1.0", "--clock",
-                               "--wait-for-subscribers", "20", "--quiet"], stderr=subprocess.PIPE, text=True)
-    end = time.monotonic() + 60
-    while player.poll() is None and time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.05)
-    for _ in range(20):
-        rclpy.spin_once(node, timeout_sec=0.05)
-    node.destroy_node()
-    assert player.returncode == 0, player.stderr.read()
+    _play_into(node, bag, "--rate", "2", "--start", "1.0", "--clock")
     assert len(got) == 100  # the second of the two seconds, every message
     stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _, m in got])
     assert stamps[0] == pytest.approx(1_600_000_001.0) and np.all(np.diff(stamps) > 0)
@@ -347,15 +355,7 @@ def test_a_best_effort_subscriber_gets_every_large_scan_bag_player_plays(ros, tm
     node = rclpy.create_node("best_effort_check")
     got = []
     node.create_subscription(Image, "/radar/polar", lambda m: got.append(len(m.data)), sensor_qos(defaults(), 5))
-    player = subprocess.Popen([str(BIN / "bag_player"), str(tmp_path / "radar"), "--wait-for-subscribers", "20",
-                               "--quiet"], stderr=subprocess.PIPE, text=True)
-    end = time.monotonic() + 60
-    while player.poll() is None and time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.02)
-    for _ in range(20):
-        rclpy.spin_once(node, timeout_sec=0.05)
-    node.destroy_node()
-    assert player.returncode == 0, player.stderr.read()
+    _play_into(node, tmp_path / "radar")
     assert defaults()["node.sensor_qos"] == "sensor_data" and got == [scan.size] * n, (len(got), n)
 
 

@@ -142,7 +142,7 @@ class CalibrationNode(Node):
         self.raw_newest = -math.inf  # s: the newest raw radar BEV taken (bev)
         self.redo: deque = deque()  # pairs drawn again: registered before the queue's, never dropped
         self.bev_front = None
-        self.raw_subscription = None  # /radar/bev_raw, while the radar's mounting is unknown
+        self.raw_subscription = self.raw_timer = None  # /radar/bev_raw, while the radar's mounting is unknown
         if p["node.input"] == "bev":
             from ..frontend import BevFrontEnd
 
@@ -157,6 +157,7 @@ class CalibrationNode(Node):
                 sub = self.create_subscription(self.types.Image, topic, self.callbacks[sensor], sensor_qos(p, 20))
                 if sensor == "radar_bev_raw":
                     self.raw_subscription = sub
+                    self.raw_timer = steady_timer(self, 0.5, self._drop_raw_subscription)
             self.callbacks["pose"] = self._callback("pose", p["node.trajectory_topic"])
             self.create_subscription(msg("nav_msgs/msg/Odometry"), p["node.trajectory_topic"], self.callbacks["pose"],
                                      sensor_qos(p, 2000))
@@ -629,11 +630,15 @@ class CalibrationNode(Node):
             values["state_file_moved_aside"] = str(self.state_moved)
         return values
 
-    def publish_diagnostics(self) -> None:
-        if self.raw_subscription is not None and self.cal.frontend.estimate is not None:
-            # the bootstrap is over: radar_bev_node draws no raw BEV for a topic nobody takes
+    def _drop_raw_subscription(self) -> None:
+        """(timer) Once the radar's mounting is known, /radar/bev_raw is not taken any more:
+        radar_bev_node then draws no raw BEV for a topic nobody takes."""
+        if self.cal.frontend.estimate is not None:
             self.destroy_subscription(self.raw_subscription)
-            self.raw_subscription = None
+            self.destroy_timer(self.raw_timer)
+            self.raw_subscription = self.raw_timer = None
+
+    def publish_diagnostics(self) -> None:
         msg = self.types.msg
         values = self.diagnostics_values()
         stale = [k[6:] for k, v in values.items() if k.startswith("age_s ") and v > 2.0]

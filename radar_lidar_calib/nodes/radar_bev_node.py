@@ -43,6 +43,7 @@ class RadarBevNode(BevNode):
         self.create_subscription(self.types.msg("std_msgs/msg/Float64"), "/radar_lidar_calibration/time_offset",
                                  self.on_time_offset, latched_qos())
         self.pub_raw = self.create_publisher(self.types.Image, "radar/bev_raw", 10)
+        self.counts["published_raw"] = 0
 
     def on_extrinsic(self, msg) -> None:
         from ..transforms import matrix_from_quaternion
@@ -71,7 +72,7 @@ class RadarBevNode(BevNode):
             image = polar_to_bev(scan, self.grid, str(self.params["bev.radar_propagation"]))
             self.pub_raw.publish(image_message(image.astype(np.float32), scan.stamp, str(self.params["radar_frame"]),
                                                self.types))
-            self.counts["published_raw"] = self.counts.get("published_raw", 0) + 1
+            self.counts["published_raw"] += 1
         if window.spline is None or self.estimate is None:
             if window.spline is not None:
                 self.held.append(scan)
