@@ -37,7 +37,7 @@ def feed(stop: threading.Event, lidar_side: int = 300) -> None:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from radar_lidar_calib.messages import image_message, message_types
-    from radar_lidar_calib.odometry import OdometrySample, odometry_message
+    from radar_lidar_calib.odometry import path_message
 
     T = message_types("rclpy")
     node = rclpy.create_node("feed_memory_stream")
@@ -46,13 +46,14 @@ def feed(stop: threading.Event, lidar_side: int = 300) -> None:
     if lidar_side != 300:  # a bigger LiDAR image (the bare subscriber only): the transport's cost per MB
         lidar = np.resize(lidar, (lidar_side, lidar_side))
     pub_lidar, pub_radar = (node.create_publisher(T.Image, t, qos) for t in TOPICS[:2])
-    pub_pose = node.create_publisher(T.msg("nav_msgs/msg/Odometry"), "/trajectory", qos)
+    pub_pose = node.create_publisher(T.msg("nav_msgs/msg/Path"), "/trajectory/batch", qos)
     t0, k = time.time(), 0
     while not stop.is_set():
         t = t0 + 0.01 * k
         if t > time.time():
             time.sleep(t - time.time())
-        pub_pose.publish(odometry_message(OdometrySample(t, np.eye(4)), T))
+        if k % 5 == 4:  # 100 Hz poses in batches of 50 ms, as trajectory_node sends them
+            pub_pose.publish(path_message(t - 0.01 * np.arange(4, -1, -1), np.repeat(np.eye(4)[None], 5, 0), "odom", T))
         if k % 5 == 0:
             pub_lidar.publish(image_message(lidar, t - 0.05, "lidar", T))
         if k % 25 == 0:
@@ -76,7 +77,7 @@ def bare_subscriber() -> None:
     qos = {"node.sensor_qos": "reliable"}
     for topic in TOPICS:
         node.create_subscription(T.Image, topic, lambda m: np.frombuffer(m.data, np.uint8).sum(), sensor_qos(qos, 20))
-    node.create_subscription(T.msg("nav_msgs/msg/Odometry"), "/trajectory", lambda m: None, sensor_qos(qos, 2000))
+    node.create_subscription(T.msg("nav_msgs/msg/Path"), "/trajectory/batch", lambda m: None, sensor_qos(qos, 100))
     node.create_timer(30.0, release_free_memory)
     rclpy.spin(node)
 

@@ -205,7 +205,7 @@ def stages(r: dict) -> list[tuple[str, str, str]]:
             ("lidar_bev_node /lidar/points", f"{g(lbev, 'received')} of {sent.get('/lidar/points', 0)}",
              f"{g(lbev, 'dropped')} waiting for poses")]
     for topic, node, key in (("/radar/bev_raw", rbev, "published_raw"), ("/radar/bev", rbev, "published"), ("/lidar/bev", lbev, "published"),
-                             ("/trajectory", traj, "poses_published")):
+                             ("/trajectory/batch", traj, "batches_published")):
         published = g(node, key)
         rows.append((f"calibration node {topic}", f"{g(cal, f'received {topic}')} of {published}", ""))
     rows.append(("calibration node front end", "", f"{g(cal, 'inbox_dropped')} scans (inbox full)"))

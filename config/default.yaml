@@ -75,5 +75,5 @@
       debug_images: true         # radar, translated, LiDAR and overlay BEV images
       diagnostics_period: 1.0    # s between /diagnostics messages
       sensor_qos: sensor_data    # sensor_data (best effort) | reliable
-      trajectory_topic: trajectory  # trajectory_node's fused odometry, read by the BEV nodes
+      trajectory_topic: trajectory  # trajectory_node's fused odometry (the BEV nodes read trajectory/batch)
       input: bev                 # calibration_node: bev (the BEV nodes + trajectory_node) | scans (raw topics, alone)

@@ -125,7 +125,8 @@ PARAMETERS = {p.name: p for p in [
     _p("node.diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
     _p("node.sensor_qos", "sensor_data", "QoS of the sensor subscriptions: sensor_data (best effort) or reliable",
        ("sensor_data", "reliable")),
-    _p("node.trajectory_topic", "trajectory", "fused odometry topic of trajectory_node (read by the BEV nodes)"),
+    _p("node.trajectory_topic", "trajectory",
+       "fused odometry topic of trajectory_node (the BEV and calibration nodes read its batches on <topic>/batch)"),
     _p("node.input", "bev", "calibration_node's input: bev (the BEV nodes' images and trajectory_node's poses) "
        "or scans (the raw topics, the whole front end in this node)", ("bev", "scans")),
 ]}

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bev import BevGrid, max_per_cell
-from .lidar import LidarBevStyle, LidarScan, scan_bev
+from .bev import BevGrid
+from .lidar import LidarBevStyle, LidarScan, finite_points, scan_bev
 from .radar import RadarPoints, RadarScan, bins_in_grid
 from .trajectory import Window
 from .transforms import matrix_from_planar
@@ -64,10 +64,12 @@ def deskew_lidar(scan: LidarScan, window: Window, T_body_lidar: np.ndarray, t_re
                  resolution: float = TIME_RESOLUTION) -> LidarScan:
     """The scan with every point in the LiDAR frame at ``t_ref`` (default: the first point's time);
     non-finite points are dropped. The returned scan's stamp is ``t_ref``."""
-    ok = np.isfinite(scan.xyz).all(axis=1) & np.isfinite(scan.times)
-    xyz, times = scan.xyz[ok], scan.times[ok]
+    ok = finite_points(scan.xyz, scan.times)
+    if not ok.all():
+        scan = scan.select(ok)
+    times = scan.times
     t_ref = float(times.min()) if t_ref is None and len(times) else (scan.stamp if t_ref is None else t_ref)
-    return LidarScan(deskew_points(xyz, times, window, T_body_lidar, t_ref, resolution), scan.intensity[ok],
+    return LidarScan(deskew_points(scan.xyz, times, window, T_body_lidar, t_ref, resolution), scan.intensity,
                      times, t_ref, scan.frame_id)
 
 
@@ -89,8 +91,7 @@ def deskewed_lidar_bev(scan: LidarScan, window: Window, T_body_lidar: np.ndarray
     reach = grid.max_radius + BEV_REACH if style.max_range <= 0 else min(style.max_range, grid.max_radius) + BEV_REACH
     near = (xyz[:, 2] > style.z_min - margin) & (xyz[:, 2] <= style.z_max + margin) & (r <= reach) \
         & (r >= style.min_range - BEV_REACH)
-    kept = LidarScan(xyz[near], scan.intensity[near], scan.times[near], scan.stamp, scan.frame_id)
-    return scan_bev(deskew_lidar(kept, window, T_body_lidar, t_ref=t_ref, resolution=resolution), grid, style)
+    return scan_bev(deskew_lidar(scan.select(near), window, T_body_lidar, t_ref=t_ref, resolution=resolution), grid, style)
 
 
 def _radar_samples(scan: RadarScan, window: Window, T_body_radar: np.ndarray, t_ref: float, n_bins: int):
@@ -127,9 +128,31 @@ def deskewed_radar_points(scan: RadarScan, window: Window, T_body_radar: np.ndar
 def deskew_radar_bev(scan: RadarScan, window: Window, T_body_radar: np.ndarray, grid: BevGrid,
                      t_ref: float | None = None) -> np.ndarray:
     """The deskewed radar BEV (forward propagation, max per cell) in the radar frame at ``t_ref``:
-    every non-zero sample goes, deskewed, to the cell holding it; a cell keeps its brightest."""
+    every sample goes, deskewed, to the cell holding it; a cell keeps its brightest.
+
+    Each azimuth's rigid motion is folded into its pixel coordinates (row, column = a + b * range,
+    float32), and samples off the grid land on a one-pixel border that is cut off, so no sample
+    is gathered: zeros cost nothing in a maximum.
+    """
     t_ref = float(scan.times.min()) if t_ref is None else float(t_ref)
-    x, y, values, _ = _radar_samples(scan, window, T_body_radar, t_ref, bins_in_grid(scan, grid))
-    idx = grid.flat_index_xy(x, y)
-    inside = idx >= 0
-    return max_per_cell(idx[inside], values[inside], grid.rows * grid.cols).reshape(grid.shape)
+    n_bins = bins_in_grid(scan, grid)
+    M = window.motion(T_body_radar, t_ref, scan.times)  # (A, 4, 4), one per azimuth
+    c, s = np.cos(scan.azimuths), np.sin(scan.azimuths)
+    inv = 1.0 / grid.resolution
+    ranges = (scan.range_offset + (np.arange(n_bins) + 0.5) * scan.range_resolution).astype(np.float32)
+    rows, cols = grid.rows + 2, grid.cols + 2  # the grid with a border; pixel (r, c) is (r + 1, c + 1)
+    index = None
+    for k, (top, size) in enumerate(((grid.x_top, rows), (grid.y_left, cols))):
+        a = ((top - M[:, k, 3]) * inv + 1.0).astype(np.float32)[:, None]  # (top - x) / res + 1
+        b = (-(M[:, k, 0] * c + M[:, k, 1] * s) * inv).astype(np.float32)[:, None]
+        f = b * ranges
+        f += a
+        np.clip(f, 0, size - 1, out=f)  # off the grid: onto the border
+        if index is None:
+            index = f.astype(np.int32)
+            index *= cols
+        else:
+            index += f.astype(np.int32)
+    out = np.zeros(rows * cols, np.float32)
+    np.maximum.at(out, index.ravel(), scan.intensity[:, :n_bins].ravel())
+    return out.reshape(rows, cols)[1:-1, 1:-1].copy()

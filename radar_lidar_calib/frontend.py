@@ -203,8 +203,13 @@ class BevFrontEnd:
         self._newest = -np.inf
 
     def add_pose(self, stamp: float, T_odom_body: np.ndarray) -> list[BevPair]:
-        self.poses.add(stamp, T_odom_body)
-        self._newest = max(self._newest, stamp) if stamp > self._newest - 1.0 else stamp
+        return self.add_poses([(stamp, T_odom_body)])
+
+    def add_poses(self, poses) -> list[BevPair]:
+        """A batch of ``(stamp, T_odom_body)``, then the pairs it made ready."""
+        for stamp, T_odom_body in poses:
+            self.poses.add(stamp, T_odom_body)
+            self._newest = max(self._newest, stamp) if stamp > self._newest - 1.0 else stamp
         return self._ready()
 
     def add_radar_bev(self, stamp: float, image: np.ndarray, deskewed: bool) -> list[BevPair]:

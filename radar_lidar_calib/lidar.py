@@ -45,6 +45,21 @@ class LidarScan:
     def __len__(self) -> int:
         return int(self.xyz.shape[0])
 
+    def select(self, keep: np.ndarray) -> "LidarScan":
+        """The scan with the points where the boolean mask ``keep`` (N,) is true."""
+        return LidarScan(np.compress(keep, self.xyz, axis=0), self.intensity[keep], self.times[keep], self.stamp,
+                         self.frame_id)
+
+
+def finite_points(xyz: np.ndarray, times: np.ndarray | None = None) -> np.ndarray:
+    """Mask (N,) of the points whose x, y, z (and time) are all finite: one sum per point, since a
+    NaN or inf anywhere makes it non-finite (coordinates beyond 1e307 m count as non-finite)."""
+    total = xyz[:, 0] + xyz[:, 1]
+    total += xyz[:, 2]
+    if times is not None:
+        total += times
+    return np.isfinite(total)
+
 
 @dataclass(frozen=True)
 class SpinModel:
@@ -168,11 +183,12 @@ def scan_from_fields(arr: np.ndarray, stamp: float, spin: SpinModel | None = Non
         times = ts if ts.size and np.nanmax(np.abs(ts)) > 1e8 else stamp + ts
     else:
         times = (spin or SpinModel()).times(xyz, stamp)
+    scan = LidarScan(xyz, intensity, times, stamp, frame_id)
     if not keep_invalid:
-        ok = np.isfinite(xyz).all(axis=1)
+        ok = finite_points(xyz)
         if not ok.all():
-            xyz, intensity, times = xyz[ok], intensity[ok], times[ok]
-    return LidarScan(xyz, intensity, times, stamp, frame_id)
+            scan = scan.select(ok)
+    return scan
 
 
 def pointcloud2_message(scan: LidarScan, types: MessageTypes, time_field: str | None = "t",
@@ -247,8 +263,8 @@ def read_lidar_file(path: str | Path, spin: SpinModel | None = None, stamp: floa
             raise DecodeError(str(path), "size", f"{raw.size * 4} bytes", "a multiple of 16 (float32 x, y, z, i)")
         pts = raw.reshape(-1, 4)
         xyz = pts[:, :3].astype(np.float64)
-        ok = np.isfinite(xyz).all(axis=1)
-        xyz, intensity = xyz[ok], pts[ok, 3].astype(np.float32)
+        ok = finite_points(xyz)
+        xyz, intensity = np.compress(ok, xyz, axis=0), pts[ok, 3].astype(np.float32)
         return LidarScan(xyz, intensity, (spin or SpinModel()).times(xyz, stamp), stamp, "lidar")
     if path.suffix == ".pcd":
         return _read_pcd(path, spin, stamp)

@@ -49,3 +49,27 @@ def odometry_from_msg(msg) -> OdometrySample:
     v3 = lambda v: np.array([v.x, v.y, v.z], float)  # noqa: E731
     return OdometrySample(stamp_seconds(msg.header.stamp), matrix_from_quaternion(q, p), v3(tw.linear),
                           v3(tw.angular), msg.header.frame_id, msg.child_frame_id)
+
+
+def path_message(stamps, T_frame_child: np.ndarray, frame_id: str, types: MessageTypes):
+    """A ``nav_msgs/Path`` of poses ``T_frame_child`` (N, 4, 4) at ``stamps`` (N,) s: one message for
+    a batch of poses (header.stamp = the newest)."""
+    t = types.msg
+    stamps, T = np.asarray(stamps, float), np.asarray(T_frame_child, float).reshape(-1, 4, 4)
+    q, p = quaternion(T), T[:, :3, 3]
+    Pose, Point, Quat, PoseStamped = (t("geometry_msgs/msg/Pose"), t("geometry_msgs/msg/Point"),
+                                      t("geometry_msgs/msg/Quaternion"), t("geometry_msgs/msg/PoseStamped"))
+    poses = [PoseStamped(header=types.header(float(s), frame_id),
+                         pose=Pose(position=Point(x=float(pi[0]), y=float(pi[1]), z=float(pi[2])),
+                                   orientation=Quat(x=float(qi[0]), y=float(qi[1]), z=float(qi[2]), w=float(qi[3]))))
+             for s, pi, qi in zip(stamps, p, q)]
+    return t("nav_msgs/msg/Path")(header=types.header(float(stamps[-1]) if len(stamps) else 0.0, frame_id),
+                                  poses=poses)
+
+
+def path_arrays(msg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stamps (N,) s, positions (N, 3) m and quaternions (N, 4) ``[x, y, z, w]`` of a ``nav_msgs/Path``."""
+    stamps = np.array([stamp_seconds(ps.header.stamp) for ps in msg.poses], float)
+    p = np.array([(ps.pose.position.x, ps.pose.position.y, ps.pose.position.z) for ps in msg.poses], float)
+    q = np.array([(o.x, o.y, o.z, o.w) for o in (ps.pose.orientation for ps in msg.poses)], float)
+    return stamps, p.reshape(-1, 3), q.reshape(-1, 4)

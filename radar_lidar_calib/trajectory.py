@@ -16,6 +16,8 @@ odometry is the package's own LiDAR odometry (:mod:`.lidar_odometry`), the modes
 """
 from __future__ import annotations
 
+import bisect
+
 from collections import deque
 from dataclasses import dataclass
 
@@ -502,26 +504,27 @@ class PoseBuffer:
             return  # a repeat or a small step back: the newer pose stands
         self.times.append(float(stamp))
         self.T.append(np.asarray(T_odom_body, float))
-        cut = int(np.searchsorted(self.times, stamp - self.horizon))
+        cut = bisect.bisect_left(self.times, stamp - self.horizon)  # per pose: no list -> array
         if cut:
             del self.times[:cut], self.T[:cut]
 
     def covers(self, t0: float, t1: float, gap: float = 0.15) -> bool:
-        """Poses on both sides of [t0, t1] with no gap over ``gap`` s inside."""
-        if len(self.times) < 2 or self.times[0] > t0 or self.times[-1] < t1:
+        """Poses on both sides of [t0, t1] with no gap over ``gap`` s from the last pose at or
+        before t0 to the first at or after t1."""
+        t = self.times
+        if len(t) < 2 or t[0] > t0 or t[-1] < t1:
             return False
-        t = np.asarray(self.times)
-        inside = t[(t >= t0 - gap) & (t <= t1 + gap)]
-        return len(inside) > 1 and float(np.diff(inside).max(initial=0.0)) <= gap
+        span = t[bisect.bisect_right(t, t0) - 1:bisect.bisect_left(t, t1) + 1]
+        return all(b - a <= gap for a, b in zip(span, span[1:]))
 
     def window(self, t0: float, t1: float, margin: float = 0.05, mode: str = "imu+odometry") -> Window:
         """The B-spline over [t0 - margin, t1 + margin]; mode ``none`` when not covered."""
         if not self.covers(t0, t1):
             return Window(None, "none")
-        t = np.asarray(self.times)
+        t = self.times
         # the poses inside [t0 - margin, t1 + margin] and one on each side (none inside: the neighbours)
-        lo = max(int(np.searchsorted(t, t0 - margin, side="left")) - 1, 0)
-        hi = min(int(np.searchsorted(t, t1 + margin, side="right")) + 1, len(t))
+        lo = max(bisect.bisect_left(t, t0 - margin) - 1, 0)
+        hi = min(bisect.bisect_right(t, t1 + margin) + 1, len(t))
         if hi - lo < 2:
             return Window(None, "none")
-        return Window(BSpline(StampedPoses(t[lo:hi], np.array(self.T[lo:hi]))), mode)
+        return Window(BSpline(StampedPoses(np.array(t[lo:hi]), np.array(self.T[lo:hi]))), mode)

@@ -153,6 +153,33 @@ def test_big_endian_clouds_decode_like_little_endian_ones():
     assert np.allclose(big.xyz, little.xyz) and np.allclose(big.times, little.times)
 
 
+def test_a_trajectory_batch_with_a_bad_pose_is_refused_naming_the_pose():
+    """trajectory_node's nav_msgs/Path batches: checked pose by pose as odometry is."""
+    from radar_lidar_calib.odometry import path_message
+
+    decode, topic = MessageDecoder(defaults()), "/trajectory/batch"
+    stamps = STAMP + 0.01 * np.arange(5)
+    T_all = np.repeat(np.eye(4)[None], 5, axis=0)
+    T_all[:, 0, 3] = 0.1 * np.arange(5)  # 10 m/s
+    good = decode("path", path_message(stamps, T_all, "odom", T), topic)
+    assert [o.stamp for o in good] == pytest.approx(list(stamps)) and good[3].T_frame_child[0, 3] == pytest.approx(0.3)
+    assert good[0].frame_id == "odom"
+    bad = path_message(stamps + 0.05, T_all, "odom", T)
+    bad.poses[2].pose.orientation.w = float("nan")
+    with pytest.raises(DecodeError, match=r"/trajectory/batch: poses\[2\]\.pose\.orientation"):
+        decode("path", bad, topic)
+    bad = path_message(stamps + 0.05, T_all, "odom", T)
+    bad.poses[1].pose.position.y = float("inf")
+    with pytest.raises(DecodeError, match=r"poses\[1\]\.pose\.position = \[0\.\d+, inf"):
+        decode("path", bad, topic)
+    with pytest.raises(DecodeError, match="poses = 0 poses"):
+        decode("path", path_message([], np.zeros((0, 4, 4)), "odom", T), topic)
+    jump = T_all.copy()
+    jump[:, 0, 3] += 100.0
+    with pytest.raises(DecodeError, match=r"poses\[0\]\.pose\.position = a jump of 99\.60 m in 0\.010 s"):
+        decode("path", path_message(stamps + 0.05, jump, "odom", T), topic)
+
+
 def test_radar_metadata_with_impossible_timestamps_is_refused():
     from radar_lidar_calib.config import share_dir
     from radar_lidar_calib.datasets.bag import BagWriter  # noqa: F401  (the decoder is the bag's too)

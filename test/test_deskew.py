@@ -106,6 +106,28 @@ def test_deskewed_radar_bev_matches_the_forward_bev_when_standing_still(sim):
     assert (np.abs(moved - ref) > 0.05).mean() > 0.01  # at ~10 m/s the sweep's cells move
 
 
+@pytest.mark.parametrize("rig", ["mulran", "sideways", "large_offset"])
+def test_the_deskewed_radar_bev_puts_every_deskewed_sample_in_its_cell(rig):
+    """deskew_radar_bev folds each azimuth's motion into pixel coordinates; the BEV is the same
+    as splatting deskewed_radar_points (max per cell), also for samples beyond the grid's edge."""
+    from radar_lidar_calib.bev import max_per_cell
+    from radar_lidar_calib.deskew import deskewed_radar_points
+
+    s = Simulation(SimConfig(scene="street_canyon", duration=4.0, seed=3, rig=rig))
+    w, grid = _true_window(s), BevGrid(200, 260, 0.4)  # not square, smaller than the radar's reach
+    T = s.rig.T_base("radar")
+    for k in (4, 9):
+        scan = s.radar_scan(k)
+        t_ref = float(scan.times.mean())
+        pts = deskewed_radar_points(scan, w, T, t_ref=t_ref)
+        idx = grid.flat_index(pts.xy)
+        ref = max_per_cell(idx[idx >= 0], pts.intensity[idx >= 0], grid.rows * grid.cols).reshape(grid.shape)
+        bev = deskew_radar_bev(scan, w, T, grid, t_ref=t_ref)
+        assert bev.shape == grid.shape and ref.max() > 0
+        assert (np.abs(bev - ref) > 1e-6).mean() < 1e-3  # float32 rounding on a cell's edge
+        assert bev[0].max() > 0 and bev[:, -1].max() > 0  # the edges are drawn, the border is not
+
+
 def test_radar_mount_composes_the_lidar_mount_with_the_estimate():
     rig = RIGS["mulran"]
     x, y, yaw = planar(rig.T_lidar_radar)

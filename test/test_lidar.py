@@ -49,6 +49,7 @@ def test_no_time_field_derives_time_from_azimuth(kind):
 def test_non_dense_organised_cloud_with_padding(kind):
     scan = make_scan(64 * 32)
     scan.xyz[::7] = np.nan
+    scan.xyz[3::11, 2], scan.xyz[5::13, 1], scan.xyz[6::17, 0] = np.inf, -np.inf, np.nan  # one coordinate only
     msg = pointcloud2_message(scan, message_types(kind), "t", point_step=32, organised=(64, 32))
     assert (msg.height, msg.width, msg.is_dense) == (64, 32, False)
     back = scan_from_pointcloud2(msg)

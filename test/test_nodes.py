@@ -65,7 +65,7 @@ def test_parameters_from_a_file_with_descriptors_and_validation(ros, tmp_path):
     node = CalibrationNode()
     try:
         topics = dict(node.get_topic_names_and_types())
-        assert {"/radar/bev", "/radar/bev_raw", "/os/bev", "/trajectory"} <= set(topics)
+        assert {"/radar/bev", "/radar/bev_raw", "/os/bev", "/trajectory/batch"} <= set(topics)
         assert "/lidar/points" not in topics and "/lidar/bev" not in topics
     finally:
         node.close()
@@ -224,12 +224,16 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
         # the sensor-data QoS lost no scan on the way (the bootstrap's raw radar BEVs, then the deskewed ones)
         assert int(d["received /radar/bev_raw"]) + int(d["received /radar/bev"]) >= radar_scans
         assert int(d["received /lidar/bev"]) >= 0.9 * sim.lidar_count, json.dumps(d)
-        assert int(d["messages"]) > 500 and "imu+odometry" in d["deskew_modes"]
+        assert int(d["messages"]) > 150 and "imu+odometry" in d["deskew_modes"]
         assert not [k for k in d if k.startswith("bad_input")], d  # nothing failed on the way (publishing included)
         # the other nodes worked too: deskewed BEVs and the fused trajectory, each node by its /diagnostics
         nodes = got["nodes"]
         assert int(nodes["radar_bev_node"]["published"]) >= 10 and int(nodes["lidar_bev_node"]["deskewed"]) >= 25
         assert int(nodes["trajectory_node"]["poses_published"]) > 300, nodes
+        # the poses in batches of 50 ms (one message each), and every batch reached the calibration node
+        batches = int(nodes["trajectory_node"]["batches_published"])
+        assert 0.15 * int(nodes["trajectory_node"]["poses_published"]) < batches <= \
+            int(d["received /trajectory/batch"]) + 2, (nodes, d)
         assert int(nodes["radar_bev_node"]["received"]) == radar_scans, nodes  # none lost on the way
         assert int(nodes["lidar_bev_node"]["received"]) == sim.lidar_count, nodes
         # raw radar BEVs only while the bootstrap takes them (the subscription goes once the mounting is known)
@@ -619,16 +623,52 @@ def test_trajectory_node_without_odometry_or_imu_publishes_the_lidars_own_odomet
     sim = Simulation(SimConfig(scene="street_canyon", duration=2.0, seed=11))
     node = TrajectoryNode()
     try:
-        sent = []
-        node.pub.publish = sent.append
+        batches, single = [], []
+        node.pub_batch.publish, node.pub.publish = batches.append, single.append
         types = message_types("rclpy")
         for k in range(sim.lidar_count):
             node.on_cloud(pointcloud2_message(sim.lidar_scan(k), types, "t", organised=(64, 1024)))
         assert node.ego.source == "lidar" and node.clouds is not None
-        assert len(sent) >= sim.lidar_count - 3  # the warm-up's poses come together, then one per cloud
+        assert not single  # no one subscribes to trajectory: no Odometry per pose
+        sent = [ps for b in batches for ps in b.poses]
+        assert len(sent) >= sim.lidar_count - 3 and 1 < len(batches) < len(sent)  # the warm-up in one batch
         stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in sent])
-        xy = np.array([[m.pose.pose.position.x, m.pose.pose.position.y] for m in sent])
+        xy = np.array([[m.pose.position.x, m.pose.position.y] for m in sent])
         speed = np.linalg.norm(np.diff(xy, axis=0), axis=1) / np.diff(stamps)
         assert np.all(np.diff(stamps) > 0) and abs(np.median(speed) - np.median(sim.drive.speed(stamps - sim.start))) < 0.5
     finally:
+        node.destroy_node()
+
+
+def test_trajectory_node_sends_each_batch_as_one_path_and_odometry_per_pose_only_while_subscribed(ros):
+    """The BEV and calibration nodes read trajectory/batch (one nav_msgs/Path per 50 ms); the
+    nav_msgs/Odometry per pose on trajectory goes out only while someone subscribes to it."""
+    import rclpy
+
+    from radar_lidar_calib.nodes.trajectory_node import TrajectoryNode
+    from radar_lidar_calib.odometry import path_arrays
+
+    ros()
+    node, listener = TrajectoryNode(), rclpy.create_node("trajectory_listener")
+    try:
+        batches, single = [], []
+        node.pub_batch.publish, publish_single = batches.append, node.pub.publish
+        node.pub.publish = single.append
+        times = 100.0 + 0.01 * np.arange(5)
+        T = np.repeat(np.eye(4)[None], 5, axis=0)
+        T[:, 0, 3] = np.arange(5) * 0.1
+        node.publish_poses(times, T)
+        assert len(batches) == 1 and not single
+        stamps, p, _ = path_arrays(batches[0])
+        assert np.allclose(stamps, times) and np.allclose(p[:, 0], T[:, 0, 3])
+        listener.create_subscription(node.types.msg("nav_msgs/msg/Odometry"), "/trajectory", lambda m: None, 10)
+        deadline = time.monotonic() + 5.0
+        while not node.pub.get_subscription_count() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        node.publish_poses(times + 0.05, T)
+        assert len(batches) == 2 and len(single) == 5 and node.published == 10 and node.batches == 2
+        assert single[3].pose.pose.position.x == pytest.approx(0.3)
+        node.pub.publish = publish_single
+    finally:
+        listener.destroy_node()
         node.destroy_node()

@@ -240,5 +240,10 @@ def test_pose_buffer_windows_resets_and_a_scan_between_two_poses():
     w = buf.window(101.0, 101.02, margin=0.0)  # no pose inside: the neighbours make it
     assert w.mode == "imu+odometry" and w.spline.pose(101.01)[0][0, 3] == pytest.approx(1.01, abs=1e-3)
     assert buf.window(200.0, 201.0).mode == "none"
+    holed = PoseBuffer()
+    for t in [*np.arange(0.0, 0.5, 0.01), *np.arange(0.8, 1.0, 0.01)]:  # a 0.31 s hole in 100 Hz poses
+        holed.add(10.0 + t, np.eye(4))
+    assert holed.covers(10.1, 10.3) and holed.covers(10.82, 10.9) and not holed.covers(10.4, 10.85)
+    assert holed.window(10.45, 10.6).mode == "none"
     buf.add(50.0, np.eye(4))  # far back: a loop clears it
     assert buf.resets == 1 and buf.times == [50.0]

@@ -15,10 +15,11 @@ import numpy as np
 
 from ..errors import BadInput, DecodeError
 from ..imu import imu_from_msg
-from ..lidar import MAX_POINT_TIME_OFFSET, SpinModel, scan_from_pointcloud2
+from ..lidar import MAX_POINT_TIME_OFFSET, SpinModel, finite_points, scan_from_pointcloud2
 from ..messages import ns_seconds, rosbags_typestore
-from ..odometry import OdometrySample, odometry_from_msg
+from ..odometry import OdometrySample, odometry_from_msg, path_arrays
 from ..radar import RadarLayout, scan_from_image_msg
+from ..transforms import matrix_from_quaternion
 
 #: the nodes' default topics (a contract)
 DEFAULT_TOPICS = {"radar": "/radar/polar", "lidar": "/lidar/points", "imu": "/imu/data", "odom": "/odom"}
@@ -36,7 +37,8 @@ MAX_SPEED = 70.0  # m/s between two odometry poses (250 km/h)
 class MessageDecoder:
     """Decodes and checks a sensor's message (rclpy or rosbags) into its sample, as the
     parameters say: ``radar`` Image -> RadarScan, ``lidar`` PointCloud2 -> LidarScan, ``imu`` ->
-    ImuSample, ``odom`` Odometry -> OdometrySample. Anything unusable raises one
+    ImuSample, ``odom`` Odometry -> OdometrySample, ``path`` Path (trajectory_node's batches) -> a
+    list of them. Anything unusable raises one
     :class:`~..errors.DecodeError` naming the topic, field and value:
 
     - clouds without a finite point, or with point times past :data:`~..lidar.MAX_POINT_TIME_OFFSET`
@@ -64,11 +66,35 @@ class MessageDecoder:
             return self._lidar(msg, topic)
         if sensor == "imu":
             return self._imu(imu_from_msg(msg), topic)
+        if sensor == "path":
+            return self._path(msg, topic)
         o = msg.pose.pose.orientation
         q = np.array([o.x, o.y, o.z, o.w], float)
         if not np.all(np.isfinite(q)) or not 0.5 < np.linalg.norm(q) < 2.0:
             raise DecodeError(topic, "pose.orientation", np.round(q, 4).tolist(), "a unit quaternion")
         return self._odometry(odometry_from_msg(msg), topic)
+
+    def _path(self, msg, topic) -> list[OdometrySample]:
+        """A ``nav_msgs/Path`` batch of poses, each checked as an odometry pose; one bad pose drops the
+        message."""
+        stamps, p, q = path_arrays(msg)
+        if not len(stamps):
+            raise DecodeError(topic, "poses", "0 poses", "at least one pose")
+        norm = np.linalg.norm(q, axis=1)
+        bad = np.nonzero(~np.isfinite(norm) | (norm <= 0.5) | (norm >= 2.0) | ~np.isfinite(p).all(axis=1))[0]
+        if len(bad):
+            i = int(bad[0])
+            field = "orientation" if not 0.5 < norm[i] < 2.0 else "position"
+            value = (q if field == "orientation" else p)[i]
+            raise DecodeError(topic, f"poses[{i}].pose.{field}", np.round(value, 4).tolist(),
+                              "a unit quaternion" if field == "orientation" else "finite numbers")
+        frame, samples = str(msg.header.frame_id), []
+        for i, (t, T) in enumerate(zip(stamps, matrix_from_quaternion(q, p))):
+            try:
+                samples.append(self._odometry(OdometrySample(float(t), T, frame_id=frame), topic))
+            except DecodeError as exc:
+                raise DecodeError(topic, f"poses[{i}].{exc.field}", exc.value, exc.expected) from None
+        return samples
 
     def _radar(self, scan, topic):
         shape = scan.intensity.shape
@@ -82,13 +108,13 @@ class MessageDecoder:
 
     def _lidar(self, msg, topic):
         scan = scan_from_pointcloud2(msg, self.spin, topic, keep_invalid=True)
-        ok = np.isfinite(scan.xyz).all(axis=1)
+        ok = finite_points(scan.xyz)
         if not ok.any():
             what = "0 points" if not len(ok) else f"{len(ok)} points, none finite"
             raise DecodeError(topic, "points", what, "a cloud with finite x, y, z")
         if not ok.all():
             self.dropped_points[topic] = self.dropped_points.get(topic, 0) + int((~ok).sum())
-            scan.xyz, scan.intensity, scan.times = scan.xyz[ok], scan.intensity[ok], scan.times[ok]
+            scan = scan.select(ok)
         t = scan.times
         if not np.all(np.isfinite(t)):
             raise DecodeError(topic, "point times", "not finite", "finite per-point times")
@@ -250,7 +276,7 @@ def simulation_samples(sim, pairable_only: float | None = None) -> Iterator[tupl
         elif sensor == "lidar":
             scan = sim.lidar_scan(k)
             ok = np.isfinite(scan.xyz[:, 0])
-            scan.xyz, scan.intensity, scan.times = scan.xyz[ok], scan.intensity[ok], scan.times[ok]
+            scan = scan.select(ok)
             yield sensor, scan
         elif sensor == "imu":
             yield sensor, sim.imu_sample(k)

@@ -14,7 +14,8 @@ from ..bev import BevGrid
 from ..datasets.sources import MessageDecoder
 from ..messages import image_message, message_types
 from ..trajectory import PoseBuffer, Window
-from .common import BadInput, declare_parameters, publish_node_diagnostics, sensor_qos, steady_timer
+from .common import BadInput, declare_parameters, publish_node_diagnostics, sensor_qos, steady_timer, \
+    trajectory_batch_topic
 
 #: s (of data) a scan waits for the trajectory to cover it before it goes out un-deskewed
 COVER_TIMEOUT = 1.0
@@ -22,6 +23,8 @@ COVER_TIMEOUT = 1.0
 WALL_TIMEOUT = 5.0
 #: scans that may wait for the trajectory at once (at least: pairing.queue_size)
 PENDING_SCANS = 24
+#: depth of the scan subscription's queue
+SCAN_DEPTH = 10
 
 
 class BevNode(Node):
@@ -48,10 +51,12 @@ class BevNode(Node):
         self.pub = self.create_publisher(self.types.Image, f"{self.sensor}/bev", 10)
         self.pub_diag = self.create_publisher(self.types.msg("diagnostic_msgs/msg/DiagnosticArray"), "/diagnostics", 10)
         steady_timer(self, float(p["node.diagnostics_period"]), self.publish_diagnostics)
-        self.create_subscription(self.types.msg(self.in_type), self.in_topic, self.on_scan, sensor_qos(p, 5))
+        # 10 deep: the scans that waited for the trajectory's start go out in one flush, during which
+        # 5 (0.5 s of a 10 Hz LiDAR) overflowed on a loaded machine
+        self.create_subscription(self.types.msg(self.in_type), self.in_topic, self.on_scan, sensor_qos(p, SCAN_DEPTH))
         if self.deskew:
-            self.create_subscription(self.types.msg("nav_msgs/msg/Odometry"), p["node.trajectory_topic"],
-                                     self.on_pose, sensor_qos(p, 2000))
+            self.create_subscription(self.types.msg("nav_msgs/msg/Path"), trajectory_batch_topic(p),
+                                     self.on_poses, sensor_qos(p, 100))
             steady_timer(self, 0.5, self.flush)
 
     # subclasses: the scan's time span and its deskewed BEV
@@ -73,18 +78,19 @@ class BevNode(Node):
             self.counts["dropped"] += 1
             self.get_logger().warning(f"{topic}: a scan dropped waiting for the trajectory "
                                       f"({self.counts['dropped']} so far)", throttle_duration_sec=10.0)
-        self.pending.append((time.monotonic(), scan))
+        self.pending.append((time.monotonic(), scan, self.span(scan)))  # the span once, not per pose
         self.flush()
 
-    def on_pose(self, msg) -> None:
-        topic = self.resolve_topic_name(self.params["node.trajectory_topic"])
-        self.counts["poses_received"] += 1
+    def on_poses(self, msg) -> None:
+        topic = self.resolve_topic_name(trajectory_batch_topic(self.params))
+        self.counts["poses_received"] += len(msg.poses)
         try:
-            o = self.decode("odom", msg, topic)
+            poses = self.decode("path", msg, topic)
         except Exception as exc:  # noqa: BLE001
             self.bad.report(exc, topic)
             return
-        self.poses.add(o.stamp, o.T_frame_child)
+        for o in poses:
+            self.poses.add(o.stamp, o.T_frame_child)
         self.flush()
 
     def publish_diagnostics(self) -> None:
@@ -94,8 +100,7 @@ class BevNode(Node):
     def flush(self) -> None:
         """Publish every waiting scan the trajectory now covers (or that waited too long)."""
         while self.pending:
-            arrived, scan = self.pending[0]
-            t0, t1 = self.span(scan)
+            arrived, scan, (t0, t1) = self.pending[0]
             newest = max(self.poses.newest, self.pending[-1][1].stamp)
             waited = time.monotonic() - arrived  # no newer data at all (the end of a replay) is a timeout too
             if self.deskew and not self.poses.covers(t0, t1) and newest < t1 + COVER_TIMEOUT \

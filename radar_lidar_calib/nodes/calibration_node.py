@@ -50,7 +50,7 @@ from ..plots import overlay_image
 from ..state_file import move_aside, read_state, write_state
 from ..transforms import quaternion
 from .common import (BadInput, bad_input_warning, declare_parameters, latched_qos, main_for, sensor_qos,
-                     steady_timer)
+                     steady_timer, trajectory_batch_topic)
 
 NAME = "radar_lidar_calibration"
 #: the inputs that are scans (or BEVs); at most SCANS_WAITING of them wait for the front end, the
@@ -158,9 +158,9 @@ class CalibrationNode(Node):
                 if sensor == "radar_bev_raw":
                     self.raw_subscription = sub
                     self.raw_timer = steady_timer(self, 0.5, self._drop_raw_subscription)
-            self.callbacks["pose"] = self._callback("pose", p["node.trajectory_topic"])
-            self.create_subscription(msg("nav_msgs/msg/Odometry"), p["node.trajectory_topic"], self.callbacks["pose"],
-                                     sensor_qos(p, 2000))
+            self.callbacks["pose"] = self._callback("pose", trajectory_batch_topic(p))
+            self.create_subscription(msg("nav_msgs/msg/Path"), trajectory_batch_topic(p), self.callbacks["pose"],
+                                     sensor_qos(p, 100))
         for sensor, topic in DEFAULT_TOPICS.items() if self.bev_front is None else ():
             # deep queues: a callback busy with a pair (or a GIL held by registration) must not cost samples
             depth = {"imu": 2000, "odom": 400, "lidar": 20, "radar": 10}[sensor]
@@ -255,9 +255,8 @@ class CalibrationNode(Node):
             if image.dtype.kind == "f" and not np.all(np.isfinite(image)):
                 raise DecodeError(topic, "data", "non-finite pixels", "finite values in [0, 1]")
             return stamp_seconds(msg.header.stamp), image.astype(np.float32, copy=False)
-        if sensor == "pose":
-            o = self.decode("odom", msg, topic)
-            return o.stamp, o.T_frame_child
+        if sensor == "pose":  # a batch
+            return [(o.stamp, o.T_frame_child) for o in self.decode("path", msg, topic)]
         return self.decode(sensor, msg, topic)
 
     def _front_add(self, sensor: str, sample) -> list:
@@ -265,9 +264,9 @@ class CalibrationNode(Node):
         if self.bev_front is None:
             add = {"radar": "add_radar", "lidar": "add_lidar", "imu": "add_imu", "odom": "add_odometry"}[sensor]
             return getattr(self.cal.frontend, add)(sample)
-        stamp, data = sample
         if sensor == "pose":
-            return self.bev_front.add_pose(stamp, data)
+            return self.bev_front.add_poses(sample)
+        stamp, data = sample
         if sensor == "lidar_bev":
             return self.bev_front.add_lidar_bev(stamp, data)
         mount_known = self.cal.frontend.estimate is not None

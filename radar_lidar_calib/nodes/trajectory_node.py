@@ -1,6 +1,7 @@
 """trajectory_node: ``sensor_msgs/Imu`` (``/imu/data``) + an odometry -> fused odometry at IMU rate
-(``trajectory``, T_odom_base) through the gtsam fusion of :class:`~..trajectory.TrajectoryEstimator`;
-the BEV nodes deskew with it.
+(T_odom_base) through the gtsam fusion of :class:`~..trajectory.TrajectoryEstimator`: every 50 ms
+of IMU as one ``nav_msgs/Path`` on ``trajectory/batch``, which the BEV and calibration nodes read,
+and, while someone subscribes, one ``nav_msgs/Odometry`` per pose on ``trajectory``.
 
 The odometry is ``odometry.source``'s (:class:`~..lidar_odometry.EgoMotion`): ``/odom``
 (``nav_msgs/Odometry``), or the LiDAR's own from ``/lidar/points`` (KISS-ICP), which ``topic``
@@ -13,10 +14,11 @@ from rclpy.node import Node
 
 from ..lidar_odometry import EgoMotion
 from ..messages import message_types
-from ..odometry import OdometrySample, odometry_message
+from ..odometry import OdometrySample, odometry_message, path_message
 from ..transforms import matrix_from_xyzrpy
 from ..trajectory import TrajectoryEstimator, TrajectoryParams
-from .common import BadInput, declare_parameters, main_for, publish_node_diagnostics, sensor_qos, steady_timer
+from .common import BadInput, declare_parameters, main_for, publish_node_diagnostics, sensor_qos, steady_timer, \
+    trajectory_batch_topic
 
 
 #: s of IMU samples published together (one trajectory query each)
@@ -35,10 +37,12 @@ class TrajectoryNode(Node):
         self.bad = BadInput(self.get_logger())
         Odometry, Imu = self.types.msg("nav_msgs/msg/Odometry"), self.types.msg("sensor_msgs/msg/Imu")
         self.pub = self.create_publisher(Odometry, p["node.trajectory_topic"], 100)
+        self.pub_batch = self.create_publisher(self.types.msg("nav_msgs/msg/Path"), trajectory_batch_topic(p), 50)
         self.create_subscription(Imu, "/imu/data", self.on_imu, sensor_qos(p, 200))
         self.create_subscription(Odometry, "/odom", self.on_odom, sensor_qos(p, 50))
         self.last = -np.inf
-        self.published = 0
+        self.published = 0  # poses
+        self.batches = 0
         self.received = {"imu": 0, "odom": 0, "clouds": 0}
         self.frame, self.child = "odom", p["base_frame"]
         from ..datasets.sources import MessageDecoder
@@ -80,12 +84,9 @@ class TrajectoryNode(Node):
         """Without an IMU, the odometry's poses (at ``stamps``) are the trajectory."""
         if not stamps or (stamps[-1] - self.last_imu) < IMU_SILENT:
             return
-        for o in self.estimator.odom:
-            if o.stamp in stamps and o.stamp > self.last:
-                self.pub.publish(odometry_message(OdometrySample(o.stamp, o.T_frame_child, frame_id=self.frame,
-                                                                 child_frame_id=self.child), self.types))
-                self.published += 1
-                self.last = o.stamp
+        new = [o for o in self.estimator.odom if o.stamp in stamps and o.stamp > self.last]
+        if new:
+            self.publish_poses(np.array([o.stamp for o in new]), np.array([o.T_frame_child for o in new]))
 
     def on_imu(self, msg) -> None:
         self.received["imu"] += 1
@@ -116,17 +117,23 @@ class TrajectoryNode(Node):
         window = self.estimator.window(float(times[0]) - 0.01, t, margin=0.02)
         if not window.mode.startswith("imu+"):
             return  # not yet covered by odometry and IMU together
-        for ti, T in zip(times, window.spline.pose(times)):
-            self.pub.publish(odometry_message(OdometrySample(float(ti), T, frame_id=self.frame, child_frame_id=self.child),
-                                              self.types))
+        self.publish_poses(times, window.spline.pose(times))
+
+    def publish_poses(self, times: np.ndarray, T: np.ndarray) -> None:
+        """Poses T_odom_base (N, 4, 4) at ``times`` (N,) s: one Path, and an Odometry each while subscribed."""
+        self.pub_batch.publish(path_message(times, T, self.frame, self.types))
+        self.batches += 1
+        if self.pub.get_subscription_count():
+            for ti, Ti in zip(times, T):
+                self.pub.publish(odometry_message(OdometrySample(float(ti), Ti, frame_id=self.frame,
+                                                                 child_frame_id=self.child), self.types))
         self.published += len(times)
         self.last = float(times[-1])
 
-
     def publish_diagnostics(self) -> None:
         e = self.estimator
-        values = {"poses_published": self.published, "keys": len(e.keys), "resets": e.resets,
-                  "odometry_source": self.ego.source, **{f"received_{k}": v for k, v in self.received.items()},
+        values = {"poses_published": self.published, "batches_published": self.batches, "keys": len(e.keys),
+                  "resets": e.resets, "odometry_source": self.ego.source, **{f"received_{k}": v for k, v in self.received.items()},
                   **{f"dropped_{k}": v for k, v in e.dropped.items()}}
         publish_node_diagnostics(self, self.pub_diag, values, self.bad)
 
