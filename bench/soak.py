@@ -151,6 +151,8 @@ def main() -> int:
                        "shmem_mb calibration_node alone": round(status_mb(procs["calibration_node"].pid, "RssShmem"), 1),
                        **{k: diag.get(k, "") for k in ("latency_ms_mean", "latency_ms_max", "pairs_processed",
                                                        "pairs_dropped", "pairs_used", "inbox", "inbox_dropped")}}
+                row["rss_mb calibration_node private"] = round(row["rss_mb calibration_node alone"]
+                                                               - row["shmem_mb calibration_node alone"], 1)
                 rows.append(row)
                 print(row, flush=True)
     finally:
@@ -166,7 +168,7 @@ def main() -> int:
     warm = [r for r in rows if r["t_s"] >= warm_s] or rows
     print(f"\n{args.minutes:g} min, {args.stalls} stalls of {args.stall_s:g} s; resident memory after warm-up "
           f"({warm_s / 60:.1f} min) -> end, MB:")
-    for n in [*NODES, "calibration_node alone"]:
+    for n in [*NODES, "calibration_node alone", "calibration_node private"]:  # private: without shared memory
         at = {m: next((r[f"rss_mb {n}"] for r in rows if r["t_s"] >= 60 * m), None) for m in (2, 10, 20, 30)}
         print(f"  {n}: {warm[0][f'rss_mb {n}']} -> {rows[-1][f'rss_mb {n}']} (max {max(r[f'rss_mb {n}'] for r in warm)}); "
               f"at 2/10/20/30 min {' / '.join(str(v) for v in at.values())}; slope after warm-up "

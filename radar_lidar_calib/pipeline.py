@@ -468,7 +468,7 @@ def init_registration_worker(params: dict) -> None:
     global _WORKER
     import signal
 
-    from .nodes.common import fixed_mmap_threshold, single_threaded_opencv
+    from .nodes.common import single_threaded_opencv
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the node, which stops this process
     single_threaded_opencv()
@@ -476,7 +476,8 @@ def init_registration_worker(params: dict) -> None:
         import torch
 
         torch.set_num_threads(1)
-    fixed_mmap_threshold()
+    # glibc's own mmap threshold: with every large array its own mmap (fixed_mmap_threshold) a pair
+    # cost twice the CPU (page faults on every new image)
     _WORKER = Registrar(params)
 
 

@@ -198,13 +198,15 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
     procs = [_start(n, *ros_args, log=logs[n]) for n in ("trajectory_node", "radar_bev_node", "lidar_bev_node")]
     calib = _start("calibration_node", *calib_args, log=logs["calibration_node"])
     procs.append(calib)
-    listener = subprocess.Popen([sys.executable, str(HERE / "helpers" / "extrinsic_listener.py"), "150", "14"],
-                                stdout=subprocess.PIPE, text=True)
+    done = tmp_path / "played"  # the listener reports once the bag is played (every node's counts complete)
+    listener = subprocess.Popen([sys.executable, str(HERE / "helpers" / "extrinsic_listener.py"), "150", "14",
+                                 str(done)], stdout=subprocess.PIPE, text=True)
     try:
         time.sleep(3)
         started = time.monotonic()
         played = subprocess.run([str(BIN / "bag_player"), str(tmp_path / "rec" / "bag"), "--wait-for-subscribers",
                                  "20", "--quiet"], capture_output=True, text=True, timeout=180)
+        done.touch()
         assert played.returncode == 0, played.stderr
         got = json.loads(listener.communicate(timeout=200)[0].strip().splitlines()[-1])
         e, d = got["extrinsic"], got["diagnostics"]
@@ -212,15 +214,13 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
         assert abs(e["x"] - truth["x"]) < 0.15 and abs(e["y"] - truth["y"]) < 0.15, (e, truth, d)
         assert abs(math.degrees(e["yaw"]) - truth["yaw_deg"]) < 0.5, (e, truth)
         # the first pair's data is out 0.35 s into the bag (the first radar sweep and the LiDAR turn
-        # after it); counted from the player's start, which includes its wait for the subscribers.
-        # The goal is 10 s: 6-8 s here, 10.3 s once while this machine ran slow (docs/nodes.md)
-        assert got["first_extrinsic_monotonic"] - (started + 0.35) < 15.0, (got["first_extrinsic_monotonic"] - started, d)
+        # after it); counted from the player's start, which includes its wait for the subscribers
+        assert got["first_extrinsic_monotonic"] - (started + 0.35) < 10.0, (got["first_extrinsic_monotonic"] - started, d)
         radar_scans, formed = sim.radar_count, int(d["pairing_pairs"])
         registered = formed - int(d["pairs_dropped"])  # every pair formed but those the full queue dropped
         print(f"first extrinsic {got['first_extrinsic_monotonic'] - started:.1f} s after the start; "
               f"{registered} of {formed} pairs registered ({radar_scans} radar scans)")
-        # the goal is 60 %: on this 2-core machine 44-74 % in five runs (docs/nodes.md, real time)
-        assert formed >= 0.65 * radar_scans and registered >= 0.4 * formed and int(d["pairs_used"]) >= 8, json.dumps(d)
+        assert formed >= 0.65 * radar_scans and registered >= 0.6 * formed and int(d["pairs_used"]) >= 8, json.dumps(d)
         # the sensor-data QoS lost no scan on the way (the bootstrap's raw radar BEVs, then the deskewed ones)
         assert int(d["received /radar/bev_raw"]) + int(d["received /radar/bev"]) >= radar_scans
         assert int(d["received /lidar/bev"]) >= 0.9 * sim.lidar_count, json.dumps(d)
@@ -545,11 +545,16 @@ def test_main_for_sets_the_profile_before_rclpy_init_only_when_asked(monkeypatch
     monkeypatch.setattr(rclpy, "init", lambda args=None: seen.update(
         {k: os.environ.get(k) for k in common.FASTDDS_USER_SETTINGS}))
 
+    fixed = []
+    monkeypatch.setattr(common, "fixed_mmap_threshold", lambda: fixed.append(True))
+
     class Refuses:
         def __init__(self):
             raise ConfigError("stop here")
 
     assert common.main_for(Refuses, ["x"], "test", free_payloads=free_payloads) == 2
+    # the fixed mmap threshold (flat memory) only where the estimate is held: elsewhere it doubled the CPU
+    assert fixed == ([True] if free_payloads else [])
     profile = seen["FASTRTPS_DEFAULT_PROFILES_FILE"]
     if free_payloads:
         assert Path(profile).name == "fastdds_profiles.xml" and seen["RMW_FASTRTPS_USE_QOS_FROM_XML"] == "1", seen

@@ -71,6 +71,10 @@ def open_bag(path: str | Path):
     return reader
 
 
+#: s between every topic having a subscriber and the first message (--wait-for-subscribers)
+SETTLE = 0.5
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="bag_player", description=__doc__.split("\n\n")[0])
     p.add_argument("bag", metavar="BAG")
@@ -80,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clock", action="store_true", help="publish /clock (rosgraph_msgs/Clock) with the bag time")
     p.add_argument("--topics", nargs="+", metavar="T", help="only these topics (default: all)")
     p.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
-                   help="wait up to S seconds for a subscriber on every played topic before starting")
+                   help="wait up to S seconds for a subscriber on every played topic, then 0.5 s, before starting")
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -118,6 +122,10 @@ def play(node, reader, args) -> int:
     deadline = time.monotonic() + args.wait_for_subscribers
     while time.monotonic() < deadline and rclpy.ok() and not all(p.get_subscription_count() for p in pubs.values()):
         time.sleep(0.05)
+    if args.wait_for_subscribers > 0:
+        # the writer sees a reader before that reader has matched the writer: a best-effort reader
+        # drops what comes from a writer it does not know yet (a cloud in about four runs)
+        time.sleep(SETTLE)
     count = 0
     start_ns = reader.start_time + int(args.start * 1e9)
     while rclpy.ok():

@@ -233,11 +233,15 @@ def main_for(node_class, argv=None, name: str | None = None, free_payloads: bool
     """Init rclpy with ``argv`` (ROS args included), spin ``node_class``; 0 on a clean stop,
     2 on a configuration error (one line on stderr). First :func:`fastdds_profile`: its transport
     for every node, and ``free_payloads`` (the processes that hold the estimate for hours: their
-    memory stays flat)."""
+    memory stays flat), which also take :func:`fixed_mmap_threshold`. The others keep glibc's own
+    threshold: theirs is the per-scan work, which with every large array its own mmap cost twice
+    the CPU (page faults on every new array; a LiDAR BEV 5.5 -> 11.5 ms, a registration 193 ->
+    362 ms)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    fixed_mmap_threshold()
+    if free_payloads:
+        fixed_mmap_threshold()
     fastdds_profile(free_payloads=free_payloads)  # before the participant is made
     rclpy.init(args=sys.argv if argv is None else argv)  # rclpy's own SIGINT / SIGTERM handlers shut it down
     nodes, executor = [], None
