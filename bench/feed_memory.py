@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from memory_common import (cpu_seconds, stall, stall_times, status_mb, stop_processes,  # noqa: E402 (bench/)
-                           synthetic_bevs, warm_up_s)
+from memory_common import (cpu_seconds, pose_batch, stall, stall_times, status_mb,  # noqa: E402 (bench/)
+                           stop_processes, synthetic_bevs, warm_up_s)
 
 TOPICS = ("/lidar/bev", "/radar/bev", "/radar/bev_raw")
 
@@ -37,7 +37,6 @@ def feed(stop: threading.Event, lidar_side: int = 300) -> None:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from radar_lidar_calib.messages import image_message, message_types
-    from radar_lidar_calib.odometry import path_message
 
     T = message_types("rclpy")
     node = rclpy.create_node("feed_memory_stream")
@@ -53,7 +52,7 @@ def feed(stop: threading.Event, lidar_side: int = 300) -> None:
         if t > time.time():
             time.sleep(t - time.time())
         if k % 5 == 4:  # 100 Hz poses in batches of 50 ms, as trajectory_node sends them
-            pub_pose.publish(path_message(t - 0.01 * np.arange(4, -1, -1), np.repeat(np.eye(4)[None], 5, 0), "odom", T))
+            pub_pose.publish(pose_batch(t, T))
         if k % 5 == 0:
             pub_lidar.publish(image_message(lidar, t - 0.05, "lidar", T))
         if k % 25 == 0:

@@ -12,6 +12,13 @@ from pathlib import Path
 import numpy as np
 
 
+def pose_batch(t: float, types):
+    """trajectory_node's batch at ``t`` s (nav_msgs/Path): the 5 poses of 50 ms at 100 Hz, identity."""
+    from radar_lidar_calib.odometry import path_message
+
+    return path_message(t - 0.01 * np.arange(4, -1, -1), np.repeat(np.eye(4)[None], 5, axis=0), "odom", types)
+
+
 def status_mb(pid: int | str = "self", key: str = "VmRSS") -> float:
     """``key`` (VmRSS, RssAnon, ...) of /proc/PID/status in MB; NaN when the process is gone."""
     try:

@@ -15,10 +15,8 @@ import time
 import tracemalloc
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from memory_common import status_mb, synthetic_bevs  # noqa: E402 (bench/, the script's folder)
+from memory_common import pose_batch, status_mb, synthetic_bevs  # noqa: E402 (bench/, the script's folder)
 
 
 def main() -> int:
@@ -34,7 +32,6 @@ def main() -> int:
     from radar_lidar_calib.messages import image_message, message_types
     from radar_lidar_calib.nodes.calibration_node import CalibrationNode
     from radar_lidar_calib.nodes.common import fixed_mmap_threshold, release_free_memory
-    from radar_lidar_calib.odometry import path_message
 
     fixed_mmap_threshold()  # as the executables do
     T = message_types("rclpy")
@@ -49,8 +46,7 @@ def main() -> int:
         while time.time() - start < args.minutes * 60:
             t = 1.6e9 + 0.01 * k  # 100 Hz poses, 20 Hz LiDAR BEVs, 4 Hz radar BEVs
             if k % 5 == 4:  # in batches of 50 ms, as trajectory_node sends them
-                node.callbacks["pose"](path_message(t - 0.01 * np.arange(4, -1, -1), np.repeat(np.eye(4)[None], 5, 0),
-                                                    "odom", T))
+                node.callbacks["pose"](pose_batch(t, T))
             if k % 5 == 0:
                 node.callbacks["lidar_bev"](image_message(lidar, t - 0.05, "lidar", T))
             if k % 25 == 0:

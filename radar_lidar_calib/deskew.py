@@ -91,7 +91,8 @@ def deskewed_lidar_bev(scan: LidarScan, window: Window, T_body_lidar: np.ndarray
     reach = grid.max_radius + BEV_REACH if style.max_range <= 0 else min(style.max_range, grid.max_radius) + BEV_REACH
     near = (xyz[:, 2] > style.z_min - margin) & (xyz[:, 2] <= style.z_max + margin) & (r <= reach) \
         & (r >= style.min_range - BEV_REACH)
-    return scan_bev(deskew_lidar(scan.select(near), window, T_body_lidar, t_ref=t_ref, resolution=resolution), grid, style)
+    deskewed = deskew_lidar(scan.select(near), window, T_body_lidar, t_ref=t_ref, resolution=resolution)
+    return scan_bev(deskewed, grid, style)
 
 
 def _radar_samples(scan: RadarScan, window: Window, T_body_radar: np.ndarray, t_ref: float, n_bins: int):
@@ -141,18 +142,19 @@ def deskew_radar_bev(scan: RadarScan, window: Window, T_body_radar: np.ndarray, 
     inv = 1.0 / grid.resolution
     ranges = (scan.range_offset + (np.arange(n_bins) + 0.5) * scan.range_resolution).astype(np.float32)
     rows, cols = grid.rows + 2, grid.cols + 2  # the grid with a border; pixel (r, c) is (r + 1, c + 1)
-    index = None
-    for k, (top, size) in enumerate(((grid.x_top, rows), (grid.y_left, cols))):
+
+    def pixel(k: int, top: float, size: int) -> np.ndarray:
+        """Row (k = 0, from x) or column (k = 1, from y) of every sample in the bordered grid."""
         a = ((top - M[:, k, 3]) * inv + 1.0).astype(np.float32)[:, None]  # (top - x) / res + 1
         b = (-(M[:, k, 0] * c + M[:, k, 1] * s) * inv).astype(np.float32)[:, None]
         f = b * ranges
         f += a
         np.clip(f, 0, size - 1, out=f)  # off the grid: onto the border
-        if index is None:
-            index = f.astype(np.int32)
-            index *= cols
-        else:
-            index += f.astype(np.int32)
+        return f.astype(np.int32)
+
+    index = pixel(0, grid.x_top, rows)
+    index *= cols
+    index += pixel(1, grid.y_left, cols)
     out = np.zeros(rows * cols, np.float32)
     np.maximum.at(out, index.ravel(), scan.intensity[:, :n_bins].ravel())
     return out.reshape(rows, cols)[1:-1, 1:-1].copy()

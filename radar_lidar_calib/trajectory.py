@@ -17,7 +17,6 @@ odometry is the package's own LiDAR odometry (:mod:`.lidar_odometry`), the modes
 from __future__ import annotations
 
 import bisect
-
 from collections import deque
 from dataclasses import dataclass
 

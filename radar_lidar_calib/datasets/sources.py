@@ -34,6 +34,13 @@ MAX_ACCEL = 160.0  # m/s^2 (16 g)
 MAX_SPEED = 70.0  # m/s between two odometry poses (250 km/h)
 
 
+def unit_quaternions(q: np.ndarray) -> np.ndarray:
+    """Mask (N,) of the quaternions (N, 4) that are finite and near unit length (0.5 < |q| < 2: a
+    driver's rounding passes, a zero or a scaled one does not)."""
+    norm = np.linalg.norm(q, axis=1)
+    return np.isfinite(norm) & (norm > 0.5) & (norm < 2.0)
+
+
 class MessageDecoder:
     """Decodes and checks a sensor's message (rclpy or rosbags) into its sample, as the
     parameters say: ``radar`` Image -> RadarScan, ``lidar`` PointCloud2 -> LidarScan, ``imu`` ->
@@ -70,7 +77,7 @@ class MessageDecoder:
             return self._path(msg, topic)
         o = msg.pose.pose.orientation
         q = np.array([o.x, o.y, o.z, o.w], float)
-        if not np.all(np.isfinite(q)) or not 0.5 < np.linalg.norm(q) < 2.0:
+        if not unit_quaternions(q[None])[0]:
             raise DecodeError(topic, "pose.orientation", np.round(q, 4).tolist(), "a unit quaternion")
         return self._odometry(odometry_from_msg(msg), topic)
 
@@ -80,11 +87,11 @@ class MessageDecoder:
         stamps, p, q = path_arrays(msg)
         if not len(stamps):
             raise DecodeError(topic, "poses", "0 poses", "at least one pose")
-        norm = np.linalg.norm(q, axis=1)
-        bad = np.nonzero(~np.isfinite(norm) | (norm <= 0.5) | (norm >= 2.0) | ~np.isfinite(p).all(axis=1))[0]
+        unit = unit_quaternions(q)
+        bad = np.nonzero(~unit | ~np.isfinite(p).all(axis=1))[0]
         if len(bad):
             i = int(bad[0])
-            field = "orientation" if not 0.5 < norm[i] < 2.0 else "position"
+            field = "orientation" if not unit[i] else "position"
             value = (q if field == "orientation" else p)[i]
             raise DecodeError(topic, f"poses[{i}].pose.{field}", np.round(value, 4).tolist(),
                               "a unit quaternion" if field == "orientation" else "finite numbers")

@@ -84,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clock", action="store_true", help="publish /clock (rosgraph_msgs/Clock) with the bag time")
     p.add_argument("--topics", nargs="+", metavar="T", help="only these topics (default: all)")
     p.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
-                   help="wait up to S seconds for a subscriber on every played topic, then 0.5 s, before starting")
+                   help=f"wait up to S seconds for a subscriber on every played topic, then {SETTLE:g} s, before starting")
     p.add_argument("--quiet", action="store_true")
     return p
 

@@ -133,7 +133,8 @@ class TrajectoryNode(Node):
     def publish_diagnostics(self) -> None:
         e = self.estimator
         values = {"poses_published": self.published, "batches_published": self.batches, "keys": len(e.keys),
-                  "resets": e.resets, "odometry_source": self.ego.source, **{f"received_{k}": v for k, v in self.received.items()},
+                  "resets": e.resets, "odometry_source": self.ego.source,
+                  **{f"received_{k}": v for k, v in self.received.items()},
                   **{f"dropped_{k}": v for k, v in e.dropped.items()}}
         publish_node_diagnostics(self, self.pub_diag, values, self.bad)
 
