@@ -295,16 +295,20 @@ def covariance(f: Fit, rows: np.ndarray, config: StatisticsConfig) -> np.ndarray
 
 @dataclass
 class RunningStatistics:
-    """Every measurement taken in (a few hundred bytes each), the accepted ones in one array, and
-    the last ``stable_pairs`` estimates: O(n) per accepted pair (a regression), with temporaries of O(n)."""
+    """Every measurement taken in, as one row of an array (80 bytes; a rejected one's reason
+    besides), the accepted ones in another, and the last ``stable_pairs`` estimates: O(n) per
+    accepted pair (a regression), with temporaries of O(n). No Python object is kept per pair: one
+    would hold 540 bytes, and scattered among the short-lived ones it keeps the heap of a node
+    that runs for hours from shrinking."""
 
     config: StatisticsConfig = field(default_factory=StatisticsConfig)
-    measurements: list = field(default_factory=list, init=False)  # every one, in order: only through add()
 
     def __post_init__(self):
         self._values = np.empty((64, len(_ACCEPTED_COLUMNS)))  # accepted rows, the first ``used``
         self._used = 0
-        self._table = np.empty((64, len(TABLE_COLUMNS)))  # every measurement's row, the first len(measurements)
+        self._table = np.empty((64, len(TABLE_COLUMNS)))  # every measurement's row, the first ``total``
+        self._total = 0
+        self._reasons: dict[int, str] = {}  # row -> why it was rejected
         self._history = deque(maxlen=max(int(self.config.stable_pairs), 1))  # estimates after accepted pairs
         self._fit: Fit | None = None
         self._cov: np.ndarray | None = None  # of the current fit, made when asked for
@@ -330,7 +334,6 @@ class RunningStatistics:
             m.accepted = True
         m.yaw = float(wrap(m.yaw))
         self._append_rows([m])
-        self.measurements.append(m)
         if m.accepted:
             self._values = _with_room(self._values, self._used, self._used + 1)
             self._values[self._used] = self._row(m)
@@ -347,7 +350,6 @@ class RunningStatistics:
         for m in ms:
             m.yaw = float(wrap(m.yaw))
         self._append_rows(ms)
-        self.measurements.extend(ms)
         new = np.array([self._row(m) for m in ms if m.accepted], float).reshape(-1, len(_ACCEPTED_COLUMNS))
         if not len(new):
             return
@@ -371,16 +373,34 @@ class RunningStatistics:
         self._history.append(self._fit.theta.copy())
 
     def _append_rows(self, ms: list) -> None:
-        n, k = len(self.measurements), len(ms)
+        n, k = self._total, len(ms)
         self._table = _with_room(self._table, n, n + k)
         self._table[n: n + k] = np.array([(m.stamp, m.x, m.y, m.yaw, m.score, float(m.accepted), m.vx, m.vy, m.wz,
                                            m.offset) for m in ms], float).reshape(k, len(TABLE_COLUMNS))
+        self._reasons.update((n + i, m.reason) for i, m in enumerate(ms) if m.reason)
+        self._total = n + k
+
+    @property
+    def measurements(self) -> list[Measurement]:
+        """Every measurement taken in, in order, made from the rows (new objects: O(n))."""
+        return [Measurement(t, x, y, yaw, score, bool(ok), self._reasons.get(i, ""), vx, vy, wz, offset)
+                for i, (t, x, y, yaw, score, ok, vx, vy, wz, offset) in enumerate(self._table[: self._total].tolist())]
+
+    @property
+    def total(self) -> int:
+        """How many measurements were taken in."""
+        return self._total
+
+    @property
+    def last_stamp(self) -> float | None:
+        """The last measurement's stamp (s), None before any."""
+        return float(self._table[self._total - 1, 0]) if self._total else None
 
     def table(self) -> np.ndarray:
         """Every measurement as a row of :data:`TABLE_COLUMNS` (stamp s, x m, y m, yaw rad, score,
         accepted 1/0, vx vy m/s, wz rad/s, offset s), in order: a copy, O(n) with no Python object per
         row (the state file's)."""
-        return self._table[: len(self.measurements)].copy()
+        return self._table[: self._total].copy()
 
     # ------------------------------------------------------------------ output
 
@@ -395,7 +415,7 @@ class RunningStatistics:
 
     @property
     def rejected(self) -> int:
-        return len(self.measurements) - self.used
+        return self._total - self.used
 
     @property
     def estimate(self) -> np.ndarray:
@@ -418,7 +438,7 @@ class RunningStatistics:
         flag, and ``advice`` when the motion so far cannot tell the time offset apart."""
         n = self._used
         c = self.config
-        out = {"pairs_used": n, "pairs_rejected": self.rejected, "pairs_total": len(self.measurements),
+        out = {"pairs_used": n, "pairs_rejected": self.rejected, "pairs_total": self._total,
                "time_offset_estimated": bool(c.estimate_time_offset), "advice": ""}
         nan3 = [np.nan] * 3
         if n == 0:

@@ -107,6 +107,36 @@ def test_running_statistics_stay_linear_in_time_and_memory():
     assert peak < 5e6  # bytes; an n x n medoid would need 200 MB
 
 
+def test_the_measurements_kept_are_rows_not_objects():
+    """Every measurement is kept for the statistics, the state file and the result, but as an
+    array row: 2 000 more pairs hold under 400 bytes each, the arrays' room to grow included (a
+    Python object per pair held 540 more and fragmented the heap of a node running for hours); what comes back is what went in, the
+    reasons of the rejected ones included."""
+    import tracemalloc
+
+    rng = np.random.default_rng(3)
+    stats = RunningStatistics(StatisticsConfig(min_score=0.1))
+
+    def pair(i):
+        return Measurement(0.25 * i, 0.2 + rng.normal(0, 0.01), rng.normal(0, 0.01), -3.12 + rng.normal(0, 0.001),
+                           0.05 if i % 7 == 3 else 0.5, vx=1.0, vy=0.0, wz=0.01, offset=0.002)
+
+    given = [stats.add(pair(i)) for i in range(200)]
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        for i in range(200, 2200):
+            stats.add(pair(i))
+        held = (tracemalloc.get_traced_memory()[0] - before) / 2000
+    finally:
+        tracemalloc.stop()
+    assert held < 400, held  # bytes per measurement: 136 in the two arrays, up to twice that with their room
+    back = stats.measurements[:200]
+    assert [m.to_dict() for m in back] == [m.to_dict() for m in given]
+    assert sum("score" in m.reason for m in back) == sum(i % 7 == 3 for i in range(200)) > 0
+    assert stats.total == 2200 and stats.last_stamp == 0.25 * 2199 and stats.summary()["pairs_total"] == 2200
+
+
 def _pairs_with_motion(rng, n, speeds, yaw_rates, truth, tau, offset=0.0, noise=(0.05, 0.05, np.radians(0.1))):
     """Measurements of ``truth`` (x, y, yaw) from pairs whose radar is ``tau`` s late, compensated
     by ``offset``: each off by the LiDAR's motion over tau - offset (the model, to first order)."""

@@ -508,7 +508,7 @@ class CalibrationNode(Node):
     def publish_estimate(self) -> None:
         with self.lock:
             s = self.cal.stats.summary()
-            stamp = self.last_stamp or (self.cal.stats.measurements[-1].stamp if self.cal.stats.measurements else 0.0)
+            stamp = self.last_stamp or self.cal.stats.last_stamp or 0.0
         x, y, yaw = s["estimate"]
         if not all(np.isfinite([x, y, yaw])):
             return
