@@ -462,8 +462,8 @@ def test_two_registration_workers_register_every_queued_pair_once(ros):
 
 
 def test_release_free_memory_hands_a_fragmented_heap_back():
-    """What the nodes' trim timer does: blocks freed between kept ones stay resident until
-    malloc_trim (glibc, as on every ROS 2 Jazzy tier-1 platform)."""
+    """What the trim timer of the processes that hold the estimate does: blocks freed between kept
+    ones stay resident until malloc_trim (glibc, as on every ROS 2 Jazzy tier-1 platform)."""
     code = """
 import sys
 from pathlib import Path
@@ -479,6 +479,38 @@ print(release_free_memory(), before, rss())
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     released, before, after = out.stdout.split()
     assert released == "True" and int(before) - int(after) > 100_000, out.stdout  # kB: over 100 MB back
+
+
+def test_held_working_set_keeps_freed_arrays_resident_for_the_next_scan():
+    """What the BEV and trajectory nodes start with: 40 arrays of 3 MB made, freed and made again
+    (a scan's work) stay resident in the heap and are reused, so the process neither gives them
+    back nor grows; under glibc's own first threshold (128 kB) each was its own mmap, given back
+    when freed."""
+    code = """
+import sys
+import numpy as np
+from pathlib import Path
+from radar_lidar_calib.nodes.common import held_working_set
+def rss():
+    return next(int(l.split()[1]) for l in Path("/proc/self/status").read_text().splitlines() if l.startswith("VmRSS"))
+held = held_working_set() if sys.argv[1] == "held" else False
+base = rss()
+for _ in range(3):
+    scan = [np.ones(375_000) for _ in range(40)]  # 40 x 3 MB, touched
+    top = rss()
+    del scan
+    print(held, base, top, rss())
+"""
+    rows = {}
+    for case in ("held", "glibc"):
+        out = subprocess.run([sys.executable, "-c", code, case], capture_output=True, text=True, timeout=60,
+                             check=True)
+        rows[case] = [[int(v) if v.isdigit() else v for v in line.split()] for line in out.stdout.split("\n") if line]
+    held, glibc = rows["held"], rows["glibc"]
+    assert held[0][0] == "True" and glibc[0][0] == "False", rows
+    assert all(after > top - 10_000 for _, _, top, after in held), rows  # kB: freed, still resident
+    assert held[2][2] - held[0][2] < 10_000, rows  # made again: the same pages, no growth
+    assert all(after < top - 100_000 for _, _, top, after in glibc[:1]), rows  # glibc's own gave them back
 
 
 def test_fastdds_profile_is_used_only_where_the_user_configured_nothing():
@@ -545,16 +577,18 @@ def test_main_for_sets_the_profile_before_rclpy_init_only_when_asked(monkeypatch
     monkeypatch.setattr(rclpy, "init", lambda args=None: seen.update(
         {k: os.environ.get(k) for k in common.FASTDDS_USER_SETTINGS}))
 
-    fixed = []
+    fixed, held = [], []
     monkeypatch.setattr(common, "fixed_mmap_threshold", lambda: fixed.append(True))
+    monkeypatch.setattr(common, "held_working_set", lambda: held.append(True))
 
     class Refuses:
         def __init__(self):
             raise ConfigError("stop here")
 
     assert common.main_for(Refuses, ["x"], "test", free_payloads=free_payloads) == 2
-    # the fixed mmap threshold (flat memory) only where the estimate is held: elsewhere it doubled the CPU
-    assert fixed == ([True] if free_payloads else [])
+    # the fixed mmap threshold only where the estimate is held (elsewhere it doubled the CPU); the
+    # per-scan work holds its memory
+    assert fixed == ([True] if free_payloads else []) and held == ([] if free_payloads else [True])
     profile = seen["FASTRTPS_DEFAULT_PROFILES_FILE"]
     if free_payloads:
         assert Path(profile).name == "fastdds_profiles.xml" and seen["RMW_FASTRTPS_USE_QOS_FROM_XML"] == "1", seen
@@ -641,6 +675,68 @@ def test_trajectory_node_without_odometry_or_imu_publishes_the_lidars_own_odomet
         xy = np.array([[m.pose.position.x, m.pose.position.y] for m in sent])
         speed = np.linalg.norm(np.diff(xy, axis=0), axis=1) / np.diff(stamps)
         assert np.all(np.diff(stamps) > 0) and abs(np.median(speed) - np.median(sim.drive.speed(stamps - sim.start))) < 0.5
+    finally:
+        node.destroy_node()
+
+
+def test_trajectory_node_that_fell_behind_sends_its_poses_in_order(ros):
+    """A node stopped for 2 s drains its backlog one message per subscription at a time: the 20
+    odometry messages are taken before the 200 IMU messages of the same 2 s. The odometry's own
+    poses go out only when the IMU is silent, not while its messages still come in late, so every
+    batch starts after the last one ended and the IMU-rate poses go on. A node blocked for over a
+    second takes the IMU for silent and sends the odometry's poses; the IMU's resume after them,
+    never behind. A bag loop starts the poses again."""
+    from radar_lidar_calib.imu import ImuSample, imu_message
+    from radar_lidar_calib.nodes import trajectory_node
+    from radar_lidar_calib.odometry import OdometrySample, odometry_message, path_arrays
+
+    ros()
+    node = trajectory_node.TrajectoryNode()
+    try:
+        batches = []
+        node.pub_batch.publish = batches.append
+        T = node.types
+
+        def imu(t):
+            node.on_imu(imu_message(ImuSample(t, np.zeros(3), np.array([0.0, 0.0, 9.80665])), T))
+
+        def odom(t):
+            node.on_odom(odometry_message(OdometrySample(t, np.eye(4)), T))
+
+        t0 = 1000.0
+        for k in range(300):  # 3 s in order
+            imu(t0 + 0.01 * k)
+            if k % 10 == 0:
+                odom(t0 + 0.01 * k)
+        before = len(batches)
+        for k in range(300, 500, 10):  # the backlog: the odometry first
+            odom(t0 + 0.01 * k)
+        for k in range(300, 500):
+            imu(t0 + 0.01 * k)
+        stamps = [path_arrays(b)[0] for b in batches]
+        assert len(batches) > before + 30, len(batches) - before  # the IMU-rate poses went on
+        assert all(len(s) > 1 for s in stamps[before:]), [len(s) for s in stamps[before:]]  # no odometry pose alone
+        assert all(b[0] > a[-1] for a, b in zip(stamps, stamps[1:])), "a batch went back"
+        assert not node.bad.snapshot()
+        node.imu_received -= trajectory_node.IMU_SILENT  # the node blocked for over a second, then its backlog
+        for k in range(500, 700, 10):
+            odom(t0 + 0.01 * k)
+        last = path_arrays(batches[-1])[0]
+        assert len(last) == 1 and last[0] == pytest.approx(t0 + 6.9)  # taken for silent: the odometry's poses
+        n = len(batches)
+        for k in range(500, 900):  # the IMU's backlog, then on in real time
+            imu(t0 + 0.01 * k)
+            if k >= 700 and k % 10 == 0:
+                odom(t0 + 0.01 * k)
+        stamps = [path_arrays(b)[0] for b in batches]
+        assert all(b[0] > a[-1] for a, b in zip(stamps, stamps[1:])), "a batch went back"
+        assert len(stamps) > n + 20 and stamps[-1][-1] > t0 + 8.9  # the IMU's poses resumed, at 100 Hz
+        assert not node.bad.snapshot()
+        for k in range(0, 300):  # a bag loop: the fusion starts again, and so do the poses
+            imu(t0 + 0.01 * k)
+            if k % 10 == 0:
+                odom(t0 + 0.01 * k)
+        assert node.estimator.resets == 1 and t0 < path_arrays(batches[-1])[0][-1] < t0 + 3.0
     finally:
         node.destroy_node()
 

@@ -154,16 +154,39 @@ def fixed_mmap_threshold(size: int = 128 * 1024) -> bool:
     """glibc only: serve every allocation of ``size`` bytes or more (BEV images, clouds, scans) by
     its own mmap, returned to the system when freed. By default glibc raises that threshold to
     the largest block freed so far, after which such blocks come from the heap, where they can
-    fragment it (in the 30-minute soaks the calibration node grew 0.65 MB/min before this and
-    0.26 after, in runs under different load). True when set; elsewhere nothing happens."""
+    fragment it. For the processes that hold the estimate for hours (:func:`main_for`), with a
+    trim every :data:`TRIM_PERIOD` s: their statistics' temporaries grow with the pairs, and in a
+    heap that keeps them (:func:`held_working_set`) each pair's no longer fits the last one's
+    holes (the calibration node grew 0.28 MB/min, without a plateau, in a 30-minute soak). True
+    when set; elsewhere nothing happens."""
     return _glibc("mallopt", -3, int(size))  # -3: M_MMAP_THRESHOLD (malloc.h)
+
+
+#: bytes: arrays under this come from the heap in :func:`held_working_set` (a 131 072-point cloud's are 0.5-3 MB)
+HELD_MMAP_THRESHOLD = 32 << 20
+#: bytes: the heap gives back its top only when more than this is free there (:func:`held_working_set`)
+HELD_TRIM_THRESHOLD = 128 << 20
+
+
+def held_working_set() -> bool:
+    """glibc only: keep the memory of the per-scan work resident. Arrays under
+    :data:`HELD_MMAP_THRESHOLD` come from the heap, and the heap gives back its top only when more
+    than :data:`HELD_TRIM_THRESHOLD` of it is free. A process that makes the same arrays for every
+    scan then reaches its high-water mark and stays there. Trimmed every 30 s instead, with glibc's
+    own dynamic threshold, lidar_bev_node's resident memory swung between 200 and 300 MB under
+    20 Hz clouds of 131 072 points, which hid any trend. The BEV nodes and trajectory_node start
+    with it (:func:`main_for`) and are not trimmed (:func:`release_free_memory` would undo it).
+    True when both were set; elsewhere nothing happens."""
+    return (_glibc("mallopt", -3, HELD_MMAP_THRESHOLD)  # -3: M_MMAP_THRESHOLD (malloc.h)
+            and _glibc("mallopt", -1, HELD_TRIM_THRESHOLD))  # -1: M_TRIM_THRESHOLD
 
 
 def release_free_memory() -> bool:
     """glibc only: hand the heap's free pages back to the system (malloc_trim(0), every arena, the
-    middle of the heap too). A long-running node frees and reallocates messages from several
-    executor threads, each with its own arena; what they keep free counts as resident until
-    trimmed. True when something was released; elsewhere nothing happens."""
+    middle of the heap too), every :data:`TRIM_PERIOD` s in the processes that hold the estimate:
+    a node that frees and reallocates messages from several executor threads, each with its own
+    arena, keeps what they free resident until trimmed. True when something was released;
+    elsewhere nothing happens."""
     return _glibc("malloc_trim", 0)
 
 
@@ -225,30 +248,32 @@ def single_threaded_opencv() -> None:
     cv2.setNumThreads(1)
 
 
-#: s between :func:`release_free_memory` calls in every node process
+#: s between :func:`release_free_memory` calls in the processes that hold the estimate
 TRIM_PERIOD = 30.0
 
 
 def main_for(node_class, argv=None, name: str | None = None, free_payloads: bool = False) -> int:
     """Init rclpy with ``argv`` (ROS args included), spin ``node_class``; 0 on a clean stop,
     2 on a configuration error (one line on stderr). First :func:`fastdds_profile`: its transport
-    for every node, and ``free_payloads`` (the processes that hold the estimate for hours: their
-    memory stays flat), which also take :func:`fixed_mmap_threshold`. The others keep glibc's own
-    threshold: theirs is the per-scan work, which with every large array its own mmap cost twice
-    the CPU (page faults on every new array; a LiDAR BEV 5.5 -> 11.5 ms, a registration 193 ->
-    362 ms)."""
+    for every node, and ``free_payloads`` (the processes that hold the estimate for hours), which
+    also take :func:`fixed_mmap_threshold` and a trim every :data:`TRIM_PERIOD` s. The others do
+    the per-scan work and hold it (:func:`held_working_set`: flat, with no page fault per scan;
+    with every large array its own mmap that work cost twice the CPU)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     if free_payloads:
         fixed_mmap_threshold()
+    else:
+        held_working_set()
     fastdds_profile(free_payloads=free_payloads)  # before the participant is made
     rclpy.init(args=sys.argv if argv is None else argv)  # rclpy's own SIGINT / SIGTERM handlers shut it down
     nodes, executor = [], None
     try:
         classes = node_class if isinstance(node_class, (list, tuple)) else [node_class]
         nodes = [c() for c in classes]
-        steady_timer(nodes[0], TRIM_PERIOD, release_free_memory)  # the node keeps its timers
+        if free_payloads:
+            steady_timer(nodes[0], TRIM_PERIOD, release_free_memory)  # the node keeps its timers
         executor = SingleThreadedExecutor()  # see the module docstring
         for n in nodes:
             executor.add_node(n)

@@ -9,6 +9,8 @@ turns to when no odometry has come within 1 s of the first cloud; the clouds are
 to once an odometry topic is seen. Without an IMU the odometry's poses go out as they are."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from rclpy.node import Node
 
@@ -23,7 +25,12 @@ from .common import BadInput, declare_parameters, main_for, publish_node_diagnos
 
 #: s of IMU samples published together (one trajectory query each)
 BATCH = 0.05
-#: s without an IMU sample after which the odometry's own poses are published
+#: s without an IMU sample, in stamps and on the wall clock alike, after which the odometry's own
+#: poses are published: a node that fell behind (starved of CPU, stopped for a moment) drains its
+#: odometry before its 10 times as many IMU messages, whose stamps then lag the odometry's while
+#: they still come in; judged by stamps alone, odometry poses would go out ahead and the IMU's
+#: behind them, a trajectory going back and forth that its readers refuse (and where the node was
+#: blocked for longer than this, the IMU's poses resume only after the last one published)
 IMU_SILENT = 1.0
 
 
@@ -40,7 +47,8 @@ class TrajectoryNode(Node):
         self.pub_batch = self.create_publisher(self.types.msg("nav_msgs/msg/Path"), trajectory_batch_topic(p), 50)
         self.create_subscription(Imu, "/imu/data", self.on_imu, sensor_qos(p, 200))
         self.create_subscription(Odometry, "/odom", self.on_odom, sensor_qos(p, 50))
-        self.last = -np.inf
+        self.last = -np.inf  # stamp of the last pose published
+        self.resets = 0  # the fusion's resets (a bag loop, a clock jump) seen so far
         self.published = 0  # poses
         self.batches = 0
         self.received = {"imu": 0, "odom": 0, "clouds": 0}
@@ -50,6 +58,7 @@ class TrajectoryNode(Node):
         self.decode = MessageDecoder(p)
         self.ego = EgoMotion(p, self.estimator, matrix_from_xyzrpy(p["lidar.mount"]), self.get_logger().info)
         self.last_imu = -np.inf  # stamp of the newest IMU sample
+        self.imu_received = -np.inf  # time.monotonic() when it was taken in
         self.clouds = None
         if self.ego.waiting:
             self.clouds = self.create_subscription(self.types.msg("sensor_msgs/msg/PointCloud2"), "/lidar/points",
@@ -82,8 +91,8 @@ class TrajectoryNode(Node):
 
     def publish_odometry(self, stamps: list[float]) -> None:
         """Without an IMU, the odometry's poses (at ``stamps``) are the trajectory."""
-        if not stamps or (stamps[-1] - self.last_imu) < IMU_SILENT:
-            return
+        if not stamps or stamps[-1] - self.last_imu < IMU_SILENT or time.monotonic() - self.imu_received < IMU_SILENT:
+            return  # the IMU is not silent: by its stamps, or its messages still come in
         new = [o for o in self.estimator.odom if o.stamp in stamps and o.stamp > self.last]
         if new:
             self.publish_poses(np.array([o.stamp for o in new]), np.array([o.T_frame_child for o in new]))
@@ -93,7 +102,7 @@ class TrajectoryNode(Node):
         try:
             sample = self.decode("imu", msg, self.resolve_topic_name("/imu/data"))
             self.estimator.add_imu(sample)
-            self.last_imu = sample.stamp
+            self.last_imu, self.imu_received = sample.stamp, time.monotonic()
         except Exception as exc:  # noqa: BLE001
             self.bad.report(exc, self.resolve_topic_name("/imu/data"))
             return
@@ -106,10 +115,12 @@ class TrajectoryNode(Node):
         """Publish the fused poses at the IMU stamps after the last one published, up to ``t``."""
         if not self.estimator.keys:
             return
-        if t < self.last - 1.0 or t - self.last > 1.0:  # a bag loop or a long gap: start again at t
-            self.last = t - 1e-6
+        if self.estimator.resets != self.resets or t - self.last > 1.0:  # a bag loop or a long gap: start again at t
+            self.resets, self.last = self.estimator.resets, t - 1e-6
         elif t - self.last < BATCH:
-            return  # one fusion query per BATCH s of IMU: the poses go out together
+            # one fusion query per BATCH s of IMU: the poses go out together; an IMU behind the poses
+            # published (the odometry's, while it seemed silent) catches up before anything goes out
+            return
         times = np.array([e[0] for e in self.estimator.imu], float)
         times = times[(times > self.last) & (times <= t)]
         if not len(times):
