@@ -211,6 +211,9 @@ def stages(r: dict) -> list[tuple[str, str, str]]:
     rows.append(("calibration node front end", "", f"{g(cal, 'inbox_dropped')} scans (inbox full)"))
     rows.append(("calibration node pairs", f"{g(cal, 'pairs_processed')} registered of {r['radar_scans']} radar scans",
                  f"{g(cal, 'pairs_dropped')} (queue full)"))
+    bad = {name: sum(int(v) for k, v in d.items() if k.startswith("bad_input ")) for name, d in
+           (("trajectory_node", traj), ("radar_bev_node", rbev), ("lidar_bev_node", lbev), ("calibration node", cal))}
+    rows.append(("bad input refused", "", ", ".join(f"{n} {c}" for n, c in bad.items())))
     return rows
 
 

@@ -36,12 +36,15 @@ def rss_mb(pid: int, with_children: bool = True) -> float:
     return float(np.nansum([status_mb(p) for p in [pid] + (children(pid) if with_children else [])]))
 
 
-def rss_slope(rows: list[dict], node: str) -> float:
-    """Least-squares slope (MB/min) of ``node``'s resident memory over the samples ``rows``."""
+def rss_slope(rows: list[dict], node: str) -> tuple[float, float]:
+    """Least-squares slope (MB/min) of ``node``'s resident memory over the samples ``rows``, and its
+    standard error (MB/min): a memory that swings between samples has a slope that says little."""
+    from scipy.stats import linregress
+
     if len(rows) < 3:
-        return float("nan")
-    t = np.array([r["t_s"] for r in rows]) / 60.0
-    return float(np.polyfit(t, np.array([r[f"rss_mb {node}"] for r in rows]), 1)[0])
+        return float("nan"), float("nan")
+    fit = linregress(np.array([r["t_s"] for r in rows]) / 60.0, np.array([r[f"rss_mb {node}"] for r in rows]))
+    return float(fit.slope), float(fit.stderr)
 
 
 feed_lag = [0.0]  # s the stream is behind real time (the largest so far)
@@ -172,7 +175,8 @@ def main() -> int:
         at = {m: next((r[f"rss_mb {n}"] for r in rows if r["t_s"] >= 60 * m), None) for m in (2, 10, 20, 30)}
         print(f"  {n}: {warm[0][f'rss_mb {n}']} -> {rows[-1][f'rss_mb {n}']} (max {max(r[f'rss_mb {n}'] for r in warm)}); "
               f"at 2/10/20/30 min {' / '.join(str(v) for v in at.values())}; slope after warm-up "
-              f"{rss_slope(warm, n):+.2f} MB/min, over the second half {rss_slope(warm[len(warm) // 2:], n):+.2f}")
+              "{:+.2f} +- {:.2f} MB/min, over the second half {:+.2f} +- {:.2f}".format(
+                  *rss_slope(warm, n), *rss_slope(warm[len(warm) // 2:], n)))
     lat = [float(r["latency_ms_mean"]) for r in warm if r["latency_ms_mean"] not in ("", "nan")]
     lat_max = [float(r["latency_ms_max"]) for r in warm if r["latency_ms_max"] not in ("", "nan")]
     if lat:
