@@ -48,6 +48,11 @@ def rss_slope(rows: list[dict], node: str) -> tuple[float, float]:
 
 
 feed_lag = [0.0]  # s the stream is behind real time (the largest so far)
+#: accepted pairs after which the calibration node's memory is judged again: the statistics' fits make
+#: temporaries of n bytes and 8n bytes, and numpy keeps up to 7 freed buffers of every size under 1 kB
+#: for reuse (its small-buffer cache), so the first 1 024 pairs fill that cache to its bound, about
+#: 4 MB (bench_statistics.py measures it), a high-water mark like the queues' that the stalls fill
+NUMPY_CACHE_PAIRS = 1024
 
 
 def stream(stop: threading.Event, params: dict):
@@ -177,6 +182,11 @@ def main() -> int:
               f"at 2/10/20/30 min {' / '.join(str(v) for v in at.values())}; slope after warm-up "
               "{:+.2f} +- {:.2f} MB/min, over the second half {:+.2f} +- {:.2f}".format(
                   *rss_slope(warm, n), *rss_slope(warm[len(warm) // 2:], n)))
+    full = [r for r in warm if r["pairs_used"] not in ("", None) and int(r["pairs_used"]) >= NUMPY_CACHE_PAIRS]
+    if len(full) >= 3:
+        print(f"  once the statistics held {NUMPY_CACHE_PAIRS} pairs (from {full[0]['t_s'] / 60:.1f} min; numpy's "
+              "small-buffer cache full): " + "; ".join("{} {:+.2f} +- {:.2f} MB/min".format(n, *rss_slope(full, n)) for n in (
+                  "calibration_node", "calibration_node alone", "calibration_node private")))
     lat = [float(r["latency_ms_mean"]) for r in warm if r["latency_ms_mean"] not in ("", "nan")]
     lat_max = [float(r["latency_ms_max"]) for r in warm if r["latency_ms_max"] not in ("", "nan")]
     if lat:

@@ -111,6 +111,16 @@ class StatisticsConfig:
     hac_lags: int = 0                 # neighbours in the Newey-West covariance (0: 4 (n / 100)^(2/9))
     huber: float = 2.0                # the Huber threshold on a measurement's RMS standardised residual
     require_motion: bool = False      # converged only when most pairs' motion (twist) is known
+    refit_pairs: int = 1000           # accepted pairs refitted after every one; beyond, see :func:`refits_after`
+
+
+def refits_after(n, refit_pairs: int):
+    """Whether the regression is refitted once the ``n``-th pair is accepted: after every one up to
+    ``refit_pairs``, then after every ``n // refit_pairs``-th, so that a pair costs the same after
+    hours as after minutes (a refit is O(n)) while the estimate lags by under ``1 / refit_pairs``
+    of the pairs. A function of ``n`` alone: a restart refits where the running node did."""
+    n = np.asarray(n)
+    return n % np.maximum(1, n // max(int(refit_pairs), 1)) == 0
 
 
 def _with_room(rows: np.ndarray, used: int, n: int) -> np.ndarray:
@@ -296,10 +306,12 @@ def covariance(f: Fit, rows: np.ndarray, config: StatisticsConfig) -> np.ndarray
 @dataclass
 class RunningStatistics:
     """Every measurement taken in, as one row of an array (80 bytes; a rejected one's reason
-    besides), the accepted ones in another, and the last ``stable_pairs`` estimates: O(n) per
-    accepted pair (a regression), with temporaries of O(n). No Python object is kept per pair: one
-    would hold 540 bytes, and scattered among the short-lived ones it keeps the heap of a node
-    that runs for hours from shrinking."""
+    besides), the accepted ones in another, and the last ``stable_pairs`` estimates. The regression
+    (O(n), with temporaries of O(n)) runs after the accepted pairs :func:`refits_after` picks, so a
+    pair costs O(``refit_pairs``) amortised however long the node runs; the estimate, its
+    covariance, the summary and the gate are of the last fit (``fitted`` pairs), the counts of
+    every pair. No Python object is kept per pair: one would hold 540 bytes, and scattered among
+    the short-lived ones it keeps the heap of a node that runs for hours from shrinking."""
 
     config: StatisticsConfig = field(default_factory=StatisticsConfig)
 
@@ -311,7 +323,9 @@ class RunningStatistics:
         self._reasons: dict[int, str] = {}  # row -> why it was rejected
         self._history = deque(maxlen=max(int(self.config.stable_pairs), 1))  # estimates after accepted pairs
         self._fit: Fit | None = None
+        self._fitted = 0  # the accepted rows the fit is of
         self._cov: np.ndarray | None = None  # of the current fit, made when asked for
+        self._summary: dict | None = None  # of the current fit, made when asked for
 
     # ------------------------------------------------------------------ input
 
@@ -338,14 +352,15 @@ class RunningStatistics:
             self._values = _with_room(self._values, self._used, self._used + 1)
             self._values[self._used] = self._row(m)
             self._used += 1
-            self._refit()
+            if refits_after(self._used, c.refit_pairs):
+                self._refit()
         return m
 
     def load(self, measurements) -> None:
         """Take in ``measurements`` whose ``accepted`` was decided before (a state file), without
         gating them again: one regression per kept history entry, where :meth:`add` one by one would
-        refit after every pair. The estimate and the convergence history come out as they would
-        from adding them one by one with the gating that accepted them."""
+        refit after every pair it picks. The estimate and the convergence history come out as they
+        would from adding them one by one with the gating that accepted them."""
         ms = list(measurements)
         for m in ms:
             m.yaw = float(wrap(m.yaw))
@@ -356,10 +371,11 @@ class RunningStatistics:
         n = self._used + len(new)
         self._values = _with_room(self._values, self._used, n)
         self._values[self._used: n] = new
-        first = max(self._used + 1, n - self._history.maxlen + 1)  # the estimates the history keeps
-        for k in range(first, n + 1):
+        ks = np.arange(self._used + 1, n + 1)
+        for k in ks[refits_after(ks, self.config.refit_pairs)][-self._history.maxlen:].tolist():  # the history's
             self._used = k
             self._refit()
+        self._used = n
 
     @staticmethod
     def _row(m: Measurement) -> np.ndarray:
@@ -369,7 +385,8 @@ class RunningStatistics:
         # from the medians each time, not from the last fit: the estimate is a function of the
         # measurements alone, so a restart from the state file gives it to the last bit
         self._fit = fit(self._values[: self._used], self.config)
-        self._cov = None
+        self._fitted = self._used
+        self._cov = self._summary = None
         self._history.append(self._fit.theta.copy())
 
     def _append_rows(self, ms: list) -> None:
@@ -409,6 +426,11 @@ class RunningStatistics:
         return self._used
 
     @property
+    def fitted(self) -> int:
+        """The accepted pairs the estimate is of (the first ones; all of them up to ``refit_pairs``)."""
+        return self._fitted
+
+    @property
     def accepted(self) -> np.ndarray:
         """The accepted measurements' rows (n, 7): x, y, yaw, vx, vy, wz, offset (a copy)."""
         return self._values[: self._used].copy()
@@ -434,8 +456,9 @@ class RunningStatistics:
         return float(self.config.time_offset) if self._fit is None else float(self._fit.theta[3])
 
     def summary(self) -> dict:
-        """Estimate, time offset, mean, std, standard errors, covariances, counts, the convergence
-        flag, and ``advice`` when the motion so far cannot tell the time offset apart."""
+        """Estimate, time offset, mean, std, standard errors, covariances (of the ``fitted`` pairs),
+        counts (of all), the convergence flag, and ``advice`` when the motion so far cannot tell the
+        time offset apart: O(1) between refits."""
         n = self._used
         c = self.config
         out = {"pairs_used": n, "pairs_rejected": self.rejected, "pairs_total": self._total,
@@ -448,20 +471,22 @@ class RunningStatistics:
                     "time_offset_in_window": True, "time_offset_observable": False, "motion_known": 0.0,
                     "converged": False}
         f = self._fit
-        rows = self._values[:n]
-        moved = rows[:, :3] - (predict(f.theta, rows) - f.theta[None, :3])  # each pair at the estimated tau
-        yaw_mean = circular_mean(moved[:, 2])
-        dev = np.column_stack([moved[:, 0], moved[:, 1], wrap(moved[:, 2] - yaw_mean)])
-        mean = np.array([moved[:, 0].mean(), moved[:, 1].mean(), yaw_mean])
-        std = dev.std(axis=0, ddof=1) if n > 1 else np.full(3, np.nan)
-        if self._cov is None:
-            self._cov = covariance(f, rows, c)
+        if self._summary is None:  # the O(n) part, once per fit
+            rows = self._values[: self._fitted]
+            moved = rows[:, :3] - (predict(f.theta, rows) - f.theta[None, :3])  # each pair at the estimated tau
+            yaw_mean = circular_mean(moved[:, 2])
+            dev = np.column_stack([moved[:, 0], moved[:, 1], wrap(moved[:, 2] - yaw_mean)])
+            if self._cov is None:
+                self._cov = covariance(f, rows, c)
+            self._summary = {"mean": [float(moved[:, 0].mean()), float(moved[:, 1].mean()), yaw_mean],
+                             "std": dev.std(axis=0, ddof=1) if len(rows) > 1 else np.full(3, np.nan),
+                             "known": float(np.mean(np.isfinite(rows[:, 5])))}
+        mean, std, known = (self._summary[k] for k in ("mean", "std", "known"))
         cov4 = self._cov
         se = np.sqrt(np.diag(cov4)[:3])
         tau, tau_std = float(f.theta[3]), float(np.sqrt(cov4[3, 3])) if c.estimate_time_offset else 0.0
         in_window = bool(abs(tau - c.time_offset) <= c.time_offset_window)
-        known = float(np.mean(np.isfinite(rows[:, 5])))
-        converged = bool(n >= c.min_pairs and np.all(se < np.asarray(c.converge_se)) and in_window
+        converged = bool(self._fitted >= c.min_pairs and np.all(se < np.asarray(c.converge_se)) and in_window
                          and (known >= 0.5 or not c.require_motion))
         if converged and len(self._history) >= c.stable_pairs:
             recent = np.array(self._history)
@@ -480,7 +505,7 @@ class RunningStatistics:
             advice.append(f"the time offset {1e3 * tau:+.1f} ms lies outside calibration.time_offset +- "
                           f"calibration.time_offset_window ({1e3 * c.time_offset:+.1f} +- "
                           f"{1e3 * c.time_offset_window:.0f} ms): check the clocks, or widen the window")
-        return {**out, "estimate": f.theta[:3].tolist(), "mean": mean.tolist(), "std": std.tolist(),
+        return {**out, "estimate": f.theta[:3].tolist(), "mean": list(mean), "std": std.tolist(),
                 "standard_error": se.tolist(), "covariance": cov4[:3, :3].tolist(),
                 "time_offset": tau, "time_offset_std": tau_std, "covariance_with_time_offset": cov4.tolist(),
                 "time_offset_in_window": in_window, "time_offset_observable": bool(f.time_offset_observable),

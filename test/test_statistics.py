@@ -137,6 +137,45 @@ def test_the_measurements_kept_are_rows_not_objects():
     assert stats.total == 2200 and stats.last_stamp == 0.25 * 2199 and stats.summary()["pairs_total"] == 2200
 
 
+def test_a_pair_costs_the_same_after_hours_and_a_restart_refits_where_the_node_did(monkeypatch):
+    """Past ``refit_pairs`` accepted pairs the regression runs after every ``n // refit_pairs``-th:
+    the fits over a long run grow with the log of n, not with n (each is O(n), so a pair costs
+    O(refit_pairs) amortised; every pair refitted cost 0.6 s after 10 h at 4 Hz). The estimate and
+    the summary are of the last fit; a state file loaded gives the same estimate, history and
+    summary to the last bit."""
+    import json
+
+    import radar_lidar_calib.statistics as statistics
+
+    rng = np.random.default_rng(5)
+    config = StatisticsConfig(refit_pairs=20, estimate_time_offset=True, min_pairs=20)
+    ms = _pairs_with_motion(rng, 400, 5 + 3 * np.sin(np.arange(400) / 15), 0.2 * np.sin(np.arange(400) / 7),
+                            np.array([0.2, 0.0, -3.12]), tau=0.03)
+    calls = []
+    real_fit = statistics.fit
+    monkeypatch.setattr(statistics, "fit", lambda rows, c: calls.append(len(rows)) or real_fit(rows, c))
+    live = RunningStatistics(config)
+    for m in ms:
+        live.add(m)
+    assert live.used == 400 and calls[:20] == list(range(1, 21))  # every pair up to refit_pairs
+    gaps = np.diff(calls)
+    assert np.all(gaps <= np.maximum(1, np.array(calls[1:]) // 20))  # the estimate lags by < 1/20 of the pairs
+    assert len(calls) <= 20 * (2 + np.log(400 / 20))  # 99 (R (1 + H(n/R - 1))), where every pair refitted: 400
+    assert live.fitted == calls[-1] == 400 - 400 % (400 // 20)
+    assert np.array_equal(live.estimate, real_fit(live.accepted[: live.fitted], config).theta[:3])
+    s = live.summary()
+    assert s["pairs_used"] == 400 and s["converged"]
+    assert abs(s["time_offset"] - 0.03) < 3 * s["time_offset_std"]
+
+    live_calls = list(calls)
+    restored = RunningStatistics(config)
+    restored.load(Measurement(**{k: getattr(m, k) for k in Measurement.__slots__}) for m in live.measurements)
+    nan_free = lambda d: json.loads(json.dumps(d).replace("NaN", "null"))  # noqa: E731
+    assert nan_free(restored.summary()) == nan_free(s)
+    assert np.array_equal(np.array(restored._history), np.array(live._history))
+    assert calls[len(live_calls):] == live_calls[-config.stable_pairs:]  # the live node's last refits, no others
+
+
 def _pairs_with_motion(rng, n, speeds, yaw_rates, truth, tau, offset=0.0, noise=(0.05, 0.05, np.radians(0.1))):
     """Measurements of ``truth`` (x, y, yaw) from pairs whose radar is ``tau`` s late, compensated
     by ``offset``: each off by the LiDAR's motion over tau - offset (the model, to first order)."""
