@@ -43,7 +43,10 @@ def rss_slope(rows: list[dict], node: str) -> tuple[float, float]:
 
     if len(rows) < 3:
         return float("nan"), float("nan")
-    fit = linregress(np.array([r["t_s"] for r in rows]) / 60.0, np.array([r[f"rss_mb {node}"] for r in rows]))
+    mb = np.array([r[f"rss_mb {node}"] for r in rows])
+    if np.ptp(mb) == 0:  # not one page moved (linregress's standard error is then nan)
+        return 0.0, 0.0
+    fit = linregress(np.array([r["t_s"] for r in rows]) / 60.0, mb)
     return float(fit.slope), float(fit.stderr)
 
 
