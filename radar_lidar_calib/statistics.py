@@ -321,7 +321,7 @@ class RunningStatistics:
         self._table = np.empty((64, len(TABLE_COLUMNS)))  # every measurement's row, the first ``total``
         self._total = 0
         self._reasons: dict[int, str] = {}  # row -> why it was rejected
-        self._history = deque(maxlen=max(int(self.config.stable_pairs), 1))  # estimates after accepted pairs
+        self._history = deque(maxlen=max(int(self.config.stable_pairs), 1))  # the estimates of the last fits
         self._fit: Fit | None = None
         self._fitted = 0  # the accepted rows the fit is of
         self._cov: np.ndarray | None = None  # of the current fit, made when asked for
