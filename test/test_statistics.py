@@ -6,6 +6,13 @@ from radar_lidar_calib.statistics import (Measurement, RunningStatistics, Statis
                                           circular_median)
 
 
+def _nan_free(d):
+    """``d`` through JSON with nan as null: nan == nan, for comparing summaries."""
+    import json
+
+    return json.loads(json.dumps(d).replace("NaN", "null"))
+
+
 def _feed(stats, xs, ys, yaws, scores=None):
     scores = np.ones(len(xs)) if scores is None else scores
     return [stats.add(Measurement(float(i), x, y, t, s)) for i, (x, y, t, s) in enumerate(zip(xs, ys, yaws, scores))]
@@ -140,11 +147,9 @@ def test_the_measurements_kept_are_rows_not_objects():
 def test_a_pair_costs_the_same_after_hours_and_a_restart_refits_where_the_node_did(monkeypatch):
     """Past ``refit_pairs`` accepted pairs the regression runs after every ``n // refit_pairs``-th:
     the fits over a long run grow with the log of n, not with n (each is O(n), so a pair costs
-    O(refit_pairs) amortised; every pair refitted cost 0.6 s after 10 h at 4 Hz). The estimate and
-    the summary are of the last fit; a state file loaded gives the same estimate, history and
+    O(refit_pairs) amortised; every pair refitted would cost about 0.4 s after 10 h at 4 Hz). The estimate
+    and the summary are of the last fit; a state file loaded gives the same estimate, history and
     summary to the last bit."""
-    import json
-
     import radar_lidar_calib.statistics as statistics
 
     rng = np.random.default_rng(5)
@@ -169,9 +174,8 @@ def test_a_pair_costs_the_same_after_hours_and_a_restart_refits_where_the_node_d
 
     live_calls = list(calls)
     restored = RunningStatistics(config)
-    restored.load(Measurement(**{k: getattr(m, k) for k in Measurement.__slots__}) for m in live.measurements)
-    nan_free = lambda d: json.loads(json.dumps(d).replace("NaN", "null"))  # noqa: E731
-    assert nan_free(restored.summary()) == nan_free(s)
+    restored.load(live.measurements)  # new objects, made from the rows
+    assert _nan_free(restored.summary()) == _nan_free(s)
     assert np.array_equal(np.array(restored._history), np.array(live._history))
     assert calls[len(live_calls):] == live_calls[-config.stable_pairs:]  # the live node's last refits, no others
 
@@ -428,11 +432,8 @@ def test_an_offset_in_window_is_read_around_its_prior_centre():
 
 
 def test_the_summary_of_nothing_and_the_mean_and_std_of_the_pairs():
-    import json
-
-    nan_free = lambda d: json.loads(json.dumps(d).replace("NaN", "null"))  # noqa: E731  nan == nan, for the comparison
     c = StatisticsConfig(time_offset=0.02)
-    assert nan_free(RunningStatistics(c).summary()) == nan_free({
+    assert _nan_free(RunningStatistics(c).summary()) == _nan_free({
         "pairs_used": 0, "pairs_rejected": 0, "pairs_total": 0, "time_offset_estimated": False, "advice": "",
         "estimate": [np.nan] * 3, "mean": [np.nan] * 3, "std": [np.nan] * 3, "standard_error": [np.nan] * 3,
         "covariance": np.full((3, 3), np.nan).tolist(), "time_offset": 0.02, "time_offset_std": np.nan,
