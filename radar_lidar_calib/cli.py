@@ -116,7 +116,9 @@ def cmd_train(args) -> int:
                          identity_weight=args.identity_weight, seed=args.seed,
                          iterations_per_epoch=args.iterations_per_epoch, lr=args.lr, d_lr=args.d_lr,
                          min_structure=args.min_structure, radar_window=tuple(args.radar_window),
-                         lidar_blur=args.lidar_blur, balance_sources=args.balance_sources,
+                         lidar_blur=args.lidar_blur,
+                         balance_sources=args.balance_sources or args.radar_only_share > 0,
+                         radar_only_share=args.radar_only_share,
                          network={**({"d_norm": args.d_norm} if args.d_norm != "instance" else {}),
                                   **({"range_channel": True} if args.range_channel else {})})
     try:
@@ -370,6 +372,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="train on LiDAR BEVs smoothed by a Gaussian of this sigma in px (default 0: off)")
     p.add_argument("--balance-sources", action="store_true",
                    help="draw the radar images of every INPUT equally often (a few real scans among simulated ones)")
+    p.add_argument("--radar-only-share", type=float, default=0.0, metavar="F",
+                   help="balanced, but the radar:PATH sources together get this share of the radar draws and the "
+                        "recordings the rest (default 0: every source alike)")
     p.add_argument("--min-structure", type=float, default=0.02,
                    help="LiDAR crops with fewer non-empty pixels are drawn again")
     p.add_argument("--resume", metavar="CHECKPOINT")
