@@ -8,7 +8,7 @@ import pytest
 
 from radar_lidar_calib.cli import main
 from radar_lidar_calib.errors import ConfigError
-from radar_lidar_calib.gan.self_train import HOLDOUT, combined, split
+from radar_lidar_calib.gan.self_train import HOLDOUT, combined, more_precise, split
 
 
 @pytest.fixture(scope="module")
@@ -31,6 +31,18 @@ def test_combined_weighs_by_the_inverse_covariances_across_pi():
     assert math.isnan(combined([])["x"])
 
 
+def test_self_train_says_which_calibration_is_the_more_precise():
+    def result(sx, syaw):
+        return {"covariance": np.diag([sx ** 2, sx ** 2, syaw ** 2]).tolist()}
+
+    tight, loose = result(0.02, 1e-3), result(0.04, 2e-3)
+    line = more_precise({"raw": loose, "cyclegan": tight})
+    assert "CycleGAN's calibration is the more precise" in line and "2.8 cm against the raw radar's 5.7" in line
+    assert "keep calibration.translator:=none" in more_precise({"raw": tight, "cyclegan": loose})
+    assert "neither" in more_precise({"raw": result(0.02, 2e-3), "cyclegan": result(0.04, 1e-3)})
+    assert "no standard errors" in more_precise({"raw": result(float("nan"), 1e-3), "cyclegan": tight})
+
+
 def test_self_train_runs_every_stage_and_goes_on_where_it_stopped(drive, tmp_path, capsys):
     from radar_lidar_calib.bev import BevGrid
     from radar_lidar_calib.datasets.recording import read_ground_truth
@@ -43,6 +55,7 @@ def test_self_train_runs_every_stage_and_goes_on_where_it_stopped(drive, tmp_pat
     assert main(args + ["--epochs", "1"]) == 0
     printed = capsys.readouterr().out
     assert "raw radar" in printed and "CycleGAN" in printed and f"calibration.model:={out / 'generator.pt'}" in printed
+    assert "precision: " in printed
     summary = json.loads((out / "summary.json").read_text())
     truth = read_ground_truth(drive / "ground_truth.yaml").planar
     assert summary["epoch"] == 1 and summary["model"] == str(out / "generator.pt")

@@ -190,4 +190,25 @@ def summary_lines(summary: dict, truth=None) -> list[str]:
     return [row("raw radar", summary["raw"]),
             row("CycleGAN", summary["cyclegan"]) + f"  ({summary['cyclegan'].get('translator_fallbacks', 0)} fallbacks)",
             f"model: {summary['model']} (epoch {summary['epoch']}); the nodes take it as "
-            f"calibration.translator:=cyclegan calibration.model:={summary['model']}"]
+            f"calibration.translator:=cyclegan calibration.model:={summary['model']}", more_precise(summary)]
+
+
+def more_precise(summary: dict) -> str:
+    """One line: which of the two calibrations has the smaller standard errors, in position (the
+    root of the x and y variances, m) and in yaw, so that a radar the translator does not help is
+    told to keep ``calibration.translator:=none``."""
+    def spread(r):
+        var = np.diag(np.asarray(r["covariance"], float))
+        return math.sqrt(var[0] + var[1]), math.sqrt(max(var[2], 0.0))
+
+    (rp, ry), (gp, gy) = spread(summary["raw"]), spread(summary["cyclegan"])
+    said = (f"position {100 * gp:.1f} cm against the raw radar's {100 * rp:.1f}, yaw {math.degrees(gy):.3f} deg "
+            f"against {math.degrees(ry):.3f}")
+    if not all(map(math.isfinite, (rp, ry, gp, gy))):
+        return "precision: one of the calibrations has no standard errors; record more driving to compare them"
+    if gp <= rp and gy <= ry:
+        return f"precision: the CycleGAN's calibration is the more precise ({said}): use the model"
+    if gp >= rp and gy >= ry:
+        return (f"precision: the raw radar's calibration is the more precise ({said}): this radar needs no "
+                "translator; keep calibration.translator:=none")
+    return f"precision: neither calibration is the more precise in both position and yaw ({said})"
