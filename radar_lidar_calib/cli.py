@@ -116,8 +116,7 @@ def cmd_train(args) -> int:
                          identity_weight=args.identity_weight, seed=args.seed,
                          iterations_per_epoch=args.iterations_per_epoch, lr=args.lr, d_lr=args.d_lr,
                          min_structure=args.min_structure, radar_window=tuple(args.radar_window),
-                         lidar_blur=args.lidar_blur,
-                         balance_sources=args.balance_sources or args.radar_only_share > 0,
+                         lidar_blur=args.lidar_blur, balance_sources=args.balance_sources,
                          radar_only_share=args.radar_only_share,
                          network={**({"d_norm": args.d_norm} if args.d_norm != "instance" else {}),
                                   **({"range_channel": True} if args.range_channel else {})})

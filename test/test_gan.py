@@ -302,19 +302,26 @@ def test_single_domain_sources_train_unpaired_and_balanced(tmp_path, samples):
         assert len(real.radar) == 18 and len(real.lidar) == 4 and real.radar.mean() > 5
 
 
-def test_the_radar_only_sources_take_the_share_given():
+def test_the_radar_only_sources_take_the_share_given(tmp_path, monkeypatch):
     """--radar-only-share: the radar:PATH sources together get that share of the draws, the recordings
     the rest, each source of a group alike; a share outside [0, 1) is refused by name."""
     from radar_lidar_calib.gan.train import source_weights
 
-    img = np.zeros((10, 8, 8), np.uint8)
+    img = np.zeros((10, 32, 32), np.uint8)
     data = BevDataset(img, img[:1], img[:0], np.zeros(10), np.array([0] * 6 + [1] * 2 + [2] + [3]),
-                      ["sim:a:0:1", "sim:b:0:1", "radar:oxford", "radar:boreas"], (8, 8, 0.5))
+                      ["sim:a:0:1", "sim:b:0:1", "radar:oxford", "radar:boreas"], (32, 32, 0.5))
     even = source_weights(data)
     assert [even[data.source == k].sum() for k in range(4)] == pytest.approx([0.25] * 4)
     w = source_weights(data, 0.2)
     assert [w[data.source == k].sum() for k in range(4)] == pytest.approx([0.4, 0.4, 0.1, 0.1])
     assert np.allclose(w[:6], w[0])  # within a source, every image alike
     assert np.array_equal(source_weights(data, 0.0), even)
+    import radar_lidar_calib.gan.train as train_module
+
+    asked = []
+    monkeypatch.setattr(train_module, "source_weights", lambda d, share=0.0: asked.append(share) or w)
+    cfg = TrainConfig(preset="tiny", epochs=1, crop=32, iterations_per_epoch=1, seed=0, radar_only_share=0.2)
+    train(data, tmp_path / "run", cfg, progress=False, log=None)  # a share alone draws balanced, with the share
+    assert asked == [0.2]
     with pytest.raises(ValueError, match="radar-only-share.* 1.5"):
         train(data, "/nonexistent", TrainConfig(balance_sources=True, radar_only_share=1.5), progress=False, log=None)

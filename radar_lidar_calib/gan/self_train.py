@@ -198,8 +198,8 @@ def more_precise(summary: dict) -> str:
     root of the x and y variances, m) and in yaw, so that a radar the translator does not help is
     told to keep ``calibration.translator:=none``."""
     def spread(r):
-        var = np.diag(np.asarray(r["covariance"], float))
-        return math.sqrt(var[0] + var[1]), math.sqrt(max(var[2], 0.0))
+        var = np.maximum(np.diag(np.asarray(r["covariance"], float)), 0)
+        return math.sqrt(var[0] + var[1]), math.sqrt(var[2])
 
     (rp, ry), (gp, gy) = spread(summary["raw"]), spread(summary["cyclegan"])
     said = (f"position {100 * gp:.1f} cm against the raw radar's {100 * rp:.1f}, yaw {math.degrees(gy):.3f} deg "

@@ -53,7 +53,7 @@ class TrainConfig:
     seed: int = 0
     iterations_per_epoch: int = 0      # 0: one pass over the radar images
     balance_sources: bool = False      # radar images drawn so that each source is drawn equally often
-    radar_only_share: float = 0.0      # with balance_sources: the radar-only sources' share of the draws (0: as any)
+    radar_only_share: float = 0.0      # > 0: balanced, the radar-only sources' share of the draws (0: as any)
     min_structure: float = 0.02        # LiDAR crops with fewer non-empty pixels are drawn again (up to 10 times)
     lidar_blur: float = 0.0            # px: LiDAR BEVs smoothed by a Gaussian of this sigma for training (0: off)
     radar_window: tuple = (0.0, 1.0)   # radar images levelled to clip((x - lo) / (hi - lo), 0, 1) (kept by export)
@@ -184,8 +184,8 @@ def source_weights(dataset: BevDataset, radar_only_share: float = 0.0) -> np.nda
     get that share of the draws and the recordings the rest, each source of a group equally."""
     counts = np.bincount(dataset.source, minlength=max(1, int(dataset.source.max(initial=0)) + 1))
     w = 1.0 / counts[dataset.source]
-    only = np.array([str(dataset.sources[k]).startswith("radar:") if k < len(dataset.sources) else False
-                     for k in dataset.source], bool)
+    only = np.array([str(name).startswith("radar:") for name in dataset.sources] + [False], bool)[
+        np.minimum(dataset.source, len(dataset.sources))]
     if 0.0 < radar_only_share < 1.0 and only.any() and not only.all():
         w = np.where(only, radar_only_share * w / w[only].sum(), (1.0 - radar_only_share) * w / w[~only].sum())
     return w / w.sum()
@@ -267,7 +267,8 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
         raise ValueError(f"the training dataset holds {n} radar and {n_lidar} LiDAR BEVs: it needs at least "
                          f"{world} radar image(s) (one per process) and one LiDAR image")
     per_epoch = config.iterations_per_epoch or math.ceil(n / (config.batch_size * world))
-    weights = source_weights(dataset, config.radar_only_share) if config.balance_sources else None
+    weights = (source_weights(dataset, config.radar_only_share)
+               if config.balance_sources or config.radar_only_share > 0 else None)
     ranges = dataset_ranges(dataset) if net_cfg.range_channel else None
     for epoch in range(start_epoch, config.epochs):
         factor = lr_factor(epoch, config.epochs)
