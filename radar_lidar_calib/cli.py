@@ -117,7 +117,7 @@ def cmd_train(args) -> int:
                          iterations_per_epoch=args.iterations_per_epoch, lr=args.lr, d_lr=args.d_lr,
                          min_structure=args.min_structure, radar_window=tuple(args.radar_window),
                          lidar_blur=args.lidar_blur, balance_sources=args.balance_sources,
-                         radar_only_share=args.radar_only_share,
+                         radar_only_share=args.radar_only_share, radar_randomise=args.radar_randomise,
                          network={**({"d_norm": args.d_norm} if args.d_norm != "instance" else {}),
                                   **({"range_channel": True} if args.range_channel else {})})
     try:
@@ -374,6 +374,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--radar-only-share", type=float, default=0.0, metavar="F",
                    help="balanced, but the radar:PATH sources together get this share of the radar draws and the "
                         "recordings the rest (default 0: every source alike)")
+    p.add_argument("--radar-randomise", type=float, default=0.0, metavar="F",
+                   help="give this share of the recordings' radar draws another radar's look: floor, gain, beam, "
+                        "range bin, speckle, scatterers, streaks (radar:PATH scans are kept; default 0: off)")
     p.add_argument("--min-structure", type=float, default=0.02,
                    help="LiDAR crops with fewer non-empty pixels are drawn again")
     p.add_argument("--resume", metavar="CHECKPOINT")

@@ -325,3 +325,53 @@ def test_the_radar_only_sources_take_the_share_given(tmp_path, monkeypatch):
     assert asked == [0.2]
     with pytest.raises(ValueError, match="radar-only-share.* 1.5"):
         train(data, "/nonexistent", TrainConfig(balance_sources=True, radar_only_share=1.5), progress=False, log=None)
+
+
+def test_randomised_radar_spans_other_radars_and_keeps_the_structure():
+    """--radar-randomise: a simulated BEV as another radar might see it. Over many draws the
+    background's median covers the real scans' levels (Oxford CTS350-X about 6.5, Boreas-RT RAS6
+    about 26 on the 8-bit scale, docs/design.md), a wall stays brighter than the background, and
+    many draws carry radial streaks: a 1-degree sector of a ring around the sensor (the image
+    centre) well above the ring's median (with the streaks taken out: 1 draw in 100 here)."""
+    from radar_lidar_calib.gan.train import randomised_radar
+
+    rng = np.random.default_rng(3)
+    n = 200
+    bev = rng.integers(1, 30, (n, n)).astype(np.uint8)
+    bev[140:143, 60:140] = 120  # a wall 41 px in front of the sensor
+    rows, cols = np.indices(bev.shape)
+    r = np.hypot(rows - (n - 1) / 2, cols - (n - 1) / 2)
+    sector = (np.degrees(np.arctan2(rows - (n - 1) / 2, cols - (n - 1) / 2)) % 360).astype(int)
+    ring, wall = (r > 15) & (r < 60) & ((rows < 137) | (rows > 145)), np.zeros(bev.shape, bool)
+    wall[140:143, 70:130] = True
+    medians, streaky = [], 0
+    for _ in range(100):
+        out = randomised_radar(bev, rng)
+        assert out.shape == bev.shape and np.isfinite(out).all() and out.min() >= 0 and out.max() <= 255
+        medians.append(np.median(out[ring]))
+        assert out[wall].mean() > medians[-1] + 20
+        means = np.bincount(sector[ring], weights=out[ring], minlength=360) / np.bincount(sector[ring], minlength=360)
+        streaky += np.max(means - np.median(means)) > 15
+    assert min(medians) < 8 and max(medians) > 26
+    assert 30 < streaky < 100
+
+
+def test_only_the_recordings_radar_crops_are_randomised(tmp_path, monkeypatch):
+    """radar_randomise = 1: every crop of a recording's radar is randomised, none of a radar:PATH
+    source's real scans; 0 (the default) randomises none; a share outside [0, 1] is refused by name."""
+    import radar_lidar_calib.gan.train as train_module
+
+    seen = []
+    real = train_module.randomised_radar
+    monkeypatch.setattr(train_module, "randomised_radar", lambda c, rng: seen.append(int(c.max())) or real(c, rng))
+    img = np.zeros((4, 32, 32), np.uint8)
+    img[:2], img[2:] = 10, 200  # simulated 10, real 200
+    data = BevDataset(img, img[:1], img[:0], np.zeros(4), np.array([0, 0, 1, 1]), ["sim:a:0:1", "radar:oxford"],
+                      (32, 32, 0.5))
+    cfg = dict(preset="tiny", epochs=1, crop=32, iterations_per_epoch=12, seed=0, balance_sources=True)
+    train(data, tmp_path / "off", TrainConfig(**cfg), progress=False, log=None)
+    assert seen == []
+    train(data, tmp_path / "on", TrainConfig(**cfg, radar_randomise=1.0), progress=False, log=None)
+    assert 3 <= len(seen) <= 9 and set(seen) == {10}  # about half the draws are of the simulated source
+    with pytest.raises(ValueError, match="radar-randomise.* 1.5"):
+        train(data, "/nonexistent", TrainConfig(radar_randomise=1.5), progress=False, log=None)

@@ -57,6 +57,7 @@ class TrainConfig:
     min_structure: float = 0.02        # LiDAR crops with fewer non-empty pixels are drawn again (up to 10 times)
     lidar_blur: float = 0.0            # px: LiDAR BEVs smoothed by a Gaussian of this sigma for training (0: off)
     radar_window: tuple = (0.0, 1.0)   # radar images levelled to clip((x - lo) / (hi - lo), 0, 1) (kept by export)
+    radar_randomise: float = 0.0       # share of the recordings' radar draws given another radar's look (randomised_radar)
     network: dict = field(default_factory=dict)  # overrides of the preset's NetworkConfig
 
     def network_config(self) -> NetworkConfig:
@@ -143,16 +144,47 @@ def _augment(img: np.ndarray, crop: int, rng: np.random.Generator, extra: np.nda
     return view(img), (None if extra is None else view(extra))
 
 
+def randomised_radar(bev: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A radar BEV (uint8, 8-bit dB-like intensity, the sensor at the image centre) as another radar
+    might have seen it, made in polar coordinates: a random noise floor and gain (a cut and a
+    contrast on the dB scale), small discrete scatterers, the smear of a wider beam along the azimuth
+    and of a coarser bin along the range, multiplicative speckle, and radial streaks (interference,
+    a saturated receiver) fading with range. Float in [0, 255], the same shape."""
+    import cv2
+
+    h, w = bev.shape
+    centre, radius = ((w - 1) / 2.0, (h - 1) / 2.0), float(np.hypot(h, w) / 2.0)
+    bins, beams = int(np.ceil(radius)), 720  # 0.5 deg azimuths
+    polar = cv2.warpPolar(bev.astype(np.float32), (bins, beams), centre, radius,
+                          cv2.WARP_POLAR_LINEAR | cv2.WARP_FILL_OUTLIERS)
+    polar = np.maximum(polar - rng.uniform(-15.0, 30.0), 0.0) * rng.uniform(0.8, 1.5)  # floor, gain
+    count = rng.poisson(rng.uniform(0.0, 0.006) * polar.size)
+    polar.flat[rng.integers(0, polar.size, count)] += rng.uniform(40.0, 160.0, count).astype(np.float32)
+    beam, cell = rng.uniform(0.0, 2.5), rng.uniform(0.0, 0.8)  # sigmas: azimuths (0.5 deg), range bins
+    if beam > 0.3 or cell > 0.3:
+        polar = cv2.GaussianBlur(polar, (1 + 2 * int(3 * cell + 0.5), 1 + 2 * int(3 * beam + 0.5)),
+                                 sigmaX=max(cell, 1e-3), sigmaY=max(beam, 1e-3), borderType=cv2.BORDER_REFLECT)
+    polar *= rng.gamma(8.0, 1.0 / 8.0, polar.shape).astype(np.float32) ** rng.uniform(0.0, 1.0)
+    streaks = rng.integers(0, rng.integers(1, 60))
+    if streaks:
+        fade = np.exp(-np.arange(bins, dtype=np.float32) / rng.uniform(20.0, 200.0))
+        polar[rng.integers(0, beams, streaks)] += rng.uniform(15.0, 90.0, (streaks, 1)).astype(np.float32) * fade
+    return cv2.warpPolar(np.clip(polar, 0.0, 255.0), (w, h), centre, radius,
+                         cv2.WARP_POLAR_LINEAR | cv2.WARP_INVERSE_MAP | cv2.WARP_FILL_OUTLIERS)
+
+
 def _batch(images: np.ndarray, idx, crop: int, rng, min_structure: float = 0.0, window=(0.0, 1.0),
-           blur: float = 0.0, ranges: np.ndarray | None = None):
+           blur: float = 0.0, ranges: np.ndarray | None = None, randomise=None):
     """Augmented crops (N, 1, c, c) in [-SCALE, SCALE]; with ``min_structure``, crops that are nearly
     empty (a LiDAR BEV's open ground) are drawn again, so that the discriminator sees what LiDAR
     structure looks like and an all-black output cannot pass for a LiDAR image. With ``ranges``
-    (H, W, see :func:`.networks.range_image`) also the same crops of it (else None)."""
+    (H, W, see :func:`.networks.range_image`) also the same crops of it (else None). ``randomise``:
+    per image of ``idx``, whether it becomes a :func:`randomised_radar` before it is cropped."""
     crops, rcrops = [], []
-    for i in idx:
+    for k, i in enumerate(idx):
+        image = randomised_radar(images[i], rng) if randomise is not None and randomise[k] else images[i]
         for _ in range(10):
-            c, rc = _augment(images[i], crop, rng, ranges)
+            c, rc = _augment(image, crop, rng, ranges)
             if min_structure <= 0 or (c > 0).mean() >= min_structure:
                 break
         rcrops.append(rc)
@@ -184,11 +216,16 @@ def source_weights(dataset: BevDataset, radar_only_share: float = 0.0) -> np.nda
     get that share of the draws and the recordings the rest, each source of a group equally."""
     counts = np.bincount(dataset.source, minlength=max(1, int(dataset.source.max(initial=0)) + 1))
     w = 1.0 / counts[dataset.source]
-    only = np.array([str(name).startswith("radar:") for name in dataset.sources] + [False], bool)[
-        np.minimum(dataset.source, len(dataset.sources))]
+    only = radar_only(dataset)
     if 0.0 < radar_only_share < 1.0 and only.any() and not only.all():
         w = np.where(only, radar_only_share * w / w[only].sum(), (1.0 - radar_only_share) * w / w[~only].sum())
     return w / w.sum()
+
+
+def radar_only(dataset: BevDataset) -> np.ndarray:
+    """Per radar image: whether it comes from a ``radar:`` (radar-only) source."""
+    return np.array([str(name).startswith("radar:") for name in dataset.sources] + [False], bool)[
+        np.minimum(dataset.source, len(dataset.sources))]
 
 
 def _distributed():
@@ -221,6 +258,8 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
     net_cfg = config.network_config()
     if not 0.0 <= config.radar_only_share < 1.0:
         raise ValueError(f"radar_only_share (--radar-only-share) is {config.radar_only_share:g}: give a share in [0, 1)")
+    if not 0.0 <= config.radar_randomise <= 1.0:
+        raise ValueError(f"radar_randomise (--radar-randomise) is {config.radar_randomise:g}: give a share in [0, 1]")
     gens, discs = Generators(net_cfg), Discriminators(net_cfg)
     init_weights(gens)
     init_weights(discs)
@@ -270,6 +309,7 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
     weights = (source_weights(dataset, config.radar_only_share)
                if config.balance_sources or config.radar_only_share > 0 else None)
     ranges = dataset_ranges(dataset) if net_cfg.range_channel else None
+    simulated = ~radar_only(dataset) if config.radar_randomise > 0 else None  # real radar-only scans stay as they are
     for epoch in range(start_epoch, config.epochs):
         factor = lr_factor(epoch, config.epochs)
         for opt, base in ((opt_g, config.lr), (opt_d, d_lr)):
@@ -289,7 +329,9 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
             bar = tqdm(bar, desc=f"epoch {epoch + 1}/{config.epochs}", unit="it", leave=False)
         for it in bar:
             pick = order[(it * config.batch_size + np.arange(config.batch_size)) % len(order)]
-            x, rx = _batch(dataset.radar, pick, config.crop, rng, window=config.radar_window, ranges=ranges)
+            x, rx = _batch(dataset.radar, pick, config.crop, rng, window=config.radar_window, ranges=ranges,
+                           randomise=None if simulated is None else
+                           simulated[pick] & (rng.random(len(pick)) < config.radar_randomise))
             y, ry = _batch(dataset.lidar, rng.integers(0, n_lidar, config.batch_size), config.crop, rng,
                            config.min_structure, blur=config.lidar_blur, ranges=ranges)  # unpaired
             x, y = x.to(device), y.to(device)
