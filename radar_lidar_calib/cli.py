@@ -55,7 +55,9 @@ def cmd_simulate(args) -> int:
     try:
         options = "".join(f":{k}={v}" for k, v in (("radar_latency", args.radar_latency),
                                                    ("lidar_latency", args.lidar_latency), ("speed", args.speed),
-                                                   ("stops", args.stops)) if v is not None)
+                                                   ("stops", args.stops), ("radar_floor", args.radar_floor),
+                                                   ("radar_interference", args.radar_interference))
+                          if v is not None)
         config = dataclasses.replace(SimConfig.from_spec(f"sim:{args.scene}:{args.seed}:{args.duration}:{args.rig}"
                                                          f"{options}"), radar_preset=args.radar_preset or "mulran")
     except ValueError as exc:
@@ -317,6 +319,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lidar-latency", type=float, metavar="S", help="the same for the LiDAR's stamps")
     p.add_argument("--speed", type=float, metavar="M/S", help="drive at this constant speed (slowing only for curves)")
     p.add_argument("--stops", type=float, metavar="N", help="stops per minute (default 1)")
+    p.add_argument("--radar-floor", type=float, metavar="DB",
+                   help="the radar's noise floor at 10 m (default -50 dB; -44 gives about the median and the "
+                        "share of empty cells of Boreas-RT's RAS6)")
+    p.add_argument("--radar-interference", type=float, metavar="F",
+                   help="share of the radar's azimuths with an interference streak (default 0.006)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_simulate)
 

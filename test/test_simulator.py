@@ -304,6 +304,26 @@ def test_simulated_radar_resembles_the_real_oxford_scans(samples):
     assert 1 / 3 < mean(simulated, "bright64") / mean(real, "bright64") < 3
 
 
+def test_a_brighter_floor_and_more_interference_make_a_boreas_like_radar(samples):
+    """sim specs radar_floor / radar_interference (simulate --radar-floor, --radar-interference) set
+    the radar model: -44 dB brings the median and the empty share near the real Boreas-RT scan's,
+    more interference more saturated azimuths; an interference outside [0, 1] is refused by name."""
+    from radar_lidar_calib.radar import read_radar_png, scan_statistics
+
+    boreas = scan_statistics(read_radar_png(samples["boreas_rt"][0]))
+    c = SimConfig.from_spec("sim:street_canyon:0:4:mulran:radar_floor=-44:radar_interference=0.05")
+    assert (c.radar.noise_floor, c.radar.interference) == (-44.0, 0.05)
+    bright, plain = Simulation(c).radar_scan(6), Simulation(SimConfig(scene="street_canyon", duration=4.0)).radar_scan(6)
+    stats = scan_statistics(bright)
+    assert abs(stats["median"] - boreas["median"]) <= 6 and abs(stats["zero"] - boreas["zero"]) <= 0.06
+    assert scan_statistics(plain)["median"] < boreas["median"] - 10
+    streaky = lambda scan: int((np.median(scan.intensity, axis=1) > np.median(scan.intensity) + 20 / 255).sum())  # noqa: E731
+    assert streaky(bright) > streaky(Simulation(SimConfig.from_spec(
+        "sim:street_canyon:0:4:mulran:radar_floor=-44")).radar_scan(6)) + 5
+    with pytest.raises(ValueError, match="radar_interference 2"):
+        SimConfig.from_spec("sim:street_canyon:0:4:mulran:radar_interference=2")
+
+
 def test_late_sensor_clocks_and_drive_specs():
     from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
 

@@ -88,12 +88,14 @@ class SimConfig:
     #: the KEY=VALUE options of a spec: the SimConfig or DriveProfile field each sets
     SPEC_KEYS = {"radar_latency": "radar_time_offset", "lidar_latency": "lidar_time_offset",
                  "speed": "drive.cruise_speed", "start_speed": "drive.start_speed", "max_speed": "drive.max_speed",
-                 "stops": "drive.stops_per_minute", "accel": "drive.max_accel", "start": "drive.start_s"}
+                 "stops": "drive.stops_per_minute", "accel": "drive.max_accel", "start": "drive.start_s",
+                 "radar_floor": "radar.noise_floor", "radar_interference": "radar.interference"}
 
     @classmethod
     def from_spec(cls, spec: str) -> "SimConfig":
         """``sim:SCENE:SEED:DURATION[:RIG][:KEY=VALUE...]``; KEYs are :data:`SPEC_KEYS` (s, m/s, stops
-        per minute, m/s^2, m along the route). ``speed`` alone drives at that constant speed
+        per minute, m/s^2, m along the route; the radar's noise floor in dB at 10 m, the share of its
+        azimuths with an interference streak). ``speed`` alone drives at that constant speed
         (start and top speed the same)."""
         parts = spec.split(":")
         if parts[0] != "sim" or len(parts) < 4:
@@ -102,13 +104,15 @@ class SimConfig:
         options = [p for p in parts[4:] if "=" in p]
         if any("=" not in p for p in parts[5:]):
             raise ValueError(f"{spec!r}: options after the rig are KEY=VALUE")
-        top, drive = {}, {}
+        top, drive, radar = {}, {}, {}
         for item in options:
             key, _, value = item.partition("=")
             if key not in cls.SPEC_KEYS:
                 raise ValueError(f"{spec!r}: option {key!r} is not one of {sorted(cls.SPEC_KEYS)}")
-            target = cls.SPEC_KEYS[key]
-            (drive if target.startswith("drive.") else top)[target.removeprefix("drive.")] = float(value)
+            group, _, name = cls.SPEC_KEYS[key].rpartition(".")
+            {"drive": drive, "radar": radar, "": top}[group][name] = float(value)
+        if "interference" in radar and not 0.0 <= radar["interference"] <= 1.0:
+            raise ValueError(f"{spec!r}: radar_interference {radar['interference']:g} is not a share in [0, 1]")
         if "cruise_speed" in drive:
             drive.setdefault("start_speed", drive["cruise_speed"])
             drive.setdefault("max_speed", max(drive["cruise_speed"], 0.1))
@@ -116,7 +120,8 @@ class SimConfig:
             scene, seed, duration = parts[1], int(parts[2]), float(parts[3])
         except ValueError as exc:
             raise ValueError(f"{spec!r}: SEED is an integer and DURATION seconds ({exc})") from exc
-        return cls(scene=scene, seed=seed, duration=duration, rig=rig, drive=DriveProfile(**drive), **top)
+        return cls(scene=scene, seed=seed, duration=duration, rig=rig, drive=DriveProfile(**drive),
+                   radar=RadarModel(**radar), **top)
 
     def __post_init__(self):
         if self.scene not in SCENES:
