@@ -388,7 +388,13 @@ def test_calibration_stack_runs_the_four_nodes_in_one_process(ros, tmp_path):
         node.destroy_node()
     finally:
         os.killpg(stack.pid, signal.SIGINT)
-        assert stack.wait(timeout=30) == 0  # a clean stop on SIGINT
+        try:
+            code = stack.wait(timeout=30)
+        except subprocess.TimeoutExpired:  # a stack that missed it must not go on talking to the later tests
+            os.killpg(stack.pid, signal.SIGKILL)
+            stack.wait()
+            raise
+        assert code == 0  # a clean stop on SIGINT
     assert "Traceback" not in (tmp_path / "stack.log").read_text()
 
 
