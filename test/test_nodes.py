@@ -372,6 +372,35 @@ def test_bag_player_names_the_topics_of_the_bag_for_a_wrong_one(tmp_path):
     assert out.returncode == 2 and "nothing" in out.stderr and "readable" in out.stderr
 
 
+def test_registration_workers_start_ignoring_sigint_and_the_node_keeps_its_handler():
+    """While the node spawns its registration workers its own SIGINT handler stays (a Ctrl-C then is
+    its stop, not lost), and the workers start with SIGINT ignored (the disposition they are exec'd
+    with, so Python installs no KeyboardInterrupt while they import); afterwards multiprocessing
+    spawns this Python again."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import spawn
+
+    from radar_lidar_calib.nodes.calibration_node import _spawning_quietly
+
+    def handler(*_):
+        pass
+
+    before, python = signal.signal(signal.SIGINT, handler), spawn.get_executable()
+    try:
+        with _spawning_quietly():
+            assert signal.getsignal(signal.SIGINT) is handler
+            pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+            pid = pool.submit(os.getpid).result(timeout=60)
+        status = Path(f"/proc/{pid}/status").read_text()
+        ignored = int(next(line for line in status.splitlines() if line.startswith("SigIgn:")).split()[1], 16)
+        assert ignored & (1 << (signal.SIGINT - 1))
+        assert spawn.get_executable() == python
+        pool.shutdown()
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 def test_calibration_stack_runs_the_four_nodes_in_one_process(ros, tmp_path):
     stack = _start("calibration_stack", "--ros-args", "-p", "node.diagnostics_period:=0.2",
                    log=open(tmp_path / "stack.log", "w"))

@@ -26,11 +26,18 @@ odometry in; the running estimate of T_lidar_radar out. It drives the same
 """
 from __future__ import annotations
 
+import atexit
 import contextlib
+import functools
 import math
 import multiprocessing
+import os
 import queue
+import shlex
+import shutil
 import signal
+import sys
+import tempfile
 import threading
 import time
 from collections import deque
@@ -59,24 +66,53 @@ SCANS = ("radar", "lidar", "radar_bev_raw", "radar_bev", "lidar_bev")
 SCANS_WAITING = 16
 
 
+_SPAWN_LOCK = threading.Lock()  # multiprocessing's spawn executable is one for the process
+
+
+@functools.cache
+def _python_ignoring_sigint() -> str | None:
+    """Path of an executable that runs this Python with SIGINT ignored from its first instruction (a
+    shell's ``trap '' INT``, kept through ``exec``; Python then installs no KeyboardInterrupt), in a
+    private temporary folder removed at exit; None where that folder cannot hold executables."""
+    folder = tempfile.mkdtemp(prefix="radar_lidar_calib-")
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    if not os.path.exists("/bin/sh") or os.statvfs(folder).f_flag & getattr(os, "ST_NOEXEC", 0):
+        return None
+    path = os.path.join(folder, "python")
+    with open(path, "w") as f:
+        f.write(f"#!/bin/sh\ntrap '' INT\nexec {shlex.quote(sys.executable)} \"$@\"\n")
+    os.chmod(path, 0o700)
+    return path
+
+
 @contextlib.contextmanager
 def _spawning_quietly():
-    """While the registration worker is spawned: SIGINT ignored (main thread only; a new Python
-    keeps an ignored SIGINT ignored, so a Ctrl-C to the process group while it imports is not its
-    end, nor a traceback in the log), and the node's script hidden from multiprocessing (the
-    worker imports the package's functions, not rclpy and the node again: a second less)."""
+    """While the registration workers are spawned: they start with SIGINT ignored (through
+    :func:`_python_ignoring_sigint`), so a Ctrl-C to the process group while they import is not their
+    end, nor a traceback in the log, and the node's own SIGINT handler stays in place (none is lost);
+    and the node's script hidden from multiprocessing (the worker imports the package's functions,
+    not rclpy and the node again: a second less). Where no such executable can be made, SIGINT is
+    ignored in this process meanwhile instead (main thread only)."""
     import __main__
+    from multiprocessing import spawn
 
+    quiet = _python_ignoring_sigint()
     main_thread = threading.current_thread() is threading.main_thread()
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
-    script = __main__.__dict__.pop("__file__", None) if getattr(__main__, "__spec__", None) is None else None
-    try:
-        yield
-    finally:
-        if script is not None:
-            __main__.__file__ = script
-        if main_thread:
-            signal.signal(signal.SIGINT, old)
+    with _SPAWN_LOCK:
+        python = spawn.get_executable()
+        if quiet is not None:
+            spawn.set_executable(quiet)
+        ignoring = quiet is None and main_thread
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN) if ignoring else None
+        script = __main__.__dict__.pop("__file__", None) if getattr(__main__, "__spec__", None) is None else None
+        try:
+            yield
+        finally:
+            if script is not None:
+                __main__.__file__ = script
+            if ignoring:
+                signal.signal(signal.SIGINT, old)
+            spawn.set_executable(python)
 
 
 def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
