@@ -134,7 +134,7 @@ class Registrar:
 
             self._translator = make_translator(p["calibration.translator"], BevGrid.from_params(p),
                                                p["calibration.model"] or None)
-        cal = _settings(p)
+        cal = registration_settings(p)
         return register_pair(self._translator, BevGrid.from_params(p), p["calibration.method"], cal["window"],
                              cal["yaw_window"], radar_bev, lidar_bev, start, guarded(p, self._translator))
 
@@ -147,7 +147,8 @@ def guarded(params: dict, translator) -> bool:
     return bool(params.get("calibration.translator_guard", True)) and isinstance(translator, TorchTranslator)
 
 
-def _settings(params: dict) -> dict:
+def registration_settings(params: dict) -> dict:
+    """The pairs' registration settings: ``yaw_window`` (rad) and the MI search ``window`` (m, m, rad)."""
     return {"yaw_window": float(params.get("calibration.yaw_window", np.pi)),
             "window": (float(params.get("calibration.search_window", 1.5)),) * 2 + (np.radians(3.0),)}
 
@@ -169,7 +170,7 @@ class Calibrator:
         self.fallbacks = {"guarded": 0, "fallbacks": 0}  # the guard's pairs, and those registered on the raw radar
         self.misfit_reported = False
         self.method = method
-        settings = _settings(params)
+        settings = registration_settings(params)
         self.yaw_window, self.window = settings["yaw_window"], settings["window"]
         self.stats = RunningStatistics(statistics_config(params))
         self.params = params

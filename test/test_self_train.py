@@ -8,7 +8,7 @@ import pytest
 
 from radar_lidar_calib.cli import main
 from radar_lidar_calib.errors import ConfigError
-from radar_lidar_calib.gan.self_train import HOLDOUT, combined, more_precise, split
+from radar_lidar_calib.gan.self_train import HOLDOUT, combined, more_precise, registration_spread, split
 
 
 @pytest.fixture(scope="module")
@@ -72,6 +72,15 @@ def test_self_train_runs_every_stage_and_goes_on_where_it_stopped(drive, tmp_pat
     assert translator.metadata["tta"] == 4
     choice = json.loads((out / "checkpoint_choice.json").read_text())
     assert set(choice["held_out_ncc"]) == {"1"} and np.isfinite(choice["raw_radar_ncc"])
+    assert set(choice["held_out_spread_ratio"]) == {"1"} and len(choice["raw_radar_spread"]) == 3
+    # the choice's measure: a translator that shifts each pair's radar by +-2 cells spreads the registrations
+    rng = np.random.default_rng(0)
+    params = {"calibration.method": "mi"}
+    start = (summary["raw"]["x"], summary["raw"]["y"], summary["raw"]["yaw"])
+    plain = registration_spread(lambda bev: bev, held, start, BevGrid(300, 300, 0.5), params)
+    shifted = registration_spread(lambda bev: np.roll(bev, rng.choice([-2, 2]), axis=int(rng.integers(2))), held,
+                                  start, BevGrid(300, 300, 0.5), params)
+    assert np.hypot(*shifted[:2]) > np.hypot(*plain[:2]) + 0.3 and plain[2] < np.radians(1.0)
     # again with more epochs: the raw calibration and the dataset are kept, training resumes at epoch 2
     raw_file, first = out / "raw" / "result_0.json", out / "train" / "checkpoint_epoch_1.pt"
     stamps = (raw_file.stat().st_mtime_ns, (out / "dataset.npz").stat().st_mtime_ns, first.stat().st_mtime_ns)
@@ -79,7 +88,9 @@ def test_self_train_runs_every_stage_and_goes_on_where_it_stopped(drive, tmp_pat
     assert stamps == (raw_file.stat().st_mtime_ns, (out / "dataset.npz").stat().st_mtime_ns, first.stat().st_mtime_ns)
     history = json.loads(__import__("torch").load(out / "train" / "latest.pt", weights_only=True)["history"])
     assert [h["epoch"] for h in history] == [1, 2]
-    assert set(json.loads((out / "checkpoint_choice.json").read_text())["held_out_ncc"]) == {"1", "2"}
+    choice = json.loads((out / "checkpoint_choice.json").read_text())
+    assert set(choice["held_out_ncc"]) == {"1", "2"}
+    assert choice["epoch"] == int(min(choice["held_out_spread_ratio"], key=choice["held_out_spread_ratio"].get))
     # nothing left to do: nothing is done again
     model_stamp = (out / "generator.pt").stat().st_mtime_ns
     assert main(args + ["--epochs", "2"]) == 0

@@ -4,8 +4,9 @@
 2. build the BEV pairs with the radar deskewed by that estimate (``dataset.npz``: every fifth pair
    held out for choosing the checkpoint);
 3. train the CycleGAN on them (``train/``, resumed where it stopped);
-4. choose the checkpoint whose translation of the held-out radar, put into the LiDAR frame by the
-   raw estimate, correlates best with the LiDAR BEV (NCC), and export it (``generator.pt``);
+4. choose the checkpoint whose translations of the held-out radar register onto their LiDAR BEVs
+   with the smallest spread, relative to the raw radar's (:func:`registration_spread`), and export
+   it (``generator.pt``);
 5. calibrate every recording again with it (``cyclegan/``) and compare.
 
 Each stage writes its files under OUT and is skipped when they are there: a run stopped at any
@@ -114,6 +115,23 @@ def checkpoint_score(translator, held, extrinsic, grid) -> float:
                           for radar, lidar in zip(held.radar, held.lidar)]))
 
 
+def registration_spread(translator, held, extrinsic, grid, params: dict) -> np.ndarray:
+    """Robust spread (1.4826 x the median absolute deviation) of the held-out pairs' registrations
+    x, y (m) and yaw (rad), each translated and registered onto its LiDAR BEV as a calibration does
+    (``calibration.method``), started at ``extrinsic``: the spread a calibration with this translator
+    averages down, which the NCC of the images does not tell."""
+    from ..pipeline import register_pair, registration_settings
+    from ..register import wrap_angle
+
+    settings = registration_settings(params)
+    regs = np.array([register_pair(translator, grid, params.get("calibration.method", "mi"), settings["window"],
+                                   settings["yaw_window"], radar.astype(np.float32) / 255.0,
+                                   lidar.astype(np.float32) / 255.0, extrinsic)[:3]
+                     for radar, lidar in zip(held.radar, held.lidar)])
+    regs[:, 2] = extrinsic[2] + wrap_angle(regs[:, 2] - extrinsic[2])  # next to the start, not across +-pi
+    return 1.4826 * np.median(np.abs(regs - np.median(regs, axis=0)), axis=0)
+
+
 def self_train(recordings, out, params: dict, preset: str | None = None, epochs: int | None = None,
                iterations: int | None = None, fresh: bool = False, log=print) -> dict:
     """Run the five stages (module docstring) into ``out``; returns the raw and the CycleGAN results,
@@ -159,16 +177,31 @@ def self_train(recordings, out, params: dict, preset: str | None = None, epochs:
         choice.unlink(missing_ok=True)
         shutil.rmtree(out / "cyclegan", ignore_errors=True)
     if not model.is_file() or not choice.is_file():
-        scores = {}
+        raw_spread = registration_spread(lambda bev: bev, held, extrinsic, grid, params)
+        floor = np.array([1e-3, 1e-3, np.radians(0.005)])  # m, m, rad: a spread below is none to tell apart
+        ncc, spread, ratio = {}, {}, {}
         for e in range(1, config.epochs + 1):
             path = export_checkpoint(run / f"checkpoint_epoch_{e}.pt", out / "candidate.pt", **EXPORT)
-            scores[e] = checkpoint_score(load_translator(path, grid), held, extrinsic, grid)
-        best = max(scores, key=scores.get)
-        raw_ncc = checkpoint_score(lambda bev: bev, held, extrinsic, grid)
+            translator = load_translator(path, grid)
+            ncc[e] = checkpoint_score(translator, held, extrinsic, grid)
+            spread[e] = registration_spread(translator, held, extrinsic, grid, params)
+            ratio[e] = float(np.mean(np.maximum(spread[e], floor) / np.maximum(raw_spread, floor)))
+        best = min(ratio, key=ratio.get)
         export_checkpoint(run / f"checkpoint_epoch_{best}.pt", model, **EXPORT)
         (out / "candidate.pt").unlink(missing_ok=True)
-        choice.write_text(json.dumps({"epoch": best, "held_out_ncc": scores, "raw_radar_ncc": raw_ncc}, indent=1) + "\n")
-        log(f"checkpoint: epoch {best} (held-out NCC with the LiDAR BEV {scores[best]:.3f}; the raw radar's {raw_ncc:.3f})")
+        choice.write_text(json.dumps({"epoch": best, "held_out_spread_ratio": ratio,
+                                      "held_out_spread": {e: v.tolist() for e, v in spread.items()},
+                                      "raw_radar_spread": raw_spread.tolist(), "held_out_ncc": ncc,
+                                      "raw_radar_ncc": checkpoint_score(lambda bev: bev, held, extrinsic, grid)},
+                                     indent=1) + "\n")
+        sx, sy, syaw = spread[best]
+        rx, ry, ryaw = raw_spread
+        log(f"checkpoint: epoch {best} (held-out registrations spread {100 * sx:.1f} / {100 * sy:.1f} cm, "
+            f"{math.degrees(syaw):.3f} deg, {ratio[best]:.2f} x the raw radar's {100 * rx:.1f} / {100 * ry:.1f} cm, "
+            f"{math.degrees(ryaw):.3f} deg)")
+        if ratio[best] > 1.0:
+            log("checkpoint: every epoch registers the held-out pairs more loosely than the raw radar; expect the "
+                "raw radar's calibration to be the more precise")
     chosen = json.loads(choice.read_text())
     gan = _calibrate_all(recordings, params, "cyclegan", str(model), out / "cyclegan", log)
     summary = {"raw": raw, "cyclegan": gan, "model": str(model), "epoch": chosen["epoch"],
