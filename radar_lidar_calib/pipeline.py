@@ -134,9 +134,15 @@ class Registrar:
 
             self._translator = make_translator(p["calibration.translator"], BevGrid.from_params(p),
                                                p["calibration.model"] or None)
-        cal = registration_settings(p)
-        return register_pair(self._translator, BevGrid.from_params(p), p["calibration.method"], cal["window"],
-                             cal["yaw_window"], radar_bev, lidar_bev, start, guarded(p, self._translator))
+        return calibration_registration(p, self._translator, BevGrid.from_params(p), radar_bev, lidar_bev, start)
+
+
+def calibration_registration(params: dict, translator, grid, radar_bev, lidar_bev, start) -> PairRegistration:
+    """:func:`register_pair` with the settings a calibration takes from ``params``: the method, the
+    search windows, and the guard of a learned translator."""
+    cal = _settings(params)
+    return register_pair(translator, grid, params["calibration.method"], cal["window"], cal["yaw_window"],
+                         radar_bev, lidar_bev, start, guarded(params, translator))
 
 
 def guarded(params: dict, translator) -> bool:
@@ -147,8 +153,7 @@ def guarded(params: dict, translator) -> bool:
     return bool(params.get("calibration.translator_guard", True)) and isinstance(translator, TorchTranslator)
 
 
-def registration_settings(params: dict) -> dict:
-    """The pairs' registration settings: ``yaw_window`` (rad) and the MI search ``window`` (m, m, rad)."""
+def _settings(params: dict) -> dict:
     return {"yaw_window": float(params.get("calibration.yaw_window", np.pi)),
             "window": (float(params.get("calibration.search_window", 1.5)),) * 2 + (np.radians(3.0),)}
 
@@ -170,7 +175,7 @@ class Calibrator:
         self.fallbacks = {"guarded": 0, "fallbacks": 0}  # the guard's pairs, and those registered on the raw radar
         self.misfit_reported = False
         self.method = method
-        settings = registration_settings(params)
+        settings = _settings(params)
         self.yaw_window, self.window = settings["yaw_window"], settings["window"]
         self.stats = RunningStatistics(statistics_config(params))
         self.params = params

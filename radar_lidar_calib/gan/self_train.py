@@ -118,15 +118,13 @@ def checkpoint_score(translator, held, extrinsic, grid) -> float:
 def registration_spread(translator, held, extrinsic, grid, params: dict) -> np.ndarray:
     """Robust spread (1.4826 x the median absolute deviation) of the held-out pairs' registrations
     x, y (m) and yaw (rad), each translated and registered onto its LiDAR BEV as a calibration does
-    (``calibration.method``, the guard of a learned translator), started at ``extrinsic``: the spread a calibration with this translator
-    averages down, which the NCC of the images does not tell."""
-    from ..pipeline import guarded, register_pair, registration_settings
+    (:func:`.pipeline.calibration_registration`), started at ``extrinsic``: the spread a calibration
+    with this translator averages down, which the NCC of the images does not tell."""
+    from ..pipeline import calibration_registration
     from ..register import wrap_angle
 
-    settings, guard = registration_settings(params), guarded(params, translator)
-    regs = np.array([register_pair(translator, grid, params.get("calibration.method", "mi"), settings["window"],
-                                   settings["yaw_window"], radar.astype(np.float32) / 255.0,
-                                   lidar.astype(np.float32) / 255.0, extrinsic, guard)[:3]
+    regs = np.array([calibration_registration(params, translator, grid, radar.astype(np.float32) / 255.0,
+                                              lidar.astype(np.float32) / 255.0, extrinsic)[:3]
                      for radar, lidar in zip(held.radar, held.lidar)])
     regs[:, 2] = extrinsic[2] + wrap_angle(regs[:, 2] - extrinsic[2])  # next to the start, not across +-pi
     return 1.4826 * np.median(np.abs(regs - np.median(regs, axis=0)), axis=0)

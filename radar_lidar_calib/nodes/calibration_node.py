@@ -96,9 +96,9 @@ def _spawning_quietly():
     import __main__
     from multiprocessing import spawn
 
-    quiet = _python_ignoring_sigint()
     main_thread = threading.current_thread() is threading.main_thread()
     with _SPAWN_LOCK:
+        quiet = _python_ignoring_sigint()
         python = spawn.get_executable()
         if quiet is not None:
             spawn.set_executable(quiet)
