@@ -247,6 +247,12 @@ def write_param_file(path: str | Path, params: dict, comment: str = "") -> Path:
 
 def write_text_atomic(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    write_atomic(path, lambda f: f.write(text.encode()))
+
+
+def write_atomic(path: str | Path, write) -> Path:
+    """Call ``write(f)`` on a binary file that becomes ``path`` by a rename once it is whole (and
+    synced): a reader, or a run resumed after a kill, sees the old file or all of the new one."""
     import tempfile
 
     path = Path(path)
@@ -258,8 +264,8 @@ def write_text_atomic(path: str | Path, text: str) -> None:
             pass
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, 0o644)
@@ -273,6 +279,7 @@ def write_text_atomic(path: str | Path, text: str) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    return path
 
 
 def share_dir() -> Path:

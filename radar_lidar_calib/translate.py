@@ -63,10 +63,9 @@ def export_translator(module, path: str | Path, metadata: dict) -> Path:
     scripted = torch.jit.script(module)
     meta = {"format": FORMAT, "input": "float32 (N, 1, H, W) BEV in [0, 1] (radar intensity, max per cell); "
                                        "output the same size, LiDAR-style, in [0, 1]", **metadata}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    torch.jit.save(scripted, str(path), _extra_files={METADATA: json.dumps(meta, indent=1)})
-    return path
+    from .config import write_atomic
+
+    return write_atomic(path, lambda f: torch.jit.save(scripted, f, _extra_files={METADATA: json.dumps(meta, indent=1)}))
 
 
 def read_metadata(path: str | Path) -> dict:

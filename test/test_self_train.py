@@ -109,3 +109,29 @@ def test_self_train_says_what_is_wrong_in_one_line(tmp_path, capsys):
     assert main(["self-train", str(tmp_path / "empty"), "--out", str(tmp_path / "out"), "--quiet"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "empty: radar topic = /radar/polar; expected one of the bag's topics: none" in err[0]
+
+
+def test_a_file_killed_mid_write_leaves_the_last_whole_one(tmp_path):
+    """The dataset, checkpoints and models that a resumed self-train reads are written whole or not at
+    all: a writer that dies half-way leaves the previous file and no partial one beside it."""
+    import torch
+
+    from radar_lidar_calib.config import write_atomic
+    from radar_lidar_calib.gan.data import BevDataset
+
+    rng = np.random.default_rng(0)
+    data = BevDataset(rng.integers(0, 255, (3, 8, 8), dtype=np.uint8), rng.integers(0, 255, (3, 8, 8), dtype=np.uint8),
+                      np.zeros((0, 8, 8), np.uint8), np.zeros(3), np.zeros(3, int), ["a"], (8, 8, 0.5))
+    path = data.save(tmp_path / "dataset.npz")
+    assert np.array_equal(BevDataset.load(path).radar, data.radar)
+
+    def dies(f):
+        f.write(b"PK\x03\x04 half a zip")
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        write_atomic(path, dies)
+    assert np.array_equal(BevDataset.load(path).lidar, data.lidar)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dataset.npz"]
+    write_atomic(tmp_path / "state.pt", lambda f: torch.save({"epoch": torch.tensor(3)}, f))
+    assert int(torch.load(tmp_path / "state.pt", weights_only=True)["epoch"]) == 3

@@ -55,11 +55,11 @@ class BevDataset:
         return len(self.aligned) == len(self.radar) == len(self.lidar) and len(self.radar) > 0
 
     def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        np.savez_compressed(path, radar=self.radar, lidar=self.lidar, aligned=self.aligned, stamps=self.stamps,
-                            source=self.source, sources=np.array(self.sources, dtype=str),
-                            grid=np.array(self.grid, dtype=float))
-        return path
+        from ..config import write_atomic
+
+        return write_atomic(path, lambda f: np.savez_compressed(
+            f, radar=self.radar, lidar=self.lidar, aligned=self.aligned, stamps=self.stamps, source=self.source,
+            sources=np.array(self.sources, dtype=str), grid=np.array(self.grid, dtype=float)))
 
     @classmethod
     def load(cls, path: str | Path) -> "BevDataset":
