@@ -115,7 +115,7 @@ def cmd_train(args) -> int:
               "LiDAR images)")
     config = TrainConfig(preset=args.preset, epochs=args.epochs, batch_size=args.batch_size, crop=args.crop,
                          gan_mode=args.gan_mode, cycle_weight=args.cycle_weight,
-                         identity_weight=args.identity_weight, seed=args.seed,
+                         identity_weight=args.identity_weight, shift_weight=args.shift_weight, seed=args.seed,
                          iterations_per_epoch=args.iterations_per_epoch, lr=args.lr, d_lr=args.d_lr,
                          min_structure=args.min_structure, radar_window=tuple(args.radar_window),
                          lidar_blur=args.lidar_blur, balance_sources=args.balance_sources,
@@ -365,6 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gan-mode", default="lsgan", choices=["lsgan", "log"], help="lsgan (reference) or log (eq. 2-3)")
     p.add_argument("--cycle-weight", type=float, default=10.0)
     p.add_argument("--identity-weight", type=float, default=2.0, help="weight of eq. (5) in the loss (the paper's 2)")
+    p.add_argument("--shift-weight", type=float, default=0.0,
+                   help="weight of a loss on how far a translation moves the content, px (default 0: off)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--lr", type=float, default=2e-4, help="Adam learning rate (the paper's 2e-4)")
     p.add_argument("--d-lr", type=float, default=0.0, help="the discriminators' learning rate (0: --lr)")

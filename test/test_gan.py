@@ -14,7 +14,8 @@ from radar_lidar_calib.gan.data import BevDataset, align_radar
 from radar_lidar_calib.gan.export import export_checkpoint
 from radar_lidar_calib.gan.networks import (PRESETS, Discriminator, Generator, Translator, layer_table,
                                             parameter_count)
-from radar_lidar_calib.gan.train import ImagePool, TrainConfig, gan_loss, load_checkpoint, lr_factor, train
+from radar_lidar_calib.gan.train import (ImagePool, TrainConfig, content_shift, gan_loss, load_checkpoint, lr_factor,
+                                         train)
 from radar_lidar_calib.translate import load_translator
 
 # Table 1 (generator) and Table 2 (discriminator) of the paper: parameters per layer
@@ -105,6 +106,47 @@ def test_losses_pool_and_schedule():
     assert torch.equal(first, torch.ones(2, 1, 2, 2)) and len(pool.images) == 2
     mixed = pool.query(torch.zeros(8, 1, 2, 2))
     assert 0 < float(mixed.sum()) < 8 * 4  # some images from the history, some new
+
+
+def _moved(image: torch.Tensor, shift) -> torch.Tensor:
+    """``image`` (N, 1, H, W) with its content moved by ``shift`` (rows, cols; px, a tensor), bilinear."""
+    h, w = image.shape[-2:]
+    theta = torch.zeros(1, 2, 3)
+    theta[0, 0, 0] = theta[0, 1, 1] = 1.0
+    theta = theta + torch.nn.functional.pad(torch.stack([-shift[1] * 2 / w, -shift[0] * 2 / h])[None, :, None],
+                                            (2, 0))
+    grid = torch.nn.functional.affine_grid(theta, list(image.shape), align_corners=False)
+    return torch.nn.functional.grid_sample(image, grid, align_corners=False, padding_mode="border")
+
+
+def test_the_shift_loss_measures_how_far_a_translation_moves_the_content_and_its_gradient_undoes_it(tmp_path):
+    import cv2
+
+    rng = np.random.default_rng(3)
+    dots = cv2.GaussianBlur((rng.random((96, 96)) < 0.03).astype(np.float32), (0, 0), 1.5)
+    image = torch.from_numpy(dots)[None, None]
+    for want in ((0.3, 0.0), (0.0, -0.25), (-0.6, 0.45)):
+        got = content_shift(_moved(image, torch.tensor(want)), image)[0].numpy()
+        # the parabola through one-pixel samples reads small shifts as about 0.8 of themselves
+        assert np.all(np.abs(got - 0.8 * np.array(want)) < 0.05), (want, got)
+    assert content_shift(image, image).abs().max() < 1e-4
+    # a translation that moves the content is pulled back by the loss's gradient
+    shift = torch.tensor([0.5, -0.4], requires_grad=True)
+    opt = torch.optim.Adam([shift], lr=0.05)
+    for _ in range(80):
+        opt.zero_grad()
+        content_shift(_moved(image, shift), image).abs().sum().backward()
+        opt.step()
+    assert shift.detach().abs().max() < 0.1, shift
+    # training: off by default (the paper's loss), and recorded per epoch when on
+    assert TrainConfig().shift_weight == 0
+    ds = _toy_dataset(size=40)
+    off = train(ds, tmp_path / "off", TrainConfig(preset="tiny", epochs=1, crop=32, iterations_per_epoch=3),
+                progress=False, log=None)["history"][0]
+    on = train(ds, tmp_path / "on", TrainConfig(preset="tiny", epochs=1, crop=32, iterations_per_epoch=3,
+                                                 shift_weight=1.0), progress=False, log=None)["history"][0]
+    assert off["shift"] == 0 and on["shift"] > 0
+    assert on["cycle"] != off["cycle"]  # the term reaches the generators' step
 
 
 def test_export_load_and_eager_agree_and_the_loader_refuses_what_it_must(tmp_path):

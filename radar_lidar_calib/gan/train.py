@@ -12,6 +12,10 @@ Loss of the generators, per iteration::
   as 2"; we read that as the weight of eq. (5) in L (``identity_weight`` = 2). In the reference
   code's terms (identity weight = lambda_identity x lambda_A) that is lambda_identity = 0.2, not
   its default 0.5.
+- ``L_shift`` (ours, ``shift_weight``): |content_shift(G(x), x)| + |content_shift(F(y), y)|, px. A
+  translation must draw the scene where the input has it; an unpaired CycleGAN is free to move it
+  (a shift in G and the opposite one in F keep the cycle), and any such move is a bias of the
+  calibration (docs/gan.md: the self-trained generators' along-track shift).
 
 Discriminators: 0.5 (L(D(real), 1) + L(D(fake), 0)) with fakes drawn from a 50-image pool. Adam
 (2e-4, betas 0.5 / 0.999), constant for the first half of the epochs, then linearly to zero.
@@ -33,6 +37,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..config import write_atomic
 from .data import BevDataset
 from .networks import PRESETS, SCALE, Discriminator, Generator, NetworkConfig, init_weights, range_image
 
@@ -49,6 +54,7 @@ class TrainConfig:
     gan_mode: str = "lsgan"
     cycle_weight: float = 10.0
     identity_weight: float = 2.0
+    shift_weight: float = 0.0          # weight of L_shift (px): a translation that moves the content (0: off)
     pool_size: int = 50
     seed: int = 0
     iterations_per_epoch: int = 0      # 0: one pass over the radar images
@@ -116,6 +122,36 @@ class Discriminators(nn.Module):
 
     def forward(self, x, y):
         return self.D_X(x), self.D_Y(y)
+
+
+def _smoothed(images: torch.Tensor, sigma: float) -> torch.Tensor:
+    """(N, 1, H, W) smoothed by a Gaussian of ``sigma`` px (reflected at the borders)."""
+    half = max(1, int(3 * sigma + 0.5))
+    t = torch.arange(-half, half + 1, dtype=images.dtype, device=images.device)
+    k = torch.exp(-0.5 * (t / sigma) ** 2)
+    k = k / k.sum()
+    out = nn.functional.pad(images, (half, half, half, half), mode="reflect")
+    out = nn.functional.conv2d(out, k.view(1, 1, 1, -1))
+    return nn.functional.conv2d(out, k.view(1, 1, -1, 1))
+
+
+def content_shift(a: torch.Tensor, b: torch.Tensor, sigma: float = 1.0) -> torch.Tensor:
+    """Where ``a``'s content lies against ``b``'s, (N, 2) px along rows and columns (a(p) ~ b(p - s)):
+    the peak of their normalised cross-correlation over one-pixel shifts, refined by a parabola per
+    axis (within +-1 px; it reads small shifts of smooth images as about 0.8 of themselves), after both
+    are smoothed by ``sigma`` px. a, b: (N, 1, H, W). Differentiable; zero for a = b."""
+    a, b = _smoothed(a.float(), sigma), _smoothed(b.float(), sigma)
+    a, b = a - a.mean((2, 3), keepdim=True), b - b.mean((2, 3), keepdim=True)
+    norm = torch.sqrt(a.square().sum((1, 2, 3)) * b.square().sum((1, 2, 3))) + 1e-6
+    c0 = (a * b).sum((1, 2, 3)) / norm
+    out = []
+    for axis in (2, 3):  # sum_p a(p) b(p - d) for d = +-1 along the axis, over every pair that exists
+        n = a.shape[axis]
+        plus = (a.narrow(axis, 1, n - 1) * b.narrow(axis, 0, n - 1)).sum((1, 2, 3)) / norm
+        minus = (a.narrow(axis, 0, n - 1) * b.narrow(axis, 1, n - 1)).sum((1, 2, 3)) / norm
+        curvature = torch.clamp(2 * c0 - minus - plus, min=1e-3)
+        out.append(torch.clamp((plus - minus) / (2 * curvature), -1.0, 1.0))
+    return torch.stack(out, 1)
 
 
 def gan_loss(mode: str):
@@ -321,7 +357,7 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
         shuffle = np.random.default_rng([config.seed, epoch])
         order = (shuffle.permutation(n) if weights is None else
                  shuffle.choice(n, size=per_epoch * config.batch_size * world, p=weights))[rank::world]  # each rank its share
-        sums = {k: 0.0 for k in ("G", "D", "cycle", "identity")}
+        sums = {k: 0.0 for k in ("G", "D", "cycle", "identity", "shift")}
         bar = range(per_epoch)
         if progress and rank == 0:
             from tqdm import tqdm
@@ -345,6 +381,11 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
                 loss_cycle = l1(rec_x, x) + l1(rec_y, y)
                 loss_idt = l1(idt_y, y) + l1(idt_x, x)
                 loss_g = loss_gan + config.cycle_weight * loss_cycle + config.identity_weight * loss_idt
+                loss_shift = torch.zeros((), device=device)
+                if config.shift_weight > 0:
+                    loss_shift = (content_shift(fake_y[:, :1], x).abs().mean()
+                                  + content_shift(fake_x[:, :1], y).abs().mean())
+                    loss_g = loss_g + config.shift_weight * loss_shift
             opt_g.zero_grad(set_to_none=True)
             scaler.scale(loss_g).backward()
             scaler.step(opt_g)
@@ -360,7 +401,7 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
             scaler.scale(loss_d).backward()
             scaler.step(opt_d)
             scaler.update()
-            for key, v in (("G", loss_gan), ("D", loss_d), ("cycle", loss_cycle), ("identity", loss_idt)):
+            for key, v in (("G", loss_gan), ("D", loss_d), ("cycle", loss_cycle), ("identity", loss_idt), ("shift", loss_shift)):
                 sums[key] += float(v.detach())
             if progress and rank == 0 and hasattr(bar, "set_postfix"):
                 bar.set_postfix({k: f"{v / (it + 1):.3f}" for k, v in sums.items()})
@@ -373,8 +414,9 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
                      "network": json.dumps(net_cfg.to_dict()), "data": json.dumps(dataset.summary()),
                      "pool_x": _stack(pool_x.images), "pool_y": _stack(pool_y.images), "scaler": scaler.state_dict()}
             path = out_dir / f"checkpoint_epoch_{epoch + 1}.pt"
-            torch.save({k: _cpu(v) for k, v in state.items()}, path)
-            torch.save({k: _cpu(v) for k, v in state.items()}, out_dir / "latest.pt")
+            state = {k: _cpu(v) for k, v in state.items()}
+            for target in (path, out_dir / "latest.pt"):  # whole or not there: a kill mid-write leaves the last one
+                write_atomic(target, lambda f: torch.save(state, f))
             if log:
                 log(f"epoch {epoch + 1}/{config.epochs}: " + ", ".join(f"{k} {v:.4f}" for k, v in record.items()
                                                                        if k not in ("epoch",)))
