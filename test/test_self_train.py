@@ -41,13 +41,21 @@ def test_self_train_says_which_calibration_is_the_more_precise():
     assert "keep calibration.translator:=none" in more_precise({"raw": tight, "cyclegan": loose})
     assert "neither" in more_precise({"raw": result(0.02, 2e-3), "cyclegan": result(0.04, 1e-3)})
     assert "no standard errors" in more_precise({"raw": result(float("nan"), 1e-3), "cyclegan": tight})
+    # the same standard errors are no gain; a model that fell back on most pairs gave the raw radar's calibration
+    assert "neither" in more_precise({"raw": tight, "cyclegan": dict(tight)})
+    misfit = {**tight, "translator_fallbacks": 247, "translator_guarded": 247}
+    line = more_precise({"raw": tight, "cyclegan": misfit})
+    assert "does not fit this radar: 247 of 247" in line and "keep calibration.translator:=none" in line
+    assert "CycleGAN's" in more_precise({"raw": loose, "cyclegan": {**tight, "translator_fallbacks": 3,
+                                                                    "translator_guarded": 40}})
 
 
 def test_self_train_runs_every_stage_and_goes_on_where_it_stopped(drive, tmp_path, capsys):
     from radar_lidar_calib.bev import BevGrid
     from radar_lidar_calib.datasets.recording import read_ground_truth
     from radar_lidar_calib.gan.data import BevDataset
-    from radar_lidar_calib.translate import load_translator
+    from radar_lidar_calib.guard import misfit_advice
+    from radar_lidar_calib.translate import TorchTranslator, load_translator
 
     out = tmp_path / "st"
     args = ["self-train", str(drive / "bag"), "--config", str(drive / "params.yaml"), "--out", str(out),
@@ -77,10 +85,15 @@ def test_self_train_runs_every_stage_and_goes_on_where_it_stopped(drive, tmp_pat
     rng = np.random.default_rng(0)
     params = {"calibration.method": "mi"}
     start = (summary["raw"]["x"], summary["raw"]["y"], summary["raw"]["yaw"])
-    plain = registration_spread(lambda bev: bev, held, start, BevGrid(300, 300, 0.5), params)
-    shifted = registration_spread(lambda bev: np.roll(bev, rng.choice([-2, 2]), axis=int(rng.integers(2))), held,
-                                  start, BevGrid(300, 300, 0.5), params)
-    assert np.hypot(*shifted[:2]) > np.hypot(*plain[:2]) + 0.3 and plain[2] < np.radians(1.0)
+    plain, none = registration_spread(lambda bev: bev, held, start, BevGrid(300, 300, 0.5), params)
+    shifted, _ = registration_spread(lambda bev: np.roll(bev, rng.choice([-2, 2]), axis=int(rng.integers(2))), held,
+                                     start, BevGrid(300, 300, 0.5), params)
+    assert np.hypot(*shifted[:2]) > np.hypot(*plain[:2]) + 0.3 and plain[2] < np.radians(1.0) and none == 0
+    # and it counts the pairs the guard registered on the raw radar: a learned translator that blanks
+    # every image falls back on each, and so spreads exactly as the raw radar (why the choice skips it)
+    blank = TorchTranslator(lambda t: t * 0, {}, out / "blank.pt")
+    copied, fell = registration_spread(blank, held, start, BevGrid(300, 300, 0.5), params)
+    assert fell == len(held) and np.allclose(copied, plain)
     # again with more epochs: the raw calibration and the dataset are kept, training resumes at epoch 2
     raw_file, first = out / "raw" / "result_0.json", out / "train" / "checkpoint_epoch_1.pt"
     stamps = (raw_file.stat().st_mtime_ns, (out / "dataset.npz").stat().st_mtime_ns, first.stat().st_mtime_ns)
@@ -90,7 +103,10 @@ def test_self_train_runs_every_stage_and_goes_on_where_it_stopped(drive, tmp_pat
     assert [h["epoch"] for h in history] == [1, 2]
     choice = json.loads((out / "checkpoint_choice.json").read_text())
     assert set(choice["held_out_ncc"]) == {"1", "2"}
-    assert choice["epoch"] == int(min(choice["held_out_spread_ratio"], key=choice["held_out_spread_ratio"].get))
+    ratio, fell = choice["held_out_spread_ratio"], choice["held_out_fallbacks"]
+    fits = [e for e in ratio if not misfit_advice(fell[e], choice["held_out_pairs"])]
+    want = min(fits, key=ratio.get) if fits else min(fell, key=lambda e: (fell[e], ratio[e]))
+    assert choice["epoch"] == int(want)
     # nothing left to do: nothing is done again
     model_stamp = (out / "generator.pt").stat().st_mtime_ns
     assert main(args + ["--epochs", "2"]) == 0

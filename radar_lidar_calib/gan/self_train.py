@@ -5,8 +5,9 @@
    held out for choosing the checkpoint);
 3. train the CycleGAN on them (``train/``, resumed where it stopped);
 4. choose the checkpoint whose translations of the held-out radar register onto their LiDAR BEVs
-   with the smallest spread, relative to the raw radar's (:func:`registration_spread`), and export
-   it (``generator.pt``);
+   with the smallest spread, relative to the raw radar's (:func:`registration_spread`), among the
+   epochs the guard does not find misfit (most held-out pairs falling back to the raw radar, which
+   would copy the raw radar's spread), and export it (``generator.pt``);
 5. calibrate every recording again with it (``cyclegan/``) and compare.
 
 Each stage writes its files under OUT and is skipped when they are there: a run stopped at any
@@ -53,7 +54,8 @@ def combined(results: list[dict]) -> dict:
     return {"x": float(x), "y": float(y), "yaw": float(math.remainder(yaw, 2 * math.pi)), "covariance": cov.tolist(),
             "converged": all(r["converged"] for r in results),
             "pairs_used": int(sum(r["pairs_used"] for r in results)),
-            "translator_fallbacks": int(sum(r.get("translator_fallbacks", 0) for r in results))}
+            "translator_fallbacks": int(sum(r.get("translator_fallbacks", 0) for r in results)),
+            "translator_guarded": int(sum(r.get("translator_guarded", 0) for r in results))}
 
 
 def _calibrate_all(recordings, params, translator, model, out: Path, log) -> dict:
@@ -115,19 +117,21 @@ def checkpoint_score(translator, held, extrinsic, grid) -> float:
                           for radar, lidar in zip(held.radar, held.lidar)]))
 
 
-def registration_spread(translator, held, extrinsic, grid, params: dict) -> np.ndarray:
+def registration_spread(translator, held, extrinsic, grid, params: dict) -> tuple[np.ndarray, int]:
     """Robust spread (1.4826 x the median absolute deviation) of the held-out pairs' registrations
     x, y (m) and yaw (rad), each translated and registered onto its LiDAR BEV as a calibration does
     (:func:`.pipeline.calibration_registration`), started at ``extrinsic``: the spread a calibration
-    with this translator averages down, which the NCC of the images does not tell."""
+    with this translator averages down, which the NCC of the images does not tell. And how many of
+    them the guard registered on the raw radar instead."""
     from ..pipeline import calibration_registration
     from ..register import wrap_angle
 
-    regs = np.array([calibration_registration(params, translator, grid, radar.astype(np.float32) / 255.0,
-                                              lidar.astype(np.float32) / 255.0, extrinsic)[:3]
-                     for radar, lidar in zip(held.radar, held.lidar)])
+    done = [calibration_registration(params, translator, grid, radar.astype(np.float32) / 255.0,
+                                     lidar.astype(np.float32) / 255.0, extrinsic)
+            for radar, lidar in zip(held.radar, held.lidar)]
+    regs = np.array([d[:3] for d in done])
     regs[:, 2] = extrinsic[2] + wrap_angle(regs[:, 2] - extrinsic[2])  # next to the start, not across +-pi
-    return 1.4826 * np.median(np.abs(regs - np.median(regs, axis=0)), axis=0)
+    return 1.4826 * np.median(np.abs(regs - np.median(regs, axis=0)), axis=0), int(sum(d.fallback for d in done))
 
 
 def self_train(recordings, out, params: dict, preset: str | None = None, epochs: int | None = None,
@@ -175,20 +179,24 @@ def self_train(recordings, out, params: dict, preset: str | None = None, epochs:
         choice.unlink(missing_ok=True)
         shutil.rmtree(out / "cyclegan", ignore_errors=True)
     if not model.is_file() or not choice.is_file():
-        raw_spread = registration_spread(lambda bev: bev, held, extrinsic, grid, params)
+        from ..guard import misfit_advice
+
+        raw_spread, _ = registration_spread(lambda bev: bev, held, extrinsic, grid, params)
         floor = np.array([1e-3, 1e-3, np.radians(0.005)])  # m, m, rad: a spread below is none to tell apart
-        ncc, spread, ratio = {}, {}, {}
+        ncc, spread, ratio, fallbacks = {}, {}, {}, {}
         for e in range(1, config.epochs + 1):
             path = export_checkpoint(run / f"checkpoint_epoch_{e}.pt", out / "candidate.pt", **EXPORT)
             translator = load_translator(path, grid)
             ncc[e] = checkpoint_score(translator, held, extrinsic, grid)
-            spread[e] = registration_spread(translator, held, extrinsic, grid, params)
+            spread[e], fallbacks[e] = registration_spread(translator, held, extrinsic, grid, params)
             ratio[e] = float(np.mean(np.maximum(spread[e], floor) / np.maximum(raw_spread, floor)))
-        best = min(ratio, key=ratio.get)
+        fits = [e for e in ratio if not misfit_advice(fallbacks[e], len(held))]
+        best = (min(fits, key=ratio.get) if fits else min(fallbacks, key=lambda e: (fallbacks[e], ratio[e])))
         export_checkpoint(run / f"checkpoint_epoch_{best}.pt", model, **EXPORT)
         (out / "candidate.pt").unlink(missing_ok=True)
         choice.write_text(json.dumps({"epoch": best, "held_out_spread_ratio": ratio,
                                       "held_out_spread": {e: v.tolist() for e, v in spread.items()},
+                                      "held_out_fallbacks": fallbacks, "held_out_pairs": len(held),
                                       "raw_radar_spread": raw_spread.tolist(), "held_out_ncc": ncc,
                                       "raw_radar_ncc": checkpoint_score(lambda bev: bev, held, extrinsic, grid)},
                                      indent=1) + "\n")
@@ -196,8 +204,12 @@ def self_train(recordings, out, params: dict, preset: str | None = None, epochs:
         rx, ry, ryaw = raw_spread
         log(f"checkpoint: epoch {best} (held-out registrations spread {100 * sx:.1f} / {100 * sy:.1f} cm, "
             f"{math.degrees(syaw):.3f} deg, {ratio[best]:.2f} x the raw radar's {100 * rx:.1f} / {100 * ry:.1f} cm, "
-            f"{math.degrees(ryaw):.3f} deg)")
-        if ratio[best] > 1.0:
+            f"{math.degrees(ryaw):.3f} deg; {fallbacks[best]} of {len(held)} fell back to the raw radar)")
+        if not fits:
+            log(f"checkpoint: no epoch fits this radar (at best {fallbacks[best]} of {len(held)} held-out "
+                "registrations fell back to the raw radar); keep calibration.translator:=none, or train longer "
+                "(--epochs) or larger (--preset small)")
+        elif ratio[best] > 1.0:
             log("checkpoint: every epoch registers the held-out pairs more loosely than the raw radar; expect the "
                 "raw radar's calibration to be the more precise")
     chosen = json.loads(choice.read_text())
@@ -227,19 +239,27 @@ def summary_lines(summary: dict, truth=None) -> list[str]:
 def more_precise(summary: dict) -> str:
     """One line: which of the two calibrations has the smaller standard errors, in position (the
     root of the x and y variances, m) and in yaw, so that a radar the translator does not help is
-    told to keep ``calibration.translator:=none``."""
+    told to keep ``calibration.translator:=none``; so is one whose model the guard found misfit
+    (most registrations fell back to the raw radar: the two calibrations are then the same)."""
+    from ..guard import misfit_advice
+
     def spread(r):
         var = np.maximum(np.diag(np.asarray(r["covariance"], float)), 0)
         return math.sqrt(var[0] + var[1]), math.sqrt(var[2])
 
     (rp, ry), (gp, gy) = spread(summary["raw"]), spread(summary["cyclegan"])
+    gan = summary["cyclegan"]
+    misfit = misfit_advice(int(gan.get("translator_fallbacks", 0)), int(gan.get("translator_guarded", 0)))
+    if misfit:
+        return (f"precision: {misfit.split(';')[0]}, so its calibration is the raw radar's; keep "
+                "calibration.translator:=none")
     said = (f"position {100 * gp:.1f} cm against the raw radar's {100 * rp:.1f}, yaw {math.degrees(gy):.3f} deg "
             f"against {math.degrees(ry):.3f}")
     if not all(map(math.isfinite, (rp, ry, gp, gy))):
         return "precision: one of the calibrations has no standard errors; record more driving to compare them"
-    if gp <= rp and gy <= ry:
+    if gp < rp and gy < ry:
         return f"precision: the CycleGAN's calibration is the more precise ({said}): use the model"
-    if gp >= rp and gy >= ry:
+    if gp > rp and gy > ry:
         return (f"precision: the raw radar's calibration is the more precise ({said}): this radar needs no "
                 "translator; keep calibration.translator:=none")
     return f"precision: neither calibration is the more precise in both position and yaw ({said})"
