@@ -403,7 +403,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ROS 1/2 bags, MulRan or RADIATE folders of the vehicle (radar, LiDAR; IMU and odometry help)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--config", metavar="PARAMS.yaml", help="the vehicle's parameter file (radar.*, lidar.*, topics)")
-    p.add_argument("--preset", choices=list(NET_PRESETS), help="network size (default tiny: minutes on a CPU)")
+    p.add_argument("--preset", choices=list(NET_PRESETS),
+                   help="network size (default small: about 40 minutes for a 60 s drive on 2 CPU cores; "
+                        "tiny: under half of that, less accurate)")
     p.add_argument("--epochs", type=int, help="training epochs (default 6)")
     p.add_argument("--iterations-per-epoch", type=int, help="iterations per epoch (default 300)")
     p.add_argument("--fresh", action="store_true", help="start again: remove what OUT holds")

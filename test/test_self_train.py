@@ -59,7 +59,7 @@ def test_self_train_runs_every_stage_and_goes_on_where_it_stopped(drive, tmp_pat
 
     out = tmp_path / "st"
     args = ["self-train", str(drive / "bag"), "--config", str(drive / "params.yaml"), "--out", str(out),
-            "--iterations-per-epoch", "4"]
+            "--iterations-per-epoch", "4", "--preset", "tiny"]
     assert main(args + ["--epochs", "1"]) == 0
     printed = capsys.readouterr().out
     assert "raw radar" in printed and "CycleGAN" in printed and f"calibration.model:={out / 'generator.pt'}" in printed

@@ -27,8 +27,9 @@ from ..errors import ConfigError
 
 #: every HOLDOUT-th pair is kept out of training to choose the checkpoint
 HOLDOUT = 5
-#: the generator recipe of the shipped model (docs/gan.md), scaled to a few minutes on a CPU
-RECIPE = {"preset": "tiny", "epochs": 6, "iterations_per_epoch": 300, "crop": 128, "radar_window": (0.12, 0.5),
+#: the generator recipe of the shipped model (docs/gan.md) with the ``small`` network (``tiny``
+#: trains in a third of the time and adds an along-track bias: docs/gan.md, "self-train")
+RECIPE = {"preset": "small", "epochs": 6, "iterations_per_epoch": 300, "crop": 128, "radar_window": (0.12, 0.5),
           "lidar_blur": 1.0, "network": {"range_channel": True}}
 EXPORT = {"tta": 4, "floor": 0.15}
 
