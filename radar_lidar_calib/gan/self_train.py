@@ -209,7 +209,7 @@ def self_train(recordings, out, params: dict, preset: str | None = None, epochs:
         if not fits:
             log(f"checkpoint: no epoch fits this radar (at best {fallbacks[best]} of {len(held)} held-out "
                 "registrations fell back to the raw radar); keep calibration.translator:=none, or train longer "
-                "(--epochs) or larger (--preset small)")
+                "(--epochs)")
         elif ratio[best] > 1.0:
             log("checkpoint: every epoch registers the held-out pairs more loosely than the raw radar; expect the "
                 "raw radar's calibration to be the more precise")

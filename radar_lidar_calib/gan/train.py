@@ -26,6 +26,7 @@ each rank trains on its share of the radar images and gradients are averaged (DD
 """
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -401,7 +402,8 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
             scaler.scale(loss_d).backward()
             scaler.step(opt_d)
             scaler.update()
-            for key, v in (("G", loss_gan), ("D", loss_d), ("cycle", loss_cycle), ("identity", loss_idt), ("shift", loss_shift)):
+            for key, v in (("G", loss_gan), ("D", loss_d), ("cycle", loss_cycle), ("identity", loss_idt),
+                           ("shift", loss_shift)):
                 sums[key] += float(v.detach())
             if progress and rank == 0 and hasattr(bar, "set_postfix"):
                 bar.set_postfix({k: f"{v / (it + 1):.3f}" for k, v in sums.items()})
@@ -414,9 +416,10 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
                      "network": json.dumps(net_cfg.to_dict()), "data": json.dumps(dataset.summary()),
                      "pool_x": _stack(pool_x.images), "pool_y": _stack(pool_y.images), "scaler": scaler.state_dict()}
             path = out_dir / f"checkpoint_epoch_{epoch + 1}.pt"
-            state = {k: _cpu(v) for k, v in state.items()}
+            buffer = io.BytesIO()
+            torch.save({k: _cpu(v) for k, v in state.items()}, buffer)
             for target in (path, out_dir / "latest.pt"):  # whole or not there: a kill mid-write leaves the last one
-                write_atomic(target, lambda f: torch.save(state, f))
+                write_atomic(target, lambda f: f.write(buffer.getbuffer()))
             if log:
                 log(f"epoch {epoch + 1}/{config.epochs}: " + ", ".join(f"{k} {v:.4f}" for k, v in record.items()
                                                                        if k not in ("epoch",)))
