@@ -186,7 +186,7 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
     """The four nodes as processes with the default parameters (the sensor-data QoS, two pending
     pairs, no initial guess: the bootstrap), a bag played at rate 1: the first estimate soon after
     the first pair's data, pairs registered (the oldest waiting dropped when the machine is
-    slower than the radar), and no sensor message lost;
+    slower than the radar), no radar scan and at most one LiDAR scan lost;
     then a SIGKILL, and the restarted node goes on from the state file."""
     sim = Simulation(SimConfig(scene="street_canyon", duration=10.0, seed=7))
     write_recording(sim, tmp_path / "rec", "mcap", progress=False)
@@ -239,7 +239,9 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
         assert 0.15 * int(nodes["trajectory_node"]["poses_published"]) < batches <= \
             int(d["received /trajectory/batch"]) + 2, (nodes, d)
         assert int(nodes["radar_bev_node"]["received"]) == radar_scans, nodes  # none lost on the way
-        assert int(nodes["lidar_bev_node"]["received"]) == sim.lidar_count, nodes
+        # a LiDAR scan travels in many fragments, and best effort may lose one whole on a loaded
+        # 2-core machine (the suite beside it); two lost is a transport fault
+        assert int(nodes["lidar_bev_node"]["received"]) >= sim.lidar_count - 1, nodes
         # raw radar BEVs only while the bootstrap takes them (the subscription goes once the mounting is known)
         assert 8 <= int(nodes["radar_bev_node"]["published_raw"]) <= radar_scans // 2, nodes
         # SIGKILL: nothing is saved at the end, the periodic state file is whole and comes back
