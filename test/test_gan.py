@@ -398,6 +398,22 @@ def test_randomised_radar_spans_other_radars_and_keeps_the_structure():
     assert 30 < streaky < 100
 
 
+def test_the_beam_smear_wraps_round_the_full_circle():
+    """A return on the first azimuth of a polar scan smears onto the last ones as onto the second
+    ones (0 and 360 deg are neighbours), and along the range as a Gaussian of the bin sigma."""
+    from radar_lidar_calib.gan.train import smeared_polar
+
+    polar = np.zeros((720, 50), np.float32)
+    polar[0, 25] = 100.0
+    out = smeared_polar(polar, beam=2.0, cell=0.6)
+    assert out.shape == polar.shape and out.dtype == np.float32
+    np.testing.assert_allclose(out[719], out[1], rtol=1e-5)
+    np.testing.assert_allclose(out[718], out[2], rtol=1e-5)
+    assert out[719, 25] > 0.15 * out[0, 25] and out[360].max() == 0.0
+    assert out[0, 24] == pytest.approx(out[0, 26]) and 0.1 < out[0, 24] / out[0, 25] < 0.5
+    assert out.sum() == pytest.approx(100.0, rel=1e-3)  # nothing lost at the seam
+
+
 def test_only_the_recordings_radar_crops_are_randomised(tmp_path, monkeypatch):
     """radar_randomise = 1: every crop of a recording's radar is randomised, none of a radar:PATH
     source's real scans; 0 (the default) randomises none; a share outside [0, 1] is refused by name."""

@@ -181,6 +181,19 @@ def _augment(img: np.ndarray, crop: int, rng: np.random.Generator, extra: np.nda
     return view(img), (None if extra is None else view(extra))
 
 
+def smeared_polar(polar: np.ndarray, beam: float, cell: float) -> np.ndarray:
+    """A polar image (rows: azimuths over the full circle, columns: range bins) smoothed by Gaussians
+    of ``beam`` rows and ``cell`` columns (sigmas); the azimuth wraps round at 0/360 deg, the range
+    is reflected at its ends. Float32, the same shape."""
+    import cv2
+
+    pad = int(3 * beam + 0.5)
+    wrapped = cv2.copyMakeBorder(np.asarray(polar, dtype=np.float32), pad, pad, 0, 0, cv2.BORDER_WRAP)
+    smeared = cv2.GaussianBlur(wrapped, (1 + 2 * int(3 * cell + 0.5), 1 + 2 * pad),
+                               sigmaX=max(cell, 1e-3), sigmaY=max(beam, 1e-3), borderType=cv2.BORDER_REFLECT)
+    return smeared[pad:pad + polar.shape[0]]
+
+
 def randomised_radar(bev: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """A radar BEV (uint8, 8-bit dB-like intensity, the sensor at the image centre) as another radar
     might have seen it, made in polar coordinates: a random noise floor and gain (a cut and a
@@ -199,8 +212,7 @@ def randomised_radar(bev: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     polar.flat[rng.integers(0, polar.size, count)] += rng.uniform(40.0, 160.0, count).astype(np.float32)
     beam, cell = rng.uniform(0.0, 2.5), rng.uniform(0.0, 0.8)  # sigmas: azimuths (0.5 deg), range bins
     if beam > 0.3 or cell > 0.3:
-        polar = cv2.GaussianBlur(polar, (1 + 2 * int(3 * cell + 0.5), 1 + 2 * int(3 * beam + 0.5)),
-                                 sigmaX=max(cell, 1e-3), sigmaY=max(beam, 1e-3), borderType=cv2.BORDER_REFLECT)
+        polar = smeared_polar(polar, beam, cell)
     polar *= rng.gamma(8.0, 1.0 / 8.0, polar.shape).astype(np.float32) ** rng.uniform(0.0, 1.0)
     streaks = rng.integers(0, rng.integers(1, 60))
     if streaks:
