@@ -2,6 +2,7 @@
 checkpoint on held-out pairs, export, calibrate again; every stage resumable."""
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -151,3 +152,29 @@ def test_a_file_killed_mid_write_leaves_the_last_whole_one(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dataset.npz"]
     write_atomic(tmp_path / "state.pt", lambda f: torch.save({"epoch": torch.tensor(3)}, f))
     assert int(torch.load(tmp_path / "state.pt", weights_only=True)["epoch"]) == 3
+
+
+def test_checkpoints_and_exported_models_are_written_atomically(tmp_path, monkeypatch):
+    """Training's checkpoints and the exported model go through write_atomic (a plain torch.save
+    there would leave half a file to a resumed self-train)."""
+    from radar_lidar_calib import config
+    from radar_lidar_calib.gan import train as train_module
+    from radar_lidar_calib.gan.data import BevDataset
+    from radar_lidar_calib.gan.export import export_checkpoint
+
+    written, atomic = [], config.write_atomic
+
+    def recorded(path, write):
+        written.append(Path(path).name)
+        return atomic(path, write)
+
+    monkeypatch.setattr(train_module, "write_atomic", recorded)
+    monkeypatch.setattr(config, "write_atomic", recorded)
+    rng = np.random.default_rng(1)
+    data = BevDataset(rng.integers(0, 255, (2, 40, 40), dtype=np.uint8), rng.integers(0, 255, (2, 40, 40), dtype=np.uint8),
+                      np.zeros((0, 40, 40), np.uint8), np.zeros(2), np.zeros(2, int), ["a"], (40, 40, 0.5))
+    train_module.train(data, tmp_path / "run", train_module.TrainConfig(preset="tiny", epochs=1, crop=32,
+                                                                         iterations_per_epoch=1), progress=False, log=None)
+    export_checkpoint(tmp_path / "run" / "checkpoint_epoch_1.pt", tmp_path / "model.pt")
+    assert sorted(written) == ["checkpoint_epoch_1.pt", "latest.pt", "model.pt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.pt", "run"]
