@@ -181,7 +181,7 @@ def cmd_export(args) -> int:
 
 def cmd_evaluate_translation(args) -> int:
     from .gan.data import load_inputs
-    from .gan.evaluate import evaluate, figure, generator_rows, train_cnn_filter, write_table
+    from .gan.evaluate import evaluate, figure, generator_rows, row_name, train_cnn_filter, write_table
     from .translate import export_translator, load_translator
 
     params = _params(args)
@@ -200,7 +200,7 @@ def cmd_evaluate_translation(args) -> int:
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
     for path in args.model:
-        models[f"CycleGAN ({Path(path).name})"] = load_translator(path, grid).batch
+        models[row_name(models, Path(path).name, path)] = load_translator(path, grid).batch
     cnn_data = _load_dataset(args.cnn_train, params, not args.quiet)
     if not cnn_data.has_aligned:
         raise ConfigError("--cnn-train needs recordings with a known extrinsic (aligned pairs)")

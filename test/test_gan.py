@@ -236,6 +236,20 @@ def test_commands_refuse_bad_inputs_with_one_line(tmp_path, capsys):
         main(["evaluate-translation", str(data), "--out", str(tmp_path / "e")])
 
 
+def test_table_rows_of_two_runs_with_the_same_epoch_or_file_name_are_both_kept(tmp_path):
+    """Two runs' epoch 1 (or two models called e5.pt) are two rows of Table 3, the second named by
+    its path; before, the second replaced the first without a word."""
+    from radar_lidar_calib.gan.evaluate import generator_rows, row_name
+
+    ds = _toy_dataset(size=40)
+    train(ds, tmp_path / "t", TrainConfig(preset="tiny", epochs=1, crop=32, iterations_per_epoch=1), progress=False,
+          log=None)
+    a, b = tmp_path / "t" / "checkpoint_epoch_1.pt", tmp_path / "t" / "latest.pt"
+    rows = generator_rows([a, b], grid=ds.grid)
+    assert list(rows) == ["CycleGAN (epoch 1)", f"CycleGAN ({b})"]
+    assert row_name(rows, "epoch 2", b) == "CycleGAN (epoch 2)"
+
+
 def test_training_and_inference_options_default_to_the_paper_and_travel_with_the_export(tmp_path):
     """Discriminator lr / norm, radar window, LiDAR blur at training; floor and turn averaging at
     inference. The defaults are the paper's method; the exported file applies what it was trained with."""

@@ -167,6 +167,13 @@ def figure(dataset: BevDataset, translate, target: str | Path, index: int | None
     return Path(target)
 
 
+def row_name(rows: dict, label: str, path) -> str:
+    """``CycleGAN (label)``, or ``CycleGAN (path)`` where ``rows`` holds that name already (two runs'
+    epoch 5, two models called generator.pt): no row silently replaces another."""
+    name = f"CycleGAN ({label})"
+    return f"CycleGAN ({path})" if name in rows else name
+
+
 def generator_rows(checkpoints, device: str = "cpu", grid=None, floor: float = 0.0, tta: int = 1) -> dict:
     """{"CycleGAN (epoch N)": callable} of each checkpoint's radar-to-LiDAR generator; with
     ``grid`` (rows, cols, resolution), checkpoints trained for another BEV grid are refused."""
@@ -190,5 +197,5 @@ def generator_rows(checkpoints, device: str = "cpu", grid=None, floor: float = 0
             with torch.inference_mode():
                 return model(torch.from_numpy(images.astype(np.float32))[:, None])[:, 0].numpy()
 
-        rows[f"CycleGAN (epoch {int(state['epoch'])})"] = run
+        rows[row_name(rows, f"epoch {int(state['epoch'])}", path)] = run
     return rows
