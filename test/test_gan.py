@@ -236,6 +236,21 @@ def test_commands_refuse_bad_inputs_with_one_line(tmp_path, capsys):
         main(["evaluate-translation", str(data), "--out", str(tmp_path / "e")])
 
 
+def test_train_with_no_epochs_saves_the_dataset_and_says_it_trained_nothing(tmp_path, capsys):
+    """``train --epochs 0 --save-dataset D.npz``: the BEV pairs saved for later runs, no checkpoint,
+    and a last line that says so (not the usual "checkpoints: ...")."""
+    from radar_lidar_calib.cli import main
+
+    ds = _toy_dataset(size=40)
+    data = ds.save(tmp_path / "toy.npz")
+    assert main(["train", str(data), "--epochs", "0", "--save-dataset", str(tmp_path / "copy.npz"), "--out",
+                 str(tmp_path / "o"), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "no epoch trained (--epochs 0), no checkpoint written" in out and "checkpoints:" not in out
+    assert np.array_equal(BevDataset.load(tmp_path / "copy.npz").radar, ds.radar)
+    assert not list((tmp_path / "o").glob("*.pt"))
+
+
 def test_table_rows_of_two_runs_with_the_same_epoch_or_file_name_are_both_kept(tmp_path):
     """Two runs' epoch 1 (or two models called e5.pt) are two rows of Table 3, the second named by
     its path; before, the second replaced the first without a word."""
