@@ -127,12 +127,11 @@ def cmd_train(args) -> int:
                        device=args.device)
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
-    if result["rank"] == 0 and not result["history"]:
-        print(f"no epoch trained (--epochs {args.epochs}), no checkpoint written ({len(dataset.radar)} radar and "
-              f"{len(dataset.lidar)} LiDAR images)")
-    elif result["rank"] == 0:
-        print(f"checkpoints: {Path(args.out)}/checkpoint_epoch_N.pt, latest.pt ({len(dataset.radar)} radar and "
-              f"{len(dataset.lidar)} LiDAR images, {result['world']} process(es))")
+    images = f"{len(dataset.radar)} radar and {len(dataset.lidar)} LiDAR images"
+    if result["rank"] == 0:
+        print(f"checkpoints: {Path(args.out)}/checkpoint_epoch_N.pt, latest.pt ({images}, {result['world']} "
+              "process(es))" if result["history"] else
+              f"no epoch trained (--epochs {args.epochs}), no checkpoint written ({images})")
     return 0
 
 
