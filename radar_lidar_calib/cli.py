@@ -452,7 +452,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "--output writes the result JSON (x, y, yaw, std, covariance, pairs, ...).")
     p.add_argument("input", metavar="INPUT", help="a bag (mcap, sqlite3, ROS 1) or a MulRan folder")
     p.add_argument("--config", metavar="PARAMS.yaml")
-    p.add_argument("--radar-topic")
+    p.add_argument("--radar-topic", help="sensor_msgs/Image, or CompressedImage (e.g. /radar/polar/compressed) "
+                   "(default /radar/polar)")
     p.add_argument("--lidar-topic")
     p.add_argument("--imu-topic")
     p.add_argument("--odom-topic")

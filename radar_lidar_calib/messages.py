@@ -116,3 +116,23 @@ def image_message(array: np.ndarray, stamp: float, frame_id: str, types: Message
                        width=array.shape[1], encoding=encodings[array.dtype.newbyteorder("=")],
                        is_bigendian=int(big), step=array.shape[1] * array.itemsize,
                        data=types.byte_array(array.tobytes()))
+
+
+def compressed_image_message(array: np.ndarray, stamp: float, frame_id: str, types: MessageTypes,
+                             codec: str = "png"):
+    """A ``sensor_msgs/CompressedImage`` of a 2D uint8 or uint16 array, as image_transport's
+    ``compressed`` plugin writes it: ``codec`` png (lossless) or jpeg (uint8 only, lossy)."""
+    import cv2
+
+    array = np.ascontiguousarray(array)
+    if array.ndim != 2 or array.dtype not in (np.uint8, np.uint16) or codec not in ("png", "jpeg") \
+            or (codec == "jpeg" and array.dtype != np.uint8):
+        raise ValueError(f"compressed_image_message needs a 2D uint8 (png, jpeg) or uint16 (png) array, "
+                         f"got {array.dtype} {array.shape} as {codec}")
+    ok, data = cv2.imencode(".png" if codec == "png" else ".jpg", array)
+    if not ok:
+        raise ValueError(f"OpenCV could not encode a {array.shape} {array.dtype} array as {codec}")
+    encoding = "mono8" if array.dtype == np.uint8 else "mono16"
+    return types.msg("sensor_msgs/msg/CompressedImage")(header=types.header(stamp, frame_id),
+                                                      format=f"{encoding}; {codec} compressed ",
+                                                      data=types.byte_array(data.tobytes()))

@@ -315,11 +315,44 @@ def image_array(msg, topic: str = "radar image") -> np.ndarray:
     return np.ascontiguousarray(rows).view(dtype).astype(dtype.newbyteorder("="), copy=False)
 
 
+def compressed_image_array(msg, topic: str = "radar image") -> np.ndarray:
+    """2D uint8 or uint16 array of a ``sensor_msgs/CompressedImage`` (image_transport's
+    ``compressed``: PNG, lossless, or JPEG, lossy), as OpenCV decodes it."""
+    fmt = str(msg.format)
+    if "compressedDepth" in fmt:
+        raise DecodeError(topic, "format", fmt, "image_transport's compressed (png or jpeg), not compressedDepth")
+    data = np.frombuffer(msg.data, dtype=np.uint8)
+    try:
+        image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    except cv2.error:  # OpenCV raises for some malformed headers instead of returning None
+        image = None
+    if image is None:
+        raise DecodeError(topic, "data", f"{data.size} bytes of format {fmt!r}", "a PNG or JPEG image")
+    if image.ndim == 3:  # a mono scan saved as colour keeps equal channels; anything else is not a scan
+        if not all(np.array_equal(image[..., 0], image[..., c]) for c in range(1, min(image.shape[2], 3))):
+            raise DecodeError(topic, "format", f"{fmt!r} ({image.shape[2]} different channels)",
+                              "a one-channel (mono8 or mono16) image")
+        image = np.ascontiguousarray(image[..., 0])
+    return image
+
+
+def polar_image_array(msg, topic: str = "radar image") -> np.ndarray:
+    """2D array of a ``sensor_msgs/Image`` or ``sensor_msgs/CompressedImage`` (told apart by its
+    ``format`` field)."""
+    if hasattr(msg, "format") and not hasattr(msg, "encoding"):
+        return compressed_image_array(msg, topic)
+    return image_array(msg, topic)
+
+
 def scan_from_image_msg(msg, layout: RadarLayout, topic: str = "/radar/polar") -> RadarScan:
-    """Decode a ``sensor_msgs/Image`` polar scan laid out as ``layout``."""
+    """Decode a ``sensor_msgs/Image`` or ``sensor_msgs/CompressedImage`` polar scan laid out as ``layout``."""
     from .messages import stamp_seconds
 
-    scan = scan_from_array(image_array(msg, topic), layout, stamp_seconds(msg.header.stamp), topic)
+    fmt = str(getattr(msg, "format", "")).lower()
+    if layout.metadata_columns and ("jpeg" in fmt or "jpg" in fmt):
+        raise DecodeError(topic, "format", str(msg.format),
+                          "png: JPEG is lossy and garbles the Navtech metadata columns (radar.metadata_columns)")
+    scan = scan_from_array(polar_image_array(msg, topic), layout, stamp_seconds(msg.header.stamp), topic)
     scan.frame_id = str(msg.header.frame_id) or scan.frame_id
     return scan
 

@@ -407,6 +407,43 @@ def test_radar_images_without_metadata_decode_to_bounded_scans_or_one_error(enco
     assert np.all(np.diff(scan.times) > 0) and scan.times[-1] == pytest.approx(T0)
 
 
+COMPRESSED_PERTURBATIONS = ("truncate", "flip", "garbage", "colour")
+
+
+@pytest.mark.parametrize("what", ("none",) + COMPRESSED_PERTURBATIONS)
+def test_compressed_radar_decodes_to_its_image_or_one_error(what):
+    """CompressedImage radar (MulRan's layout): a PNG decodes to exactly its image; cut, flipped or
+    garbage bytes and colour images are one DecodeError naming the topic."""
+    import cv2
+
+    params, counts = defaults(), Counter()
+
+    @examples(what)
+    @given(width=st.integers(1, 40), height=st.integers(1, 40), deep=st.booleans(), seed=st.integers(0, 2**32 - 1),
+           cut=st.floats(0.05, 0.95))
+    def run(width, height, deep, seed, cut):
+        rng = np.random.default_rng(seed)
+        image = rng.integers(1, 65535 if deep else 255, (height, width)).astype(np.uint16 if deep else np.uint8)
+        data = cv2.imencode(".png", np.dstack([image, image[::-1], image]) if what == "colour" else image)[1].tobytes()
+        if what == "truncate":
+            data = data[: int(len(data) * cut)]
+        elif what == "flip":  # a byte inside the image data, past the header (CRC-checked)
+            k = 40 + int((len(data) - 52) * cut)
+            data = data[:k] + bytes([data[k] ^ 0x5A]) + data[k + 1:]
+        elif what == "garbage":
+            data = rng.integers(0, 256, int(200 * cut), dtype=np.uint8).tobytes()
+        msg = NS(header=header(), format="mono8; png compressed", data=data)
+        scan = decoded(params, "radar", msg, "/radar/polar/compressed", counts, "compressed radar (MulRan)", what)
+        if scan is None:
+            return
+        outcome(counts, "compressed radar (MulRan)", "decoded", what)
+        assert what in ("none", "flip") or (what == "colour" and height == 1)  # one row: its channels agree
+        np.testing.assert_allclose(scan.intensity, image.T / np.iinfo(image.dtype).max, rtol=1e-6)
+
+    run()
+    assert decoded_share(counts) > 0.95 if what == "none" else decoded_share(counts) < 0.5
+
+
 # --------------------------------------------------------------------------- IMU and odometry
 
 wild = st.one_of(st.sampled_from([np.nan, np.inf, -np.inf, 1e3, -MAX_ACCEL - 1]), st.floats(allow_nan=True))

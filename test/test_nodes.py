@@ -72,6 +72,34 @@ def test_parameters_from_a_file_with_descriptors_and_validation(ros, tmp_path):
         node.destroy_node()
 
 
+def test_a_radar_remapped_onto_a_compressed_topic_is_read_as_compressed_images(ros):
+    """image_transport's ``compressed`` radar (TOPIC/compressed): radar_bev_node and the
+    calibration node (node.input scans) subscribe CompressedImage there and decode the scan the
+    Image would give."""
+    from radar_lidar_calib.messages import compressed_image_message, image_message, message_types
+    from radar_lidar_calib.nodes.calibration_node import CalibrationNode
+    from radar_lidar_calib.nodes.radar_bev_node import RadarBevNode
+
+    ros("-r", "/radar/polar:=/navtech/polar/compressed", "-p", "node.input:=scans")
+    radar_node, calib = RadarBevNode(), CalibrationNode()
+    try:
+        for node in (radar_node, calib):
+            topics = dict(node.get_topic_names_and_types())
+            assert topics.get("/navtech/polar/compressed") == ["sensor_msgs/msg/CompressedImage"]
+        types = message_types("rclpy")
+        polar = (np.random.default_rng(3).random((3360, 400)) ** 4 * 255).astype(np.uint8)  # MulRan: range rows
+        radar_node.on_scan(compressed_image_message(polar, 5.0, "navtech", types))
+        assert radar_node.counts["received"] == 1 and not radar_node.bad.counts
+        scan = radar_node.pending[-1][1]
+        want = radar_node.decode("radar", image_message(polar, 5.0, "navtech", types), "/navtech/polar")
+        np.testing.assert_array_equal(scan.intensity, want.intensity)
+        assert scan.stamp == want.stamp
+    finally:
+        calib.close()
+        for n in (calib, radar_node):
+            n.destroy_node()
+
+
 @pytest.mark.parametrize("arg, message", [
     ("calibration.method:=icp", "expected one of ['mi', 'phase']"),
     ("node.max_pending_pairs:=0", "node.max_pending_pairs"),

@@ -236,6 +236,53 @@ def test_bad_images_name_the_field_and_value():
         scan_from_array(times_back, PRESETS["oxford"])
 
 
+@pytest.mark.parametrize("kind", ["rclpy", "rosbags"])
+def test_compressed_scans_decode_as_the_image_they_carry(samples, kind):
+    """image_transport's ``compressed`` radar: PNG gives the very scan the Image gives (a real
+    Oxford scan, metadata columns and all, and 16-bit bins); JPEG decodes close to it."""
+    from radar_lidar_calib.messages import compressed_image_message, image_message
+
+    types = message_types(kind)
+    image = cv2.imread(str(samples["oxford"][0]), cv2.IMREAD_UNCHANGED)
+    for array, layout in ((image, PRESETS["oxford"]),
+                          ((image[:, 11:].T.astype(np.uint16) * 257), PRESETS["mulran"])):
+        want = radar.scan_from_image_msg(image_message(array, 3.25, "navtech", types), layout)
+        got = radar.scan_from_image_msg(compressed_image_message(array, 3.25, "navtech", types), layout)
+        assert type(got.intensity) is np.ndarray and got.frame_id == "navtech"
+        for field in ("intensity", "azimuths", "times"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(want, field))
+    bins = image[:, 11:].T.copy()
+    jpeg = radar.scan_from_image_msg(compressed_image_message(bins, 3.25, "r", types, "jpeg"), PRESETS["mulran"])
+    want = radar.scan_from_image_msg(image_message(bins, 3.25, "r", types), PRESETS["mulran"])
+    assert 0 < np.abs(jpeg.intensity - want.intensity).mean() < 0.01
+    grey3 = cv2.imencode(".png", np.dstack([bins] * 3))[1]  # a mono scan saved as colour: equal channels
+    msg = compressed_image_message(bins, 3.25, "r", types)
+    msg.data = types.byte_array(grey3.tobytes())
+    np.testing.assert_array_equal(radar.polar_image_array(msg), bins)
+
+
+def test_bad_compressed_scans_name_the_field_and_value():
+    from radar_lidar_calib.messages import compressed_image_message
+
+    types = message_types("rosbags")
+    bins = (np.random.default_rng(1).random((60, 40)) * 255).astype(np.uint8)
+    msg = compressed_image_message(bins, 1.0, "r", types)
+    msg.data = types.byte_array(b"\x89PNG garbage")
+    with pytest.raises(DecodeError, match=r"/radar/polar/compressed: data = 12 bytes of format 'mono8; png"):
+        radar.scan_from_image_msg(msg, PRESETS["mulran"], "/radar/polar/compressed")
+    colour = np.dstack([bins, bins[::-1], bins])
+    msg.data = types.byte_array(cv2.imencode(".png", colour)[1].tobytes())
+    with pytest.raises(DecodeError, match=r"format = .*3 different channels.*one-channel"):
+        radar.scan_from_image_msg(msg, PRESETS["mulran"])
+    msg.format = "16UC1; compressedDepth png"
+    with pytest.raises(DecodeError, match="not compressedDepth"):
+        radar.scan_from_image_msg(msg, PRESETS["mulran"])
+    with_meta = raw_polar(PRESETS["oxford"], [])
+    jpeg = compressed_image_message(with_meta, 1.0, "r", types, "jpeg")
+    with pytest.raises(DecodeError, match="format = mono8; jpeg compressed .*garbles the Navtech metadata"):
+        radar.scan_from_image_msg(jpeg, PRESETS["oxford"])
+
+
 # ------------------------------------------------------------------ seam, partial sweeps, units
 
 

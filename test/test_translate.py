@@ -112,6 +112,26 @@ def test_evaluation_rows_on_aligned_pairs():
     assert rows[-1]["lit"] == pytest.approx((lidar > 25).mean()) and rows[-3]["lit"] == 0
 
 
+def _with_compressed_radar(bag, out):
+    """A copy of ``bag`` whose radar Images are CompressedImage PNGs on ``/radar/polar/compressed``."""
+    from rosbags.highlevel import AnyReader
+
+    from radar_lidar_calib.datasets.bag import BagWriter
+    from radar_lidar_calib.messages import compressed_image_message, message_types, rosbags_typestore, stamp_seconds
+    from radar_lidar_calib.radar import image_array
+
+    types = message_types("rosbags")
+    with AnyReader([bag], default_typestore=rosbags_typestore()) as reader, BagWriter(out) as writer:
+        for conn, t, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            topic, msgtype = conn.topic, conn.msgtype
+            if topic == "/radar/polar":
+                msg = compressed_image_message(image_array(msg), stamp_seconds(msg.header.stamp),
+                                               msg.header.frame_id, types)
+                topic, msgtype = "/radar/polar/compressed", "sensor_msgs/msg/CompressedImage"
+            writer.write(topic, msgtype, t, msg)
+
+
 def test_the_front_end_pairs_deskews_and_draws(tmp_path):
     from radar_lidar_calib.datasets.recording import write_recording
     from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
@@ -132,6 +152,12 @@ def test_the_front_end_pairs_deskews_and_draws(tmp_path):
     from_bag = list(feed(MotionFrontEnd(params, truth), bag_samples(tmp_path / "b" / "bag", params)))
     assert [p.stamp for p in from_bag] == pytest.approx([p.stamp for p in direct])
     assert np.allclose(from_bag[0].lidar_bev, direct[0].lidar_bev, atol=1e-6)
+    # its radar through image_transport's compressed (PNG), on /radar/polar/compressed: the same pairs
+    _with_compressed_radar(tmp_path / "b" / "bag", tmp_path / "c")
+    from_png = list(feed(MotionFrontEnd(params, truth),
+                         bag_samples(tmp_path / "c", params, {"radar": "/radar/polar/compressed"})))
+    assert [p.stamp for p in from_png] == [p.stamp for p in from_bag]
+    assert all(np.array_equal(a.radar_bev, b.radar_bev) for a, b in zip(from_png, from_bag))
     # no IMU, no odometry, odometry.source none: drawn at once, flagged none
     no_motion = [(s, x) for s, x in simulation_samples(sim) if s in ("radar", "lidar")]
     flat = list(feed(MotionFrontEnd({**params, "odometry.source": "none"}, truth), no_motion))
@@ -155,6 +181,9 @@ def test_the_front_end_pairs_deskews_and_draws(tmp_path):
 
     with pytest.raises(DecodeError, match="/lidar/points .*sensor_msgs/msg/PointCloud2"):
         list(bag_samples(tmp_path / "b" / "bag", params, {"radar": "/nope"}))
+    with pytest.raises(DecodeError, match="radar topic /imu/data type = sensor_msgs/msg/Imu; expected "
+                                          "sensor_msgs/msg/Image or sensor_msgs/msg/CompressedImage"):
+        list(bag_samples(tmp_path / "b" / "bag", params, {"radar": "/imu/data"}))
 
 
 def test_an_unknown_extrinsic_leaves_the_radar_as_it_is():

@@ -25,6 +25,14 @@ from ..transforms import matrix_from_quaternion
 DEFAULT_TOPICS = {"radar": "/radar/polar", "lidar": "/lidar/points", "imu": "/imu/data", "odom": "/odom"}
 MSGTYPES = {"radar": "sensor_msgs/msg/Image", "lidar": "sensor_msgs/msg/PointCloud2", "imu": "sensor_msgs/msg/Imu",
             "odom": "nav_msgs/msg/Odometry"}
+#: the radar's scans through image_transport's ``compressed`` (PNG or JPEG), on ``TOPIC/compressed``
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+
+
+def msgtype_of(sensor: str, topic: str) -> str:
+    """The message type a node subscribes for ``sensor`` on ``topic`` (resolved): a radar topic
+    ending in ``/compressed`` (image_transport's name) carries CompressedImage."""
+    return COMPRESSED_IMAGE if sensor == "radar" and topic.endswith("/compressed") else MSGTYPES[sensor]
 
 
 #: plausibility limits of the decoded samples (beyond any vehicle IMU's range: a value past
@@ -218,10 +226,11 @@ def bag_samples(path: str | Path, params: dict, topics: dict | None = None,
                 listing = ", ".join(f"{t} ({m})" for t, m in sorted(have.items())) or "none"
                 raise DecodeError(str(path), f"{sensor} topic", topics[sensor], f"one of the bag's topics: {listing}")
         for sensor, topic in topics.items():
-            if topic in have and have[topic] != MSGTYPES[sensor]:
+            accepted = (MSGTYPES[sensor], COMPRESSED_IMAGE) if sensor == "radar" else (MSGTYPES[sensor],)
+            if topic in have and have[topic] not in accepted:
                 listing = ", ".join(f"{t} ({m})" for t, m in sorted(have.items()))
                 raise DecodeError(str(path), f"{sensor} topic {topic} type", have[topic],
-                                  f"{MSGTYPES[sensor]} (the bag has: {listing})")
+                                  f"{' or '.join(accepted)} (the bag has: {listing})")
         by_topic = {topics[s]: s for s in topics}
         conns = [c for c in reader.connections if c.topic in by_topic]
         messages = reader.messages(connections=conns)

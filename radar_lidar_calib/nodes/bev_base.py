@@ -11,7 +11,7 @@ import numpy as np
 from rclpy.node import Node
 
 from ..bev import BevGrid
-from ..datasets.sources import MessageDecoder
+from ..datasets.sources import MessageDecoder, msgtype_of
 from ..messages import image_message, message_types
 from ..trajectory import PoseBuffer, Window
 from .common import BadInput, declare_parameters, publish_node_diagnostics, sensor_qos, steady_timer, \
@@ -30,7 +30,6 @@ SCAN_DEPTH = 10
 class BevNode(Node):
     sensor = ""  # radar | lidar
     in_topic = ""
-    in_type = ""
     frame_param = ""
 
     def __init__(self, name: str, **kwargs):
@@ -53,7 +52,8 @@ class BevNode(Node):
         steady_timer(self, float(p["node.diagnostics_period"]), self.publish_diagnostics)
         # 10 deep: the scans that waited for the trajectory's start go out in one flush, during which
         # 5 (0.5 s of a 10 Hz LiDAR) overflowed on a loaded machine
-        self.create_subscription(self.types.msg(self.in_type), self.in_topic, self.on_scan, sensor_qos(p, SCAN_DEPTH))
+        in_type = msgtype_of(self.sensor, self.resolve_topic_name(self.in_topic))  # CompressedImage on .../compressed
+        self.create_subscription(self.types.msg(in_type), self.in_topic, self.on_scan, sensor_qos(p, SCAN_DEPTH))
         if self.deskew:
             self.create_subscription(self.types.msg("nav_msgs/msg/Path"), trajectory_batch_topic(p),
                                      self.on_poses, sensor_qos(p, 100))

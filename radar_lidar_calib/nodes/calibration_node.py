@@ -48,7 +48,7 @@ import numpy as np
 from rclpy.node import Node
 
 from ..bev import BevGrid, to_uint8
-from ..datasets.sources import DEFAULT_TOPICS, MSGTYPES, MessageDecoder
+from ..datasets.sources import DEFAULT_TOPICS, MessageDecoder, msgtype_of
 from ..errors import ConfigError, DecodeError
 from ..messages import image_message, message_types
 from ..pipeline import (KEEP_SOURCES, Calibrator, init_registration_worker, register_in_worker,
@@ -201,7 +201,8 @@ class CalibrationNode(Node):
             # deep queues: a callback busy with a pair (or a GIL held by registration) must not cost samples
             depth = {"imu": 2000, "odom": 400, "lidar": 20, "radar": 10}[sensor]
             self.callbacks[sensor] = self._callback(sensor, topic)
-            self.create_subscription(msg(MSGTYPES[sensor]), topic, self.callbacks[sensor], sensor_qos(p, depth))
+            self.create_subscription(msg(msgtype_of(sensor, self.resolve_topic_name(topic))), topic,
+                                     self.callbacks[sensor], sensor_qos(p, depth))
         steady_timer(self, float(p["node.diagnostics_period"]), self.publish_diagnostics)
         self.save_lock = threading.Lock()
         self.saver = None

@@ -12,7 +12,7 @@ from .common import main_for
 
 
 class LidarBevNode(BevNode):
-    sensor, in_topic, in_type, frame_param = "lidar", "/lidar/points", "sensor_msgs/msg/PointCloud2", "lidar_frame"
+    sensor, in_topic, frame_param = "lidar", "/lidar/points", "lidar_frame"
 
     def __init__(self, **kwargs):
         super().__init__("lidar_bev_node", **kwargs)

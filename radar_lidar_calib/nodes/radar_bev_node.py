@@ -1,5 +1,6 @@
-"""radar_bev_node: radar polar ``sensor_msgs/Image`` (``/radar/polar``) -> the radar BEV deskewed to
-the scan's stamp (``radar/bev``, 32FC1), along trajectory_node's poses.
+"""radar_bev_node: radar polar ``sensor_msgs/Image`` (``/radar/polar``; a CompressedImage when it is
+remapped onto a topic ending in ``/compressed``) -> the radar BEV deskewed to the scan's stamp
+(``radar/bev``, 32FC1), along trajectory_node's poses.
 
 Deskewing the radar needs its mounting, which is what is being calibrated: the node takes it
 from the latched ``/radar_lidar_calibration/radar_mount`` (T_lidar_radar: the bootstrap's, then
@@ -29,7 +30,7 @@ from .common import latched_qos, main_for
 
 
 class RadarBevNode(BevNode):
-    sensor, in_topic, in_type, frame_param = "radar", "/radar/polar", "sensor_msgs/msg/Image", "radar_frame"
+    sensor, in_topic, frame_param = "radar", "/radar/polar", "radar_frame"
 
     def __init__(self, **kwargs):
         super().__init__("radar_bev_node", **kwargs)
