@@ -349,7 +349,8 @@ def scan_from_image_msg(msg, layout: RadarLayout, topic: str = "/radar/polar") -
     from .messages import stamp_seconds
 
     fmt = str(getattr(msg, "format", "")).lower()
-    if layout.metadata_columns and ("jpeg" in fmt or "jpg" in fmt):
+    jpeg = "jpeg" in fmt or "jpg" in fmt or bytes(msg.data[:2]) == b"\xff\xd8"  # the JPEG SOI marker
+    if layout.metadata_columns and hasattr(msg, "format") and jpeg:
         raise DecodeError(topic, "format", str(msg.format),
                           "png: JPEG is lossy and garbles the Navtech metadata columns (radar.metadata_columns)")
     scan = scan_from_array(polar_image_array(msg, topic), layout, stamp_seconds(msg.header.stamp), topic)

@@ -281,6 +281,9 @@ def test_bad_compressed_scans_name_the_field_and_value():
     jpeg = compressed_image_message(with_meta, 1.0, "r", types, "jpeg")
     with pytest.raises(DecodeError, match="format = mono8; jpeg compressed .*garbles the Navtech metadata"):
         radar.scan_from_image_msg(jpeg, PRESETS["oxford"])
+    jpeg.format = "png"  # a format that says otherwise: the data's JPEG marker tells
+    with pytest.raises(DecodeError, match="garbles the Navtech metadata"):
+        radar.scan_from_image_msg(jpeg, PRESETS["oxford"])
 
 
 # ------------------------------------------------------------------ seam, partial sweeps, units
