@@ -303,6 +303,27 @@ def covariance(f: Fit, rows: np.ndarray, config: StatisticsConfig) -> np.ndarray
     return cov
 
 
+def unconverged_advice(fitted: int, se: np.ndarray, drift: np.ndarray | None, config: StatisticsConfig) -> str:
+    """Why an estimate of ``fitted`` pairs is not converged: too few pairs, standard errors ``se``
+    (m, m, rad) above ``converge_se``, or an estimate that moved by ``drift`` (m, m, rad; None: too
+    few fits yet) over the last ``stable_pairs`` fits."""
+    limits = np.asarray(config.converge_se)
+
+    def named(values, over):
+        return ", ".join(f"{n} {v:.2f} deg" if n == "yaw" else f"{n} {100 * v:.1f} cm"
+                         for n, v, o in zip(("x", "y", "yaw"), (*values[:2], np.degrees(values[2])), over) if o)
+    why = []
+    if fitted < config.min_pairs:
+        why.append(f"{fitted} of the {config.min_pairs} pairs it needs")
+    if np.any(se >= limits):
+        why.append(f"standard errors {named(se, se >= limits)} above {100 * limits[0]:.0f} cm, "
+                   f"{100 * limits[1]:.0f} cm, {np.degrees(limits[2]):.1f} deg")
+    if drift is not None and np.any(drift >= limits):
+        why.append(f"the estimate still moves ({named(drift, drift >= limits)} over the last {config.stable_pairs} fits)")
+    return ("not converged yet: " + "; ".join(why or ["too few fits to tell it steady"]) +
+            ": more pairs (driving on, with turns and changes of speed, past structure) narrow it")
+
+
 @dataclass
 class RunningStatistics:
     """Every measurement taken in, as one row of an array (80 bytes; a rejected one's reason
@@ -488,12 +509,11 @@ class RunningStatistics:
         in_window = bool(abs(tau - c.time_offset) <= c.time_offset_window)
         converged = bool(self._fitted >= c.min_pairs and np.all(se < np.asarray(c.converge_se)) and in_window
                          and (known >= 0.5 or not c.require_motion))
-        if converged and len(self._history) >= c.stable_pairs:
+        drift = None
+        if len(self._history) >= c.stable_pairs:
             recent = np.array(self._history)
             drift = np.abs([np.ptp(recent[:, 0]), np.ptp(recent[:, 1]), np.ptp(wrap(recent[:, 2] - f.theta[2]))])
-            converged = bool(np.all(drift < np.asarray(c.converge_se)))
-        elif converged:
-            converged = False
+        converged = converged and drift is not None and bool(np.all(drift < np.asarray(c.converge_se)))
         advice = []
         if known < 0.5 and c.require_motion:
             advice.append("the ego-motion of most pairs is unknown (no odometry, IMU or LiDAR odometry): "
@@ -505,6 +525,8 @@ class RunningStatistics:
             advice.append(f"the time offset {1e3 * tau:+.1f} ms lies outside calibration.time_offset +- "
                           f"calibration.time_offset_window ({1e3 * c.time_offset:+.1f} +- "
                           f"{1e3 * c.time_offset_window:.0f} ms): check the clocks, or widen the window")
+        if not converged and not advice:
+            advice.append(unconverged_advice(self._fitted, se, drift, c))
         return {**out, "estimate": f.theta[:3].tolist(), "mean": list(mean), "std": std.tolist(),
                 "standard_error": se.tolist(), "covariance": cov4[:3, :3].tolist(),
                 "time_offset": tau, "time_offset_std": tau_std, "covariance_with_time_offset": cov4.tolist(),

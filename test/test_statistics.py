@@ -222,6 +222,32 @@ def test_the_time_offset_is_estimated_with_the_extrinsic_where_speed_and_turns_v
     assert abs(again.summary()["time_offset"] - tau) < 0.005
 
 
+def test_an_unconverged_estimate_says_what_holds_it_back():
+    """Too few pairs, standard errors above 2 cm / 0.1 deg, or an estimate still moving: advice
+    names which, with its values; a converged estimate has none."""
+    truth = np.array([0.2, 0.02, np.radians(-178.8)])
+    t = np.arange(150) * 0.25
+    speeds, rates = 10 + 2.5 * np.sin(t / 4), 0.25 * np.sin(t / 3)
+    stats = RunningStatistics(StatisticsConfig())
+    for m in _pairs_with_motion(np.random.default_rng(5), 12, speeds[:12], rates[:12], truth, 0.0):
+        stats.add(m)
+    s = stats.summary()
+    assert not s["converged"] and s["advice"].startswith("not converged yet: 12 of the 20 pairs it needs")
+    noisy = RunningStatistics(StatisticsConfig())
+    for m in _pairs_with_motion(np.random.default_rng(5), 150, speeds, rates, truth, 0.0, noise=(0.5, 0.05, 0.001)):
+        noisy.add(m)
+    s = noisy.summary()
+    se_x = 100 * s["standard_error"][0]
+    assert not s["converged"] and se_x > 2 and s["standard_error"][1] < 0.02
+    assert f"standard errors x {se_x:.1f} cm above 2 cm, 2 cm, 0.1 deg" in s["advice"] and " y " not in s["advice"]
+    assert "more pairs" in s["advice"]
+    from radar_lidar_calib.statistics import unconverged_advice
+
+    line = unconverged_advice(40, np.array([0.01, 0.01, 0.0]), np.array([0.0, 0.031, np.radians(0.2)]),
+                              StatisticsConfig())
+    assert "the estimate still moves (y 3.1 cm, yaw 0.20 deg over the last 10 fits)" in line
+
+
 def test_a_straight_drive_at_one_speed_cannot_tell_the_offset_and_says_so():
     rng = np.random.default_rng(4)
     n, truth, tau = 150, np.array([0.2, 0.02, np.radians(-178.8)]), 0.04
@@ -428,7 +454,7 @@ def test_an_offset_in_window_is_read_around_its_prior_centre():
     for m in ms:
         stats.add(m)
     s = stats.summary()
-    assert abs(s["time_offset"] - tau) < 0.01 and s["time_offset_in_window"] and not s["advice"]
+    assert abs(s["time_offset"] - tau) < 0.01 and s["time_offset_in_window"] and "time offset" not in s["advice"]
 
 
 def test_the_summary_of_nothing_and_the_mean_and_std_of_the_pairs():
