@@ -5,10 +5,11 @@ translation of the radar BEV, the registration onto the LiDAR BEV and the runnin
 
 **Bootstrap.** The radar's mounting is the unknown, and without it the radar cannot be
 compensated to the pair's time: a raw sweep sits at its mean pose, about v T / 2 behind its stamp
-(1.25 m at 10 m/s), which biases x and y. So the first ``bootstrap_pairs`` pairs (without an
-``calibration.initial_guess``) are registered with the radar as it is, searching every yaw; their
-robust estimate becomes the radar's mounting for deskewing (a mounting error of e m moves a point
-by only about e x yaw rate x sweep time), the statistics start again, and from then on every
+(1.25 m at 10 m/s), which biases x and y. So the first pairs (without a
+``calibration.initial_guess``) are registered with the radar as it is, searching every yaw; the
+robust estimate of the first ``bootstrap_pairs`` of them that agree (:mod:`.bootstrap`) becomes the
+radar's mounting for deskewing (a mounting error of e m moves a point by only about e x yaw rate x
+sweep time), the statistics start again, and from then on every
 pair is deskewed with the running estimate. **Every pair counts**: the bootstrap's pairs (and any
 drawn before the mounting was known, at most ``KEEP_SOURCES``) are drawn again, deskewed, and
 registered like the rest. Each pair: phase correlation (a yaw search, the full circle at first,
@@ -28,18 +29,16 @@ from typing import NamedTuple
 import numpy as np
 
 from .bev import BevGrid
+from .bootstrap import Bootstrap
 from .frontend import BevPair, MotionFrontEnd
 from .guard import MIN_LIT, lit_fraction, misfit_advice, translation_kept
 from .register import Registration, mi_register, phase_register
-from .statistics import (TABLE_COLUMNS, Measurement, RunningStatistics, StatisticsConfig, circular_median,
-                         padded_table, wrap)
+from .statistics import TABLE_COLUMNS, Measurement, RunningStatistics, StatisticsConfig, padded_table
 
 METHODS = ("mi", "phase")
 #: pairs drawn before the radar's mounting was known whose scans are kept, to be drawn again deskewed
 KEEP_SOURCES = 16
 REDRAWN = "; drawn again deskewed"
-#: after this many bootstrap pairs within BOOTSTRAP_SPREAD (rad) in yaw, the next search +- 10 deg around them
-BOOTSTRAP_AGREE, BOOTSTRAP_SPREAD = 4, np.radians(5.0)
 #: the parameters a state file belongs to: restored only into a calibration with the same
 STATE_CONFIGURATION = ("lidar_frame", "radar_frame", "bev.size", "bev.resolution", "calibration.translator",
                        "calibration.model")
@@ -167,7 +166,8 @@ class Calibrator:
         self.initial = np.array(guess, float) if len(guess) == 3 else None
         self.frontend = MotionFrontEnd(params, tuple(self.initial) if self.initial is not None else None)
         self.bootstrap_pairs = 0 if self.initial is not None else int(bootstrap_pairs)
-        self.bootstrap = RunningStatistics(statistics_config(params, time_offset=False)) if self.bootstrap_pairs else None
+        self.bootstrap = Bootstrap(statistics_config(params, time_offset=False), self.bootstrap_pairs) \
+            if self.bootstrap_pairs else None
         self.frontend.keep_sources = self.bootstrap is not None  # the bootstrap's pairs are drawn again
         self.grid = self.frontend.grid
         self.translator = translator or (lambda bev: bev)
@@ -226,20 +226,12 @@ class Calibrator:
             est = self.stats.estimate
             if pair is not None and self.bootstrap is None:
                 est = self.stats.predict(self._measurement(pair, *est, 1.0))
-        elif self.bootstrap is not None and self._bootstrap_agrees():
-            # the bootstrap's first pairs agree on the yaw: the rest search around it, not the full circle
+        elif self.bootstrap is not None and self.bootstrap.narrowed:
+            # most of the bootstrap's pairs agree on the mounting: the rest search around it, not the full circle
             est = self.bootstrap.estimate if pair is None else self.bootstrap.predict(self._measurement(pair, 0, 0, 0, 1.0))
         else:
             est = self.boot_estimate if self.boot_estimate is not None else self.initial
         return None if est is None or not np.all(np.isfinite(est)) else tuple(float(v) for v in est)
-
-    def _bootstrap_agrees(self) -> bool:
-        """Whether at least BOOTSTRAP_AGREE accepted bootstrap pairs put the yaw within
-        BOOTSTRAP_SPREAD of their median (a flipped or lost registration among them: no)."""
-        yaws = self.bootstrap.accepted[:, 2]
-        if len(yaws) < BOOTSTRAP_AGREE:
-            return False
-        return bool(np.all(np.abs(wrap(yaws - circular_median(yaws))) < BOOTSTRAP_SPREAD))
 
     @staticmethod
     def _measurement(pair: BevPair, x, y, yaw, score) -> Measurement:
@@ -263,7 +255,7 @@ class Calibrator:
             self.bootstrap.add(dataclasses.replace(m))
             m.accepted, m.reason = False, "bootstrap (radar not deskewed yet)"
             self._keep_source(m, pair)
-            if self.bootstrap.used >= self.bootstrap_pairs:
+            if self.bootstrap.found:
                 self.frontend.estimate = tuple(float(v) for v in self.bootstrap.estimate)
                 self.boot_estimate = self.bootstrap.estimate
                 self.bootstrap = None
@@ -293,7 +285,8 @@ class Calibrator:
 
     def advice(self, summary: dict) -> str:
         """What the data could not tell (the statistics' ``summary``), after the translator's misfit."""
-        return "; ".join(a for a in (self.translator_advice(), summary["advice"]) if a)
+        boot = "" if self.bootstrap is None else self.bootstrap.advice()
+        return "; ".join(a for a in (self.translator_advice(), boot or summary["advice"]) if a)
 
     def misfit_once(self) -> str:
         """:meth:`translator_advice` the first time it says something, else '' (the line is told once)."""
