@@ -303,25 +303,36 @@ def covariance(f: Fit, rows: np.ndarray, config: StatisticsConfig) -> np.ndarray
     return cov
 
 
-def unconverged_advice(fitted: int, se: np.ndarray, drift: np.ndarray | None, config: StatisticsConfig) -> str:
+def unconverged_advice(fitted: int, se: np.ndarray, drift: np.ndarray | None, config: StatisticsConfig,
+                       scale: np.ndarray | None = None) -> str:
     """Why an estimate of ``fitted`` pairs is not converged: too few pairs, standard errors ``se``
-    (m, m, rad) above ``converge_se``, or an estimate that moved by ``drift`` (m, m, rad; None: too
-    few fits yet) over the last ``stable_pairs`` fits."""
+    (m, m, rad) above ``converge_se`` (for good where their floor, ``floor_scatter`` x the per-pair
+    ``scale``, is above it: more pairs of the same kind do not narrow that), or an estimate that
+    moved by ``drift`` (m, m, rad; None: too few fits yet) over the last ``stable_pairs`` fits."""
     limits = np.asarray(config.converge_se)
 
-    def named(values, over):
+    def named(values, which):
         return ", ".join(f"{n} {v:.2f} deg" if n == "yaw" else f"{n} {100 * v:.1f} cm"
-                         for n, v, o in zip(("x", "y", "yaw"), (*values[:2], np.degrees(values[2])), over) if o)
+                         for n, v, o in zip(("x", "y", "yaw"), (*values[:2], np.degrees(values[2])), which) if o)
+
+    over = se >= limits
+    floored = over & (config.floor_scatter * (np.zeros(3) if scale is None else np.asarray(scale)) >= limits)
     why = []
     if fitted < config.min_pairs:
         why.append(f"{fitted} of the {config.min_pairs} pairs it needs")
-    if np.any(se >= limits):
-        why.append(f"standard errors {named(se, se >= limits)} above {100 * limits[0]:.0f} cm, "
-                   f"{100 * limits[1]:.0f} cm, {np.degrees(limits[2]):.1f} deg")
+    if np.any(over & ~floored):
+        why.append(f"standard errors {named(se, over & ~floored)} above {100 * limits[0]:.0f} cm, "
+                   f"{100 * limits[1]:.0f} cm, {np.degrees(limits[2]):.1f} deg: more pairs (driving on, with "
+                   "turns and changes of speed, past structure) narrow them")
+    if np.any(floored):
+        why.append(f"standard errors {named(se, floored)} cannot fall below the limits here: the registrations "
+                   f"scatter by {named(scale, floored)} a pair, and {config.floor_scatter:g} of that stands for "
+                   "their bias, which more pairs of the same place do not narrow: drive where there is more "
+                   "structure (buildings, poles, parked cars)")
     if drift is not None and np.any(drift >= limits):
-        why.append(f"the estimate still moves ({named(drift, drift >= limits)} over the last {config.stable_pairs} fits)")
-    return ("not converged yet: " + "; ".join(why or ["too few fits to tell it steady"]) +
-            ": more pairs (driving on, with turns and changes of speed, past structure) narrow it")
+        why.append(f"the estimate still moves ({named(drift, drift >= limits)} over the last "
+                   f"{config.stable_pairs} fits)")
+    return "not converged yet: " + "; ".join(why or ["too few fits to tell it steady"])
 
 
 @dataclass
@@ -526,7 +537,7 @@ class RunningStatistics:
                           f"calibration.time_offset_window ({1e3 * c.time_offset:+.1f} +- "
                           f"{1e3 * c.time_offset_window:.0f} ms): check the clocks, or widen the window")
         if not converged and not advice:
-            advice.append(unconverged_advice(self._fitted, se, drift, c))
+            advice.append(unconverged_advice(self._fitted, se, drift, c, f.scale))
         return {**out, "estimate": f.theta[:3].tolist(), "mean": list(mean), "std": std.tolist(),
                 "standard_error": se.tolist(), "covariance": cov4[:3, :3].tolist(),
                 "time_offset": tau, "time_offset_std": tau_std, "covariance_with_time_offset": cov4.tolist(),

@@ -239,13 +239,22 @@ def test_an_unconverged_estimate_says_what_holds_it_back():
     s = noisy.summary()
     se_x = 100 * s["standard_error"][0]
     assert not s["converged"] and se_x > 2 and s["standard_error"][1] < 0.02
-    assert f"standard errors x {se_x:.1f} cm above 2 cm, 2 cm, 0.1 deg" in s["advice"] and " y " not in s["advice"]
-    assert "more pairs" in s["advice"]
+    assert f"standard errors x {se_x:.1f} cm above 2 cm, 2 cm, 0.1 deg: more pairs" in s["advice"]
+    assert " y " not in s["advice"] and "floor" not in s["advice"]  # no floor configured
     from radar_lidar_calib.statistics import unconverged_advice
 
     line = unconverged_advice(40, np.array([0.01, 0.01, 0.0]), np.array([0.0, 0.031, np.radians(0.2)]),
                               StatisticsConfig())
-    assert "the estimate still moves (y 3.1 cm, yaw 0.20 deg over the last 10 fits)" in line
+    assert line == "not converged yet: the estimate still moves (y 3.1 cm, yaw 0.20 deg over the last 10 fits)"
+    # a place whose registrations scatter so much that the floor (0.3 x the scatter) stays above 2 cm
+    floored = RunningStatistics(StatisticsConfig(floor_scatter=0.3))
+    for m in _pairs_with_motion(np.random.default_rng(5), 150, speeds, rates, truth, 0.0, noise=(0.02, 0.1, 0.001)):
+        floored.add(m)
+    s = floored.summary()
+    assert not s["converged"] and s["standard_error"][0] < 0.02 < s["standard_error"][1]
+    assert "standard errors y" in s["advice"] and "cannot fall below the limits here: the registrations scatter by y" \
+        in s["advice"]
+    assert "more pairs of the same place do not narrow" in s["advice"] and "more pairs (driving on" not in s["advice"]
 
 
 def test_a_straight_drive_at_one_speed_cannot_tell_the_offset_and_says_so():
