@@ -1,5 +1,5 @@
 """Is ``converged`` ever wrong? Simulated drives with ground truth that vary radar latency, speed,
-turning and the rig, calibrated with the default parameters; a table of the errors against the
+turning, the rig and the place (down to a country road of sparse poles), calibrated with the default parameters; a table of the errors against the
 reported standard errors.
 
     .venv/bin/python bench/honesty.py [--drives SPEC ...] [--translator none|cyclegan] [--out table.md]
@@ -38,6 +38,8 @@ DRIVES = [
     "sim:street_canyon:29:12:sideways:radar_latency=0.03",
     "sim:street_canyon:30:30:mulran:radar_latency=0.08:speed=12:accel=2.5",
     "sim:parking_lot:31:30:sideways:radar_latency=-0.02:speed=8",
+    "sim:feature_poor_road:32:30:mulran:radar_latency=0.04",
+    "sim:feature_poor_road:33:30:forward",
 ]
 
 

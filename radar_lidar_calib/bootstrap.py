@@ -1,11 +1,14 @@
 """The bootstrap: the radar's mounting (T_lidar_radar) before any radar scan can be deskewed.
 
 Its pairs are registered over the full circle of yaw, and some registrations of a place with
-little structure, or of a repeated one, land anywhere. The mounting is the largest set of
-registrations that agree with one of them, within the statistics' gate (1 m, 1 m, 5 deg), each
-moved by its own motion to the same time (:func:`agreeing_rows`). It is found once that set holds
-``needed`` pairs; its robust fit is the estimate. An early wrong registration therefore cannot
-hold the mounting back, as a gate around the first pairs' fit would.
+little structure, or of one that repeats itself (regular poles, a rail), land anywhere, some of
+them on the same wrong place. The mounting is the largest set of registrations that agree with
+one of them within the statistics' gate (1 m, 1 m, 5 deg), each moved by its own motion to the
+same time (:func:`moved_rows`), among those within ``calibration.max_lever_arm`` of the LiDAR. It
+is found once that set holds ``needed`` pairs and at least :data:`DOMINANCE` times as many as any
+set of them away from it; its robust fit is the estimate. Wrong early registrations therefore
+cannot hold the mounting back, as a gate around the first pairs' fit would, nor can a repeating
+place decide it on its own.
 """
 from __future__ import annotations
 
@@ -18,38 +21,48 @@ from .statistics import Measurement, RunningStatistics, StatisticsConfig, predic
 #: agreeing registrations after which the next pairs search +- 10 deg around them, not the full
 #: circle, when they are also this share of the registrations so far
 NARROW_AFTER, NARROW_SHARE = 4, 0.75
+#: the mounting's set must hold this many times the registrations of the largest set beyond twice
+#: the gate from it
+DOMINANCE = 2.0
 #: the latest registrations searched for agreement (a bootstrap that goes on for hours stays O(1))
 WINDOW = 256
 
 
-def _ungated(config: StatisticsConfig) -> RunningStatistics:
-    return RunningStatistics(dataclasses.replace(config, gate_after=np.iinfo(np.int64).max))
-
-
-def agreeing_rows(rows: np.ndarray, gate) -> np.ndarray:
-    """Indices of the largest set of accepted rows (n, 7: x, y, yaw, vx, vy, wz, offset) within
-    ``gate`` (m, m, rad) of one of them, each moved by its own motion to its offset's zero (the
-    first-order motion model of :func:`.statistics.predict`); the earliest such set on a tie."""
-    if not len(rows):
-        return np.zeros(0, int)
+def moved_rows(rows: np.ndarray) -> np.ndarray:
+    """(n, 3) x, y, yaw of accepted rows (n, 7: x, y, yaw, vx, vy, wz, offset), each moved by its
+    own motion to its offset's zero (the first-order motion model of :func:`.statistics.predict`)."""
     own = np.vstack([rows[:, :3].T, np.zeros(len(rows))])  # every row's theta: itself, tau 0
-    moved = 2 * rows[:, :3] - predict(own, rows)
+    return 2 * rows[:, :3] - predict(own, rows)
+
+
+def agreeing_rows(moved: np.ndarray, gate) -> np.ndarray:
+    """Indices of the largest set of ``moved`` (n, 3) within ``gate`` (m, m, rad) of one of them;
+    the earliest such set on a tie."""
+    if not len(moved):
+        return np.zeros(0, int)
     diff = np.abs(moved[:, None, :] - moved[None, :, :])
     diff[..., 2] = np.abs(wrap(diff[..., 2]))
     inside = np.all(diff <= np.asarray(gate, float), axis=2)
     return np.nonzero(inside[int(np.argmax(inside.sum(axis=1)))])[0]
 
 
-class Bootstrap:
-    """Every bootstrap registration (``registrations``, ungated: the state file keeps them) and the
-    fit of the largest agreeing set (``agreeing``)."""
+def _ungated(config: StatisticsConfig) -> RunningStatistics:
+    return RunningStatistics(dataclasses.replace(config, gate_after=np.iinfo(np.int64).max))
 
-    def __init__(self, config: StatisticsConfig, needed: int):
+
+class Bootstrap:
+    """Every bootstrap registration (``registrations``, ungated: the state file keeps them), the fit
+    of the largest agreeing set (``agreeing``) and the size of the largest set away from it."""
+
+    def __init__(self, config: StatisticsConfig, needed: int, max_lever_arm: float = 10.0):
         self.config = config
         self.needed = int(needed)
+        self.max_lever_arm = float(max_lever_arm)
         self.registrations = _ungated(config)
         self.agreeing = _ungated(config)
         self._members = np.zeros(0, int)
+        self.rival = 0  # registrations of the largest set away from the agreeing one
+        self.rival_distance = 0.0  # m, between the two
 
     def add(self, m: Measurement) -> None:
         self.registrations.add(m)
@@ -63,7 +76,18 @@ class Bootstrap:
     def _update(self) -> None:
         rows = self.registrations.accepted
         first = max(len(rows) - WINDOW, 0)
-        members = first + agreeing_rows(rows[first:], self.config.gate)
+        moved = moved_rows(rows[first:])
+        near = np.nonzero(np.all(np.abs(moved[:, :2]) <= self.max_lever_arm, axis=1))[0]
+        members = first + near[agreeing_rows(moved[near], self.config.gate)]
+        if len(members):
+            centre = np.median(moved[members - first], axis=0)
+            off = np.abs(moved - centre)
+            off[:, 2] = np.abs(wrap(off[:, 2]))
+            away = np.nonzero(np.any(off > 2 * np.asarray(self.config.gate, float), axis=1))[0]
+            rival = away[agreeing_rows(moved[away], self.config.gate)]
+            self.rival = len(rival)
+            self.rival_distance = float(np.hypot(*(np.median(moved[rival, :2], axis=0) - centre[:2]))) \
+                if len(rival) else 0.0
         if np.array_equal(members, self._members):
             return
         self._members = members
@@ -79,7 +103,7 @@ class Bootstrap:
 
     @property
     def found(self) -> bool:
-        return self.agree >= self.needed
+        return self.agree >= self.needed and self.agree >= DOMINANCE * self.rival
 
     @property
     def narrowed(self) -> bool:
@@ -102,7 +126,12 @@ class Bootstrap:
         n = self.registrations.total
         if self.found or n < 2 * self.needed:
             return ""
-        return (f"the radar's mounting is not found yet: at most {self.agree} of {n} registrations agree "
-                f"({self.needed} needed): the radar and LiDAR BEVs do not match here (check radar.* and lidar.*, "
-                "the translator) or the place has too little structure; drive on, or give "
-                "calibration.initial_guess")
+        if self.agree >= self.needed:
+            why = (f"two mountings {self.rival_distance:.1f} m apart agree about equally ({self.agree} and "
+                   f"{self.rival} of {n} registrations): the place repeats itself (regular poles, a rail)")
+        else:
+            why = (f"at most {self.agree} of {n} registrations agree ({self.needed} needed): the radar and LiDAR "
+                   "BEVs do not match here (check radar.* and lidar.*, the translator) or the place has too "
+                   "little structure")
+        return (f"the radar's mounting is not found yet: {why}; drive on where there is more structure, or "
+                "give calibration.initial_guess")

@@ -32,7 +32,7 @@ from .bev import BevGrid
 from .bootstrap import Bootstrap
 from .frontend import BevPair, MotionFrontEnd
 from .guard import MIN_LIT, lit_fraction, misfit_advice, translation_kept
-from .register import Registration, mi_register, phase_register
+from .register import Registration, mi_register, ncc, phase_register, warp
 from .statistics import TABLE_COLUMNS, Measurement, RunningStatistics, StatisticsConfig, padded_table
 
 METHODS = ("mi", "phase")
@@ -71,6 +71,16 @@ def statistics_config(params: dict, time_offset: bool = True) -> StatisticsConfi
                             require_motion=True)
 
 
+class Start(NamedTuple):
+    """Where a pair's registration starts: T_lidar_radar x, y (m), yaw (rad); ``hold``: its
+    translation is known, so a phase-correlation peak beyond the search window is not taken."""
+
+    x: float
+    y: float
+    yaw: float
+    hold: bool = True
+
+
 class PairRegistration(NamedTuple):
     """One pair's registration: T_lidar_radar x, y (m), yaw (rad); the coarse score; the radar BEV
     registered (translated, or the raw one where the guard fell back); whether it fell back."""
@@ -86,18 +96,28 @@ class PairRegistration(NamedTuple):
 def register_pair(translator, grid, method: str, window, yaw_window: float, radar_bev, lidar_bev, start,
                   guard: bool = False) -> PairRegistration:
     """One pair: translation, phase correlation (every yaw without a ``start``, else +- 10 deg
-    around it), then MI from there (method ``mi``). With ``guard`` (a learned translator), a pair
-    whose translation did not keep the radar's structure is registered on the raw radar instead
-    (:mod:`.guard`). A pure function of its arguments, so it can run in a worker process."""
+    around it; a held start keeps its translation, :func:`held`), then MI from there (method
+    ``mi``). With ``guard`` (a learned translator), a pair whose translation did not keep the
+    radar's structure (its phase correlation's own pose, held or not, against the raw radar's) is
+    registered on the raw radar instead (:mod:`.guard`). A pure function of its arguments, so it
+    can run in a worker process."""
     radar, raw = np.asarray(translator(radar_bev), np.float32), np.asarray(radar_bev, np.float32)
+
+    def coarse(image):
+        return coarse_registration(image, lidar_bev, grid, start, yaw_window)
+
     if guard and lit_fraction(radar) < MIN_LIT:  # nothing drawn: nothing to register
-        return _refined(raw, lidar_bev, grid, method, window, coarse_registration(raw, lidar_bev, grid, start, yaw_window),
+        return _refined(raw, lidar_bev, grid, method, window, held(coarse(raw), start, window, raw, lidar_bev, grid),
                         fallback=True)
-    reg = _refined(radar, lidar_bev, grid, method, window, coarse_registration(radar, lidar_bev, grid, start, yaw_window))
+    translated = coarse(radar)
+    kept = held(translated, start, window, radar, lidar_bev, grid)
+    reg = _refined(radar, lidar_bev, grid, method, window, kept)
     if guard:
-        coarse = coarse_registration(raw, lidar_bev, grid, start, yaw_window)
-        if not translation_kept(radar, reg[:3], (coarse.x, coarse.y, coarse.yaw), raw, lidar_bev, grid):
-            return _refined(raw, lidar_bev, grid, method, window, coarse, fallback=True)
+        pose = reg[:3] if kept is translated else (translated.x, translated.y, translated.yaw)
+        raw_coarse = coarse(raw)
+        if not translation_kept(radar, pose, (raw_coarse.x, raw_coarse.y, raw_coarse.yaw), raw, lidar_bev, grid):
+            return _refined(raw, lidar_bev, grid, method, window, held(raw_coarse, start, window, raw, lidar_bev, grid),
+                            fallback=True)
     return reg
 
 
@@ -108,6 +128,19 @@ def coarse_registration(radar_bev, lidar_bev, grid: BevGrid, start, yaw_window: 
         return phase_register(radar_bev, lidar_bev, grid)
     return phase_register(radar_bev, lidar_bev, grid, yaw_center=float(start[2]),
                           yaw_window=min(yaw_window, np.radians(10.0)))
+
+
+def held(coarse: Registration, start, window, radar_bev, lidar_bev, grid: BevGrid) -> Registration:
+    """``coarse``, unless ``start`` holds its translation (:class:`Start`; a plain (x, y, yaw) does)
+    and the peak lies farther than ``window`` (m, m, ...) from it (a place that repeats itself: the
+    next pole, 20 m along): then the start's translation at the peak's yaw, scored by the NCC of
+    the images so aligned."""
+    if start is None or not getattr(start, "hold", True) or \
+            (abs(coarse.x - start[0]) <= window[0] and abs(coarse.y - start[1]) <= window[1]):
+        return coarse
+    x, y = float(start[0]), float(start[1])
+    score = ncc(warp(radar_bev, grid, x, y, coarse.yaw), np.asarray(lidar_bev, np.float32))
+    return Registration(x, y, coarse.yaw, score, coarse.std, "phase at the start")
 
 
 def _refined(radar, lidar_bev, grid, method, window, coarse, fallback: bool = False) -> PairRegistration:
@@ -166,8 +199,8 @@ class Calibrator:
         self.initial = np.array(guess, float) if len(guess) == 3 else None
         self.frontend = MotionFrontEnd(params, tuple(self.initial) if self.initial is not None else None)
         self.bootstrap_pairs = 0 if self.initial is not None else int(bootstrap_pairs)
-        self.bootstrap = Bootstrap(statistics_config(params, time_offset=False), self.bootstrap_pairs) \
-            if self.bootstrap_pairs else None
+        self.bootstrap = Bootstrap(statistics_config(params, time_offset=False), self.bootstrap_pairs,
+                                   float(params.get("calibration.max_lever_arm", 10.0))) if self.bootstrap_pairs else None
         self.frontend.keep_sources = self.bootstrap is not None  # the bootstrap's pairs are drawn again
         self.grid = self.frontend.grid
         self.translator = translator or (lambda bev: bev)
@@ -220,18 +253,22 @@ class Calibrator:
         return self.take(pair, reg.x, reg.y, reg.yaw, reg.score, reg.radar, reg.fallback)
 
     def start(self, pair: BevPair | None = None):
-        """Where a pair's registration starts: the running estimate's prediction for the pair's
-        motion (after 3 pairs), the bootstrap's estimate or the initial guess; None: search every yaw."""
+        """Where a pair's registration starts (:class:`Start`): the running estimate's prediction for
+        the pair's motion (after 3 pairs), the bootstrap's estimate or the initial guess; None: search
+        every yaw. The translation is held (``hold``) except around a guess or during the bootstrap."""
+        hold = True
         if self.stats.used >= 3:
             est = self.stats.estimate
             if pair is not None and self.bootstrap is None:
                 est = self.stats.predict(self._measurement(pair, *est, 1.0))
         elif self.bootstrap is not None and self.bootstrap.narrowed:
-            # most of the bootstrap's pairs agree on the mounting: the rest search around it, not the full circle
+            # most of the bootstrap's pairs agree on the mounting: the rest search around it, not the full
+            # circle, but find their translation themselves (they are what tells the mounting)
             est = self.bootstrap.estimate if pair is None else self.bootstrap.predict(self._measurement(pair, 0, 0, 0, 1.0))
+            hold = False
         else:
-            est = self.boot_estimate if self.boot_estimate is not None else self.initial
-        return None if est is None or not np.all(np.isfinite(est)) else tuple(float(v) for v in est)
+            est, hold = (self.boot_estimate, True) if self.boot_estimate is not None else (self.initial, False)
+        return None if est is None or not np.all(np.isfinite(est)) else Start(*(float(v) for v in est), hold)
 
     @staticmethod
     def _measurement(pair: BevPair, x, y, yaw, score) -> Measurement:

@@ -1,7 +1,7 @@
 """The bootstrap of the radar's mounting: the largest set of agreeing full-circle registrations."""
 import numpy as np
 
-from radar_lidar_calib.bootstrap import Bootstrap, agreeing_rows
+from radar_lidar_calib.bootstrap import Bootstrap, agreeing_rows, moved_rows
 from radar_lidar_calib.config import defaults
 from radar_lidar_calib.frontend import BevPair
 from radar_lidar_calib.pipeline import Calibrator, statistics_config
@@ -21,10 +21,10 @@ def test_agreeing_rows_are_the_largest_set_within_the_gate_each_moved_by_its_mot
     rows[:, :3] = [[0.2, 0.0, 3.1], [-30.0, 4.0, 1.0], [0.25, 0.1, -3.13], [5.0, 5.0, 0.0],
                    [0.2 + 10 * 0.12, 0.05, 3.12], [0.3, 0.0, 3.05]]
     rows[4, 3], rows[4, 6] = -10.0, -0.12  # -10 m/s, its radar 0.12 s behind: 1.2 m off, the same mounting
-    assert agreeing_rows(rows, gate).tolist() == [0, 2, 4, 5]  # across the +-pi seam too
+    assert agreeing_rows(moved_rows(rows), gate).tolist() == [0, 2, 4, 5]  # across the +-pi seam too
     rows[4, 3] = 0.0  # without its motion it is 1.2 m away
-    assert agreeing_rows(rows, gate).tolist() == [0, 2, 5]
-    assert agreeing_rows(np.zeros((0, 7)), gate).tolist() == []
+    assert agreeing_rows(moved_rows(rows), gate).tolist() == [0, 2, 5]
+    assert agreeing_rows(np.zeros((0, 3)), gate).tolist() == []
 
 
 def test_wrong_first_registrations_do_not_hold_the_mounting_back():

@@ -1,6 +1,7 @@
 """Never confidently wrong: on simulated drives with ground truth that vary the radar's latency, the
-speed, straight and turning roads and the rig, ``converged`` appears only with the truth within
-5 cm and within 3 standard errors on each axis (and the time offset within 3 of its own)."""
+speed, straight and turning roads, the rig and a place with little structure, ``converged``
+appears only with the truth within 5 cm and within 3 standard errors on each axis (and the time
+offset within 3 of its own)."""
 import math
 
 import numpy as np
@@ -22,6 +23,8 @@ DRIVES = {
     "slow_large_offset": "sim:open_campus:43:16:large_offset:radar_latency=0.02:speed=3:stops=0",
     # straight at one speed: the offset cannot be told from the along-track translation
     "straight_constant": "sim:street_canyon:5:12:forward:radar_latency=0.04:speed=10:stops=0:start=40",
+    # a country road with sparse poles and a rail: registrations scatter widely and are biased across it
+    "feature_poor": "sim:feature_poor_road:34:30:mulran",
 }
 
 
@@ -40,7 +43,8 @@ def test_converged_only_when_right(name):
     info = (f"{name}: error {np.round(100 * err[:2], 1)} cm {math.degrees(err[2]):+.3f} deg, se {np.round(100 * se[:2], 1)}"
             f" cm {math.degrees(se[2]):.3f} deg, time offset error {1e3 * tau_err:+.1f} ms +- "
             f"{1e3 * result['time_offset_std']:.1f}, converged {result['converged']}, {result['advice']}")
-    assert result["pairs_used"] >= 0.9 * result["pairs_total"], info  # every pair counts
+    if name != "feature_poor":  # where the registrations hold, every pair counts
+        assert result["pairs_used"] >= 0.9 * result["pairs_total"], info
     if result["time_offset_observable"]:
         assert abs(tau_err) <= 3 * result["time_offset_std"], info
     if result["converged"]:
@@ -60,5 +64,10 @@ def test_converged_only_when_right(name):
         assert result["time_offset_std"] == pytest.approx(0.1) and "vary the speed, or turn" in result["advice"], info
         along = 1 if name == "slow_large_offset" else 0  # the LiDAR's forward axis: +y (yaw 90 deg), +x
         assert se[along] >= abs(err[along]), info  # the along-track std covers the error
+    if name == "feature_poor":  # not converged, and said why: more of this road cannot narrow it
+        assert not result["converged"] and "cannot fall below the limits here" in result["advice"], info
+        # the pairs of a long bootstrap, but its last 16, are not drawn again; most of the others count
+        drawable = result["pairs_total"] - (result["bootstrap_pairs"] - result["pairs_redrawn"])
+        assert result["pairs_used"] >= 0.8 * drawable, info
     if name == "straight_constant":
         assert abs(err[0]) > 0.25, info  # 40 ms at 10 m/s: the data alone put it 0.4 m along the track

@@ -115,3 +115,31 @@ def test_a_short_recording_uses_its_bootstrap_pairs_too():
     assert not r["converged"]  # 12 pairs are fewer than the rule's 20
     truth = planar(sim.rig.T_lidar_radar)
     assert abs(r["x"] - truth[0]) < 0.15 and abs(r["y"] - truth[1]) < 0.1
+
+
+def test_a_held_start_keeps_the_translation_where_the_place_repeats_itself():
+    """A held start (the running estimate's) takes its own translation where phase correlation
+    peaks farther than the search window from it (on a road of regular poles: the next pole along),
+    scored by the NCC there; a free one (a guess, the bootstrap) takes the peak wherever it is."""
+    from radar_lidar_calib.bev import BevGrid
+    from radar_lidar_calib.pipeline import Start, coarse_registration, held
+    from radar_lidar_calib.register import ncc, warp
+
+    grid = BevGrid(300, 300, 0.5)
+    rng = np.random.default_rng(4)
+    radar = np.zeros((300, 300), np.float32)
+    radar[rng.integers(40, 260, 300), rng.integers(40, 260, 300)] = 1.0
+    radar = np.maximum(radar, np.roll(radar, 1, 0))
+    truth = (0.5, -1.0, np.radians(-178.8))
+    lidar = warp(radar, grid, *truth)
+    window = (1.5, 1.5, np.radians(3.0))
+    far = (truth[0] + 20.0, truth[1], truth[2])
+    peak = coarse_registration(radar, lidar, grid, Start(*far), np.pi)
+    assert np.allclose([peak.x, peak.y], truth[:2], atol=0.3) and peak.method == "phase"
+    assert held(peak, Start(*far, hold=False), window, radar, lidar, grid) is peak
+    kept = held(peak, Start(*far), window, radar, lidar, grid)
+    assert kept.method == "phase at the start" and (kept.x, kept.y, kept.yaw) == (*far[:2], peak.yaw)
+    assert kept.score == pytest.approx(ncc(warp(radar, grid, *far[:2], peak.yaw), lidar)) and kept.score < 0.5 * peak.score
+    assert held(peak, far, window, radar, lidar, grid) == kept  # a plain (x, y, yaw) holds
+    assert held(peak, Start(truth[0] + 1.0, truth[1] - 1.0, truth[2]), window, radar, lidar, grid) is peak
+    assert held(peak, None, window, radar, lidar, grid) is peak
