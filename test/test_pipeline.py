@@ -108,10 +108,12 @@ def test_benchmark_calibration_rows_against_the_ground_truth(tmp_path):
 
 
 def test_a_short_recording_uses_its_bootstrap_pairs_too():
-    """12 pairs: the 8 that found the mounting are registered again, deskewed, and count."""
+    """12 pairs: those that found the mounting (8 that agree, or more registrations when some did
+    not) are registered again, deskewed, and count."""
     sim = Simulation(SimConfig(scene="parking_lot", duration=3.25, seed=12))
     r = _calibrated(sim).result()
-    assert r["pairs_total"] == 12 and r["pairs_redrawn"] == 8 and r["pairs_used"] >= 11, r["pairs_total"]
+    assert r["pairs_total"] == 12 and 8 <= r["bootstrap_pairs"] <= 12, r["bootstrap_pairs"]
+    assert r["pairs_redrawn"] == r["bootstrap_pairs"] and r["pairs_used"] >= 11, r["pairs_total"]
     assert not r["converged"]  # 12 pairs are fewer than the rule's 20
     truth = planar(sim.rig.T_lidar_radar)
     assert abs(r["x"] - truth[0]) < 0.15 and abs(r["y"] - truth[1]) < 0.1
