@@ -35,14 +35,19 @@ def moved_rows(rows: np.ndarray) -> np.ndarray:
     return 2 * rows[:, :3] - predict(own, rows)
 
 
+def _gaps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """|a - b| of (..., 3) x, y, yaw, the yaw wrapped."""
+    gap = np.abs(a - b)
+    gap[..., 2] = np.abs(wrap(gap[..., 2]))
+    return gap
+
+
 def agreeing_rows(moved: np.ndarray, gate) -> np.ndarray:
     """Indices of the largest set of ``moved`` (n, 3) within ``gate`` (m, m, rad) of one of them;
     the earliest such set on a tie."""
     if not len(moved):
         return np.zeros(0, int)
-    diff = np.abs(moved[:, None, :] - moved[None, :, :])
-    diff[..., 2] = np.abs(wrap(diff[..., 2]))
-    inside = np.all(diff <= np.asarray(gate, float), axis=2)
+    inside = np.all(_gaps(moved[:, None, :], moved[None, :, :]) <= np.asarray(gate, float), axis=2)
     return np.nonzero(inside[int(np.argmax(inside.sum(axis=1)))])[0]
 
 
@@ -79,15 +84,14 @@ class Bootstrap:
         moved = moved_rows(rows[first:])
         near = np.nonzero(np.all(np.abs(moved[:, :2]) <= self.max_lever_arm, axis=1))[0]
         members = first + near[agreeing_rows(moved[near], self.config.gate)]
+        self.rival, self.rival_distance = 0, 0.0
         if len(members):
             centre = np.median(moved[members - first], axis=0)
-            off = np.abs(moved - centre)
-            off[:, 2] = np.abs(wrap(off[:, 2]))
-            away = np.nonzero(np.any(off > 2 * np.asarray(self.config.gate, float), axis=1))[0]
+            away = np.nonzero(np.any(_gaps(moved, centre) > 2 * np.asarray(self.config.gate, float), axis=1))[0]
             rival = away[agreeing_rows(moved[away], self.config.gate)]
-            self.rival = len(rival)
-            self.rival_distance = float(np.hypot(*(np.median(moved[rival, :2], axis=0) - centre[:2]))) \
-                if len(rival) else 0.0
+            if len(rival):
+                self.rival = len(rival)
+                self.rival_distance = float(np.hypot(*(np.median(moved[rival, :2], axis=0) - centre[:2])))
         if np.array_equal(members, self._members):
             return
         self._members = members

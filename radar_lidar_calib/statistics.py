@@ -297,16 +297,23 @@ def covariance(f: Fit, rows: np.ndarray, config: StatisticsConfig) -> np.ndarray
             H, _ = _normal_equations(f.theta, rows, _residuals(f.theta, rows), f.weights, f.scale, slice(0, 4))
             sens = np.r_[-np.linalg.pinv(H[:3, :3]) @ H[:3, 3], 1.0]  # d (x, y, yaw, tau) / d tau
             cov += np.outer(sens, sens) * window_var
-    cov[:3, :3] += np.diag(np.maximum(np.asarray(config.floor, float), config.floor_scatter * f.scale) ** 2)
+    cov[:3, :3] += np.diag(se_floor(config, f.scale) ** 2)
     if f.time_offset_observable:
         cov[3, 3] += float(config.time_offset_floor) ** 2
     return cov
 
 
+def se_floor(config: StatisticsConfig, scale: np.ndarray) -> np.ndarray:
+    """The standard errors' floor (m, m, rad): ``floor``, or ``floor_scatter`` x the per-pair
+    ``scale``, whichever is larger (the registration's own bias, which no number of pairs averages
+    away)."""
+    return np.maximum(np.asarray(config.floor, float), config.floor_scatter * np.asarray(scale, float))
+
+
 def unconverged_advice(fitted: int, se: np.ndarray, drift: np.ndarray | None, config: StatisticsConfig,
                        scale: np.ndarray | None = None) -> str:
     """Why an estimate of ``fitted`` pairs is not converged: too few pairs, standard errors ``se``
-    (m, m, rad) above ``converge_se`` (for good where their floor, ``floor_scatter`` x the per-pair
+    (m, m, rad) above ``converge_se`` (for good where their floor, :func:`se_floor` of the per-pair
     ``scale``, is above it: more pairs of the same kind do not narrow that), or an estimate that
     moved by ``drift`` (m, m, rad; None: too few fits yet) over the last ``stable_pairs`` fits."""
     limits = np.asarray(config.converge_se)
@@ -316,7 +323,7 @@ def unconverged_advice(fitted: int, se: np.ndarray, drift: np.ndarray | None, co
                          for n, v, o in zip(("x", "y", "yaw"), (*values[:2], np.degrees(values[2])), which) if o)
 
     over = se >= limits
-    floored = over & (config.floor_scatter * (np.zeros(3) if scale is None else np.asarray(scale)) >= limits)
+    floored = over & (se_floor(config, np.zeros(3) if scale is None else scale) >= limits)
     why = []
     if fitted < config.min_pairs:
         why.append(f"{fitted} of the {config.min_pairs} pairs it needs")
