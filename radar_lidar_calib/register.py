@@ -8,7 +8,8 @@ the radar image onto the LiDAR one: ``p_lidar = R(yaw) p_radar + [x, y]`` (ARCHI
   each candidate rotation followed by OpenCV phase correlation for the translation; the score is
   the normalised cross-correlation of the aligned images (-1..1), near 0 when the images share
   no structure.
-- :func:`mi_register`: mutual information (joint histogram; normalised MI as an option) maximised
+- :func:`mi_register`: mutual information (linearly binned joint histogram, continuous in the
+  pose; normalised MI as an option) maximised
   over (x, y, yaw) from a start (phase correlation's result or the running estimate) inside a
   bounded window, coarse to fine (a smoothed pass, then a slightly smoothed one), to sub-pixel accuracy.
 
@@ -245,31 +246,72 @@ def _entropy(p: np.ndarray) -> float:
     return float(-np.sum(p * np.log(p)))
 
 
-def _mi_of_levels(la: np.ndarray, lb: np.ndarray, bins: int, normalized: bool, mask=None, h_b=None) -> float:
-    """:func:`mutual_information` of two level images (:func:`_levels`); ``h_b``: H(b), when known
-    (b fixed and no mask, as in a registration)."""
+def _mi_of_levels(la: np.ndarray, lb: np.ndarray, bins: int, normalized: bool, mask=None) -> float:
+    """:func:`mutual_information` of two level images (:func:`_levels`)."""
     joint = cv2.calcHist([la, lb], [0, 1], mask, [bins, bins], [0, bins, 0, bins]).astype(np.float64)
     p = joint / max(joint.sum(), 1.0)
     h_ab, h_a = _entropy(p), _entropy(p.sum(1))
-    h_b = _entropy(p.sum(0)) if h_b is None else h_b
+    h_b = _entropy(p.sum(0))
     if normalized:
         return float((h_a + h_b) / h_ab) if h_ab > 0 else 1.0
     return float(h_a + h_b - h_ab)
 
 
+#: sub-levels per histogram bin in :class:`_MiCost`'s linear binning (a 16-bit histogram): a
+#: moving pixel's weight moves between its two bins in steps of 1/256
+SUB_LEVELS = 256
+
+
 class _MiCost:
-    """-MI(warp(a, x, y, yaw), b) for a fixed ``b``: its levels and entropy once, not per call."""
+    """-MI(warp(a, x, y, yaw), b) for a fixed ``b``, continuous in the pose: each pixel of the
+    moving image counts in the two bins nearest its value, weighted linearly (a first-order
+    B-spline Parzen window, as in Thevenaz & Unser 2000), where hard bins (:func:`mutual_information`)
+    make the cost a staircase in which a change of the last bit of one warped pixel moves the
+    optimum by centimetres (a pair's MI registration moved 4-8 cm rms for a start moved by 0.1 mm;
+    now about 1 cm). ``b`` keeps hard levels (it does not move); the joint histogram is built on
+    the pixels where ``b`` is lit and its empty column is the moving image's marginal minus them.
+    The moving values are quantised to :data:`SUB_LEVELS` per bin, so the marginal is one
+    OpenCV histogram."""
 
     def __init__(self, a, b, grid, bins, normalized):
+        if not 2 <= bins <= 256:
+            raise ValueError(f"bins = {bins}: 2 .. 256")
         self.a, self.grid, self.bins, self.normalized = a, grid, bins, normalized
-        self.lb = _levels(b, bins)
-        counts = cv2.calcHist([self.lb], [0], None, [bins], [0, bins]).ravel().astype(np.float64)
-        self.h_b = _entropy(counts / self.lb.size)
+        lb = _levels(b, bins).ravel()
+        self.lit = np.flatnonzero(lb)
+        self.lb_lit = lb[self.lit].astype(np.intp)
+        self.n = lb.size
+        self.h_b = _entropy(np.bincount(lb, minlength=bins) / self.n)
+        self.fraction = (np.arange(SUB_LEVELS) + 0.5) / SUB_LEVELS  # of a sub-level's weight in the upper bin
+
+    def joint(self, moving: np.ndarray) -> np.ndarray:
+        """The linearly binned joint histogram (bins x bins, pixel counts; rows: ``moving``, an
+        image on b's grid in [0, 1], columns: b's levels)."""
+        bins = self.bins
+        # bin-centre coordinates: a value at a bin's centre counts fully in it
+        v = cv2.max(cv2.min(np.asarray(moving, np.float32) * np.float32(bins) - np.float32(0.5), bins - 1 - 1e-3),
+                    0.0)
+        sub = (v * SUB_LEVELS).astype(np.uint16)
+        h = cv2.calcHist([sub], [0], None, [bins * SUB_LEVELS], [0, bins * SUB_LEVELS]).reshape(bins, SUB_LEVELS)
+        upper = h.astype(np.float64) @ self.fraction  # weight each bin gives the next
+        marginal = h.sum(axis=1, dtype=np.float64) - upper
+        marginal[1:] += upper[:-1]
+        s = sub.ravel()[self.lit].astype(np.intp)
+        lower, f = s // SUB_LEVELS, self.fraction[s % SUB_LEVELS]
+        cells = lower * bins + self.lb_lit
+        joint = np.bincount(cells, weights=1.0 - f, minlength=bins * bins)
+        joint[bins:] += np.bincount(cells, weights=f, minlength=bins * bins)[:-bins]
+        joint = joint.reshape(bins, bins)
+        joint[:, 0] = marginal - joint[:, 1:].sum(axis=1)
+        return np.maximum(joint, 0.0)
 
     def __call__(self, params) -> float:
         x, y, yaw = params
-        la = _levels(warp(self.a, self.grid, x, y, yaw), self.bins)
-        return -_mi_of_levels(la, self.lb, self.bins, self.normalized, h_b=self.h_b)
+        p = self.joint(warp(self.a, self.grid, x, y, yaw)) / self.n
+        h_ab, h_a = _entropy(p), _entropy(p.sum(1))
+        if self.normalized:
+            return -float((h_a + self.h_b) / h_ab) if h_ab > 0 else -1.0
+        return -float(h_a + self.h_b - h_ab)
 
 
 def mi_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, start=(0.0, 0.0, 0.0),

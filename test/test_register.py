@@ -83,17 +83,29 @@ def test_mutual_information_equals_the_definition_from_numpys_joint_histogram():
         pa, pb = p.sum(1), p.sum(0)
         want = sum(p[i, j] * np.log(p[i, j] / (pa[i] * pb[j])) for i in range(16) for j in range(16) if p[i, j] > 0)
         assert mutual_information(a, b, bins=16, mask=m) == pytest.approx(want, rel=1e-9)
-    for normalized in (False, True):  # the registration's cost (b's levels and entropy kept) is the same number
-        cost = _MiCost(a, b, BevGrid(80, 90, 0.5), 16, normalized)
-        assert cost((0.3, -0.7, 0.02)) == -mutual_information(warp(a, BevGrid(80, 90, 0.5), 0.3, -0.7, 0.02), b, 16,
-                                                              normalized)
+    # the registration's cost: the moving image linearly binned (bin centres, 1/256 of a bin),
+    # b's hard levels; from its definition with numpy
+    grid = BevGrid(80, 90, 0.5)
+    moved = warp(a, grid, 0.3, -0.7, 0.02).astype(np.float64)
+    sub = np.floor(np.clip(moved * 16 - 0.5, 0, 15 - 1e-3) * 256)
+    lower, f = (sub // 256).astype(int), (sub % 256 + 0.5) / 256
+    lb = np.minimum(b * 16, 15).astype(int)
+    joint = np.zeros((16, 16))
+    np.add.at(joint, (lower, lb), 1 - f)
+    np.add.at(joint, (lower + 1, lb), f)
+    p = joint / joint.sum()
+    pa, pb = p.sum(1), p.sum(0)
+    h = {k: -np.sum(q[q > 0] * np.log(q[q > 0])) for k, q in (("a", pa), ("b", pb), ("ab", p))}
+    want = {False: h["a"] + h["b"] - h["ab"], True: (h["a"] + h["b"]) / h["ab"]}
+    for normalized in (False, True):
+        assert _MiCost(a, b, grid, 16, normalized)((0.3, -0.7, 0.02)) == pytest.approx(-want[normalized], rel=1e-6)
+    assert want[False] != pytest.approx(mutual_information(warp(a, grid, 0.3, -0.7, 0.02), b, 16), rel=0.01)
 
 
-def test_mi_on_simulated_translated_pairs_is_not_pulled_to_whole_pixels():
-    """The street canyon's x (0.204 m = 0.41 px past a whole pixel) through the shipped CycleGAN:
-    on the sharp images the MI of the interpolated radar peaks at whole-pixel shifts and the pairs
-    split between the pixels either side (a -13 cm median); the slight blur of the last pass
-    removes the pull."""
+@pytest.fixture(scope="module")
+def street_pairs():
+    """(deskewed BEV pairs of a simulated 6 s street canyon, the truth, the grid, the shipped
+    CycleGAN)."""
     from radar_lidar_calib.config import defaults
     from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
     from radar_lidar_calib.datasets.sources import simulation_samples
@@ -112,11 +124,20 @@ def test_mi_on_simulated_translated_pairs_is_not_pulled_to_whole_pixels():
         cal.add(sensor, sample)
     cal.flush()
     assert len(cal.last_pairs) >= 18
+    return [p for p, _ in cal.last_pairs], truth, grid, translator
+
+
+def test_mi_on_simulated_translated_pairs_is_not_pulled_to_whole_pixels(street_pairs):
+    """The street canyon's x (0.204 m = 0.41 px past a whole pixel) through the shipped CycleGAN:
+    on the sharp images the MI of the interpolated radar peaks at whole-pixel shifts and the pairs
+    split between the pixels either side (a -13 cm median); the slight blur of the last pass
+    removes the pull."""
+    pairs, truth, grid, translator = street_pairs
     start = truth + [0.3, -0.2, np.radians(1.0)]
     errors = {}
     for blur in ((1.5, 0.75), (1.5, 0.0)):
         found = [mi_register(translator(p.radar_bev), p.lidar_bev, grid, start=start, window=(1.5, 1.5, 0.05),
-                             blur=blur) for p, _ in cal.last_pairs]
+                             blur=blur) for p in pairs]
         errors[blur] = np.array([[r.x, r.y] for r in found]) - truth[:2]
 
     def on_whole_pixels(e):  # the share of pairs whose x lies within an eighth of a pixel of a whole pixel
@@ -127,6 +148,22 @@ def test_mi_on_simulated_translated_pairs_is_not_pulled_to_whole_pixels():
     assert on_whole_pixels(sharp) > 0.3 > 0.15 > on_whole_pixels(new), (on_whole_pixels(sharp), on_whole_pixels(new))
     assert abs(np.median(new[:, 0])) < 0.05 < abs(np.median(sharp[:, 0])), (np.median(new, 0), np.median(sharp, 0))
     assert np.std(new[:, 0]) < 0.129  # below the paper's per-pair std in x
+
+
+def test_mi_registration_does_not_hang_on_the_last_bits_of_its_start(street_pairs):
+    """The cost is continuous in the pose, so a start moved by 0.1 mm (or a warp that differs in its
+    last bits, as OpenCV's does with its thread count) moves a registration by millimetres: here a
+    median 0.7 cm. With hard histogram bins the cost is a staircase: the same pairs moved a median
+    6.3 cm (p90 12 cm), as much as their spread about the truth."""
+    pairs, truth, grid, _ = street_pairs
+    rng = np.random.default_rng(5)
+    moved = []
+    for p in pairs:
+        start = truth + [0.2, -0.15, np.radians(0.5)]
+        a, b = (mi_register(p.radar_bev, p.lidar_bev, grid, start=s, window=(1.5, 1.5, 0.05))
+                for s in (start, start + rng.normal(0, 1e-4, 3) * [1, 1, 0.01]))
+        moved.append(np.hypot(a.x - b.x, a.y - b.y))
+    assert np.median(moved) < 0.015 and np.percentile(moved, 75) < 0.03, np.round(moved, 3)  # here 0.7, 1.1 cm
 
 
 def test_mi_bins_limits_and_the_search_stays_in_its_window():
