@@ -267,8 +267,8 @@ class _MiCost:
     moving image counts in the two bins nearest its value, weighted linearly (a first-order
     B-spline Parzen window, as in Thevenaz & Unser 2000), where hard bins (:func:`mutual_information`)
     make the cost a staircase in which a change of the last bit of one warped pixel moves the
-    optimum by centimetres (a pair's MI registration moved 4-8 cm rms for a start moved by 0.1 mm;
-    now about 1 cm). ``b`` keeps hard levels (it does not move); the joint histogram is built on
+    optimum by centimetres (the pairs of a simulated street moved a median 6.3 cm for a start moved
+    by 0.1 mm; now 0.7 cm: docs/design.md). ``b`` keeps hard levels (it does not move); the joint histogram is built on
     the pixels where ``b`` is lit and its empty column is the moving image's marginal minus them.
     The moving values are quantised to :data:`SUB_LEVELS` per bin, so the marginal is one
     OpenCV histogram."""
