@@ -50,10 +50,10 @@ SE_FLOOR_PX = (0.03, 0.03, 0.025)
 #: ... or this fraction of each axis's per-pair scatter, whichever is larger: on those drives the
 #: error of the estimate reached 1.2 times the per-pair scatter (a radar 3 m from the LiDAR and 1 m
 #: below it, in a parking lot), where the pixel floor alone left a converged estimate 5.8 cm off.
-#: 0.3 then; 0.4 since the MI cost is continuous (register._MiCost): that took out registration
-#: noise (the per-pair std 1.2-1.5 x smaller in Table 4) but not the bias the floor stands for (a
-#: country road with a rail on one side: 19 cm across it at an across-track standard error of
-#: 1.9 cm with 0.3), so the floor keeps its level in metres
+#: 0.4, not 0.3: the continuous MI cost (register._MiCost) has less registration noise in the
+#: scatter (Table 4's per-pair std 1.2-1.5 x smaller) and the same bias (a country road with a rail
+#: on one side: 19 cm across it, at an across-track standard error of 1.9 cm with 0.3;
+#: docs/design.md)
 SE_FLOOR_SCATTER = 0.4
 #: s, in quadrature on the time offset's standard error: the estimate takes in any along-track bias of
 #: the registrations that grows with the speed; on those drives it differed from the true offset by

@@ -227,14 +227,14 @@ def mutual_information(a: np.ndarray, b: np.ndarray, bins: int = 32, normalized:
     joint histogram (``bins`` <= 256 per axis, by OpenCV's calcHist: 5 x faster than numpy's
     bincount on 300 x 300); ``normalized``: (H(a) + H(b)) / H(a, b) (1 for independent images, 2
     for identical ones)."""
-    if not 2 <= bins <= 256:
-        raise ValueError(f"bins = {bins}: 2 .. 256")
     m = None if mask is None else (np.asarray(mask) != 0).astype(np.uint8)
     return _mi_of_levels(_levels(a, bins), _levels(b, bins), bins, normalized, m)
 
 
 def _levels(img: np.ndarray, bins: int) -> np.ndarray:
-    """Histogram bin (uint8, 0 .. bins - 1) of every pixel of a 2-D image in [0, 1]."""
+    """Histogram bin (uint8, 0 .. bins - 1, ``bins`` 2 .. 256) of every pixel of a 2-D image in [0, 1]."""
+    if not 2 <= bins <= 256:
+        raise ValueError(f"bins = {bins}: 2 .. 256")
     img = np.asarray(img, np.float32)
     if img.ndim != 2:
         raise ValueError(f"mutual_information takes 2-D images, not shape {img.shape}")
@@ -260,29 +260,27 @@ def _mi_of_levels(la: np.ndarray, lb: np.ndarray, bins: int, normalized: bool, m
 #: sub-levels per histogram bin in :class:`_MiCost`'s linear binning (a 16-bit histogram): a
 #: moving pixel's weight moves between its two bins in steps of 1/256
 SUB_LEVELS = 256
+#: the share of a sub-level's weight that goes to the upper of its two bins
+_UPPER_SHARE = (np.arange(SUB_LEVELS) + 0.5) / SUB_LEVELS
 
 
 class _MiCost:
     """-MI(warp(a, x, y, yaw), b) for a fixed ``b``, continuous in the pose: each pixel of the
     moving image counts in the two bins nearest its value, weighted linearly (a first-order
-    B-spline Parzen window, as in Thevenaz & Unser 2000), where hard bins (:func:`mutual_information`)
-    make the cost a staircase in which a change of the last bit of one warped pixel moves the
-    optimum by centimetres (the pairs of a simulated street moved a median 6.3 cm for a start moved
-    by 0.1 mm; now 0.7 cm: docs/design.md). ``b`` keeps hard levels (it does not move); the joint histogram is built on
-    the pixels where ``b`` is lit and its empty column is the moving image's marginal minus them.
-    The moving values are quantised to :data:`SUB_LEVELS` per bin, so the marginal is one
-    OpenCV histogram."""
+    B-spline Parzen window, as in Thevenaz & Unser 2000). Hard bins (:func:`mutual_information`)
+    make the cost a staircase on which a change of the last bit of one warped pixel moves the
+    optimum by centimetres (docs/design.md). ``b`` keeps hard levels (it does not move); the joint
+    histogram is built on the pixels where ``b`` is lit, and its empty column is the moving image's
+    marginal minus them. The moving values are quantised to :data:`SUB_LEVELS` per bin, so the
+    marginal is one OpenCV histogram."""
 
     def __init__(self, a, b, grid, bins, normalized):
-        if not 2 <= bins <= 256:
-            raise ValueError(f"bins = {bins}: 2 .. 256")
         self.a, self.grid, self.bins, self.normalized = a, grid, bins, normalized
         lb = _levels(b, bins).ravel()
         self.lit = np.flatnonzero(lb)
         self.lb_lit = lb[self.lit].astype(np.intp)
         self.n = lb.size
         self.h_b = _entropy(np.bincount(lb, minlength=bins) / self.n)
-        self.fraction = (np.arange(SUB_LEVELS) + 0.5) / SUB_LEVELS  # of a sub-level's weight in the upper bin
 
     def joint(self, moving: np.ndarray) -> np.ndarray:
         """The linearly binned joint histogram (bins x bins, pixel counts; rows: ``moving``, an
@@ -293,11 +291,11 @@ class _MiCost:
                     0.0)
         sub = (v * SUB_LEVELS).astype(np.uint16)
         h = cv2.calcHist([sub], [0], None, [bins * SUB_LEVELS], [0, bins * SUB_LEVELS]).reshape(bins, SUB_LEVELS)
-        upper = h.astype(np.float64) @ self.fraction  # weight each bin gives the next
+        upper = h.astype(np.float64) @ _UPPER_SHARE  # weight each bin gives the next
         marginal = h.sum(axis=1, dtype=np.float64) - upper
         marginal[1:] += upper[:-1]
         s = sub.ravel()[self.lit].astype(np.intp)
-        lower, f = s // SUB_LEVELS, self.fraction[s % SUB_LEVELS]
+        lower, f = s // SUB_LEVELS, _UPPER_SHARE[s % SUB_LEVELS]
         cells = lower * bins + self.lb_lit
         joint = np.bincount(cells, weights=1.0 - f, minlength=bins * bins)
         joint[bins:] += np.bincount(cells, weights=f, minlength=bins * bins)[:-bins]
