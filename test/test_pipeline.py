@@ -9,7 +9,7 @@ from radar_lidar_calib.config import defaults
 from radar_lidar_calib.datasets.recording import write_recording
 from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
 from radar_lidar_calib.datasets.sources import simulation_samples
-from radar_lidar_calib.pipeline import Calibrator
+from radar_lidar_calib.pipeline import REDRAWN, Calibrator
 from radar_lidar_calib.transforms import planar
 
 
@@ -109,11 +109,15 @@ def test_benchmark_calibration_rows_against_the_ground_truth(tmp_path):
 
 def test_a_short_recording_uses_its_bootstrap_pairs_too():
     """12 pairs: those that found the mounting (8 that agree, or more registrations when some did
-    not) are registered again, deskewed, and count."""
+    not), and those drawn before it was found (the last pairs of a recording come at once, when it
+    ends), are registered again, deskewed, and count."""
     sim = Simulation(SimConfig(scene="parking_lot", duration=3.25, seed=12))
     r = _calibrated(sim).result()
     assert r["pairs_total"] == 12 and 8 <= r["bootstrap_pairs"] <= 12, r["bootstrap_pairs"]
-    assert r["pairs_redrawn"] == r["bootstrap_pairs"] and r["pairs_used"] >= 11, r["pairs_total"]
+    raw = [p for p in r["pairs"] if p.get("reason", "").startswith(("bootstrap", "radar not deskewed"))]
+    assert all(p["reason"].endswith(REDRAWN) for p in raw), [p["reason"] for p in raw]  # each drawn again
+    assert len(raw) == r["pairs_redrawn"] >= r["bootstrap_pairs"] and len(r["pairs"]) == 12 + len(raw)
+    assert r["pairs_used"] >= 11, r["pairs_used"]
     assert not r["converged"]  # 12 pairs are fewer than the rule's 20
     truth = planar(sim.rig.T_lidar_radar)
     assert abs(r["x"] - truth[0]) < 0.15 and abs(r["y"] - truth[1]) < 0.1
