@@ -29,7 +29,7 @@ WINDOW = 256
 
 
 def moved_rows(rows: np.ndarray) -> np.ndarray:
-    """(n, 3) x, y, yaw of accepted rows (n, 7: x, y, yaw, vx, vy, wz, offset), each moved by its
+    """(n, 3) x, y, yaw of accepted rows (n, 10: x, y, yaw, vx, vy, wz, offset, range-bias sensitivity), each moved by its
     own motion to its offset's zero (the first-order motion model of :func:`.statistics.predict`)."""
     own = np.vstack([rows[:, :3].T, np.zeros(len(rows))])  # every row's theta: itself, tau 0
     return 2 * rows[:, :3] - predict(own, rows)

@@ -32,6 +32,7 @@ from .bev import BevGrid
 from .bootstrap import Bootstrap
 from .frontend import BevPair, MotionFrontEnd
 from .guard import MIN_LIT, lit_fraction, misfit_advice, translation_kept
+from .range_bias import range_bias_sensitivity
 from .register import Registration, mi_register, ncc, phase_register, warp
 from .statistics import TABLE_COLUMNS, Measurement, RunningStatistics, StatisticsConfig, padded_table
 
@@ -59,6 +60,9 @@ SE_FLOOR_SCATTER = 0.4
 #: the registrations that grows with the speed; on those drives it differed from the true offset by
 #: up to 4 ms (14 ms on a 12 s one) where x and y stayed within their standard errors
 TIME_OFFSET_FLOOR = 0.003
+#: m, one standard deviation: how long the radar may read the ranges of the structure it registers on
+#: (slant range of objects lower than the radar, an elevation beam, the bins' rounding; :mod:`.range_bias`)
+RANGE_BIAS = 0.1
 #: s: the compensated time offset follows the estimate when they differ by more than this
 COMPENSATION_STEP = 0.002
 
@@ -72,7 +76,7 @@ def statistics_config(params: dict, time_offset: bool = True) -> StatisticsConfi
                             time_offset=float(params.get("calibration.time_offset", 0.0)),
                             time_offset_window=float(params.get("calibration.time_offset_window", 0.1)),
                             floor=floor, floor_scatter=SE_FLOOR_SCATTER, time_offset_floor=TIME_OFFSET_FLOOR,
-                            require_motion=True)
+                            range_bias=RANGE_BIAS, require_motion=True)
 
 
 class Start(NamedTuple):
@@ -292,6 +296,7 @@ class Calibrator:
         self.last_translated = radar
         lidar = pair.lidar_bev
         m = self._measurement(pair, x, y, yaw, score)
+        m.bias_x, m.bias_y, m.bias_yaw = (float(v) for v in range_bias_sensitivity(lidar, self.grid))
         if self.bootstrap is not None:  # the radar not yet deskewed: these pairs only find the mounting
             self.bootstrap.add(dataclasses.replace(m))
             m.accepted, m.reason = False, "bootstrap (radar not deskewed yet)"
@@ -379,7 +384,7 @@ class Calibrator:
         return {"estimate": [float(v) for v in self.stats.estimate],
                 "time_offset": self.stats.time_offset, "time_offset_compensated": float(self.frontend.time_offset),
                 "bootstrap_estimate": None if self.boot_estimate is None else [float(v) for v in self.boot_estimate],
-                "measurements": self.stats.table(),  # (n, 10): TABLE_COLUMNS
+                "measurements": self.stats.table(),  # (n, 13): TABLE_COLUMNS
                 "bootstrap_measurements": self.bootstrap.table() if self.bootstrap is not None
                 else np.zeros((0, len(TABLE_COLUMNS))),
                 "bootstrap_pairs": self._outside() + self.restored["outside"],  # every pair outside the statistics
@@ -428,9 +433,8 @@ class Calibrator:
     @staticmethod
     def _measurements(rows) -> list[Measurement]:
         """Saved rows as measurements: accepted or rejected as decided (``accepted`` nan: not decided)."""
-        return [Measurement(t, x, y, yaw, score, ok == 1, "rejected before the restart" if ok == 0 else "",
-                            vx, vy, wz, offset)
-                for t, x, y, yaw, score, ok, vx, vy, wz, offset in padded_table(rows).tolist()]
+        return [Measurement(t, x, y, yaw, score, ok == 1, "rejected before the restart" if ok == 0 else "", *rest)
+                for t, x, y, yaw, score, ok, *rest in padded_table(rows).tolist()]
 
     # ------------------------------------------------------------------ output
 
@@ -458,6 +462,7 @@ class Calibrator:
             "child_frame": str(self.params.get("radar_frame", "radar")),
             "mean": dict(zip(("x", "y", "yaw"), s["mean"])),
             "standard_error": dict(zip(("x", "y", "yaw"), s["standard_error"])),
+            "range_bias_sensitivity": s["range_bias_sensitivity"],
             "method": self.method, "deskew_modes": dict(self.modes),
             "bootstrap_pairs": self._bootstrap_count(),
             "pairs_redrawn": self._redrawn_count(),

@@ -23,7 +23,7 @@ from .config import write_text_atomic
 from .errors import ConfigError
 from .statistics import TABLE_COLUMNS, padded_table
 
-VERSION = 3
+VERSION = 4
 _ACCEPTED = TABLE_COLUMNS.index("accepted")
 _ROW = ",".join(["%d" if k == _ACCEPTED else "%r" for k in range(len(TABLE_COLUMNS))]) + "\n"  # repr: exact
 _ROWS_PER_FORMAT = 4096
@@ -57,7 +57,7 @@ def _clean(value):
 
 
 def measurement_text(table: np.ndarray, indent: str = "  ") -> str:
-    """The rows of ``table`` ((n, 10), :data:`~.statistics.TABLE_COLUMNS`) as comma-separated lines,
+    """The rows of ``table`` ((n, 13), :data:`~.statistics.TABLE_COLUMNS`) as comma-separated lines,
     each float exact (its repr), ``accepted`` as 0 / 1."""
     table = np.asarray(table, float).reshape(-1, len(TABLE_COLUMNS))
     row = indent + _ROW
@@ -67,7 +67,7 @@ def measurement_text(table: np.ndarray, indent: str = "  ") -> str:
 
 def write_state(path: str | Path, result: dict, state: dict) -> Path:
     """Write the state (``Calibrator.result()`` without its pair list, plus ``Calibrator.state()``,
-    whose ``measurements`` is the (n, 10) table)."""
+    whose ``measurements`` is the (n, 13) table)."""
     summary = {k: v for k, v in result.items() if k != "pairs"}
     cmd = None
     if all(result.get(k) is not None and math.isfinite(result[k]) for k in ("x", "y", "yaw")):
@@ -85,7 +85,7 @@ def write_state(path: str | Path, result: dict, state: dict) -> Path:
 
 
 def _measurement_table(doc: dict, key: str = "measurements") -> np.ndarray:
-    """The (n, 10) rows of block ``key`` of a state file of any version (version 1: measurements only)."""
+    """The (n, 13) rows of block ``key`` of a state file of any version (version 1: measurements only)."""
     if doc.get("version") == 1:  # YAML lists: stamp, x, y, yaw, score[, accepted]
         rows = doc["state"].get(key, [])
         if not isinstance(rows, list):
@@ -95,7 +95,7 @@ def _measurement_table(doc: dict, key: str = "measurements") -> np.ndarray:
                 raise ValueError(f"measurement {row!r}")
         return padded_table(np.array([[np.nan if v is None else float(v) for v in row] for row in rows], float).reshape(
             -1, len(rows[0]) if rows else 6))
-    columns = {2: TABLE_COLUMNS[:6], VERSION: TABLE_COLUMNS}.get(doc.get("version"))
+    columns = {2: TABLE_COLUMNS[:6], 3: TABLE_COLUMNS[:10], VERSION: TABLE_COLUMNS}.get(doc.get("version"))
     if columns is None:
         raise ValueError(f"version {doc.get('version')!r}")
     if tuple(doc.get("measurement_columns", ())) != columns:
@@ -128,7 +128,7 @@ def move_aside(path: str | Path) -> Path:
 
 def read_state(path: str | Path) -> dict | None:
     """The saved ``Calibrator.state()`` (None when the file does not exist), its ``measurements``
-    an (n, 10) array of :data:`~.statistics.TABLE_COLUMNS`; a file that is not a state file is a
+    an (n, 13) array of :data:`~.statistics.TABLE_COLUMNS`; a file that is not a state file is a
     :class:`~.errors.ConfigError` naming it."""
     path = Path(path)
     if not path.exists():

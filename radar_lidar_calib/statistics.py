@@ -26,6 +26,9 @@ shows it as a large along-track variance instead of a number it does not have.
   bias that no number of pairs averages away, ``floor`` (m, m, rad) or ``floor_scatter`` times the
   axis's per-pair scatter (its robust scale), whichever is larger: the same disagreement between
   the two sensors' images that scatters the pairs biases their mean, by up to about the scatter.
+  And the radar's range bias: ``range_bias^2 s s^T``, ``s`` the pairs' mean range-bias sensitivity
+  (:func:`range_bias_shift`), near 0 where structure surrounds the vehicle, large across the track
+  where it lies on one side.
 - ``mean`` / ``std`` (Table 4): of the accepted measurements moved to the estimated ``tau``.
 - **converged** (documented rule): at least ``min_pairs`` accepted, the standard errors below
   ``converge_se`` (2 cm, 2 cm, 0.1 deg), the estimate steady over the last ``stable_pairs``
@@ -73,7 +76,9 @@ def robust_estimate(values: np.ndarray) -> np.ndarray:
 class Measurement:
     """One pair's estimate of T_lidar_radar: stamp (s), x, y (m), yaw (rad), score; the LiDAR's
     planar twist at the pair's time (vx, vy m/s in the LiDAR frame, wz rad/s; nan: unknown) and the
-    time offset (s) the pair was compensated with; whether it was accepted, and why not."""
+    time offset (s) the pair was compensated with; whether it was accepted, and why not; how its
+    registration moves per metre the radar reads long (bias_x, bias_y m/m, bias_yaw rad/m:
+    :func:`~.range_bias.range_bias_sensitivity`)."""
 
     stamp: float
     x: float
@@ -86,12 +91,17 @@ class Measurement:
     vy: float = float("nan")
     wz: float = float("nan")
     offset: float = 0.0
+    bias_x: float = 0.0
+    bias_y: float = 0.0
+    bias_yaw: float = 0.0
 
     def to_dict(self) -> dict:
         twist = {k: getattr(self, k) for k in ("vx", "vy", "wz") if np.isfinite(getattr(self, k))}
         return {"stamp": self.stamp, "x": self.x, "y": self.y, "yaw": self.yaw, "score": self.score,
                 "accepted": self.accepted, **({"reason": self.reason} if self.reason else {}), **twist,
-                **({"time_offset": self.offset} if self.offset else {})}
+                **({"time_offset": self.offset} if self.offset else {}),
+                **({"range_bias_sensitivity": [self.bias_x, self.bias_y, self.bias_yaw]}
+                   if self.bias_x or self.bias_y or self.bias_yaw else {})}
 
 
 @dataclass
@@ -108,6 +118,7 @@ class StatisticsConfig:
     floor: tuple = (0.0, 0.0, 0.0)    # m, m, rad: added in quadrature to the standard errors ...
     floor_scatter: float = 0.0        # ... or this fraction of each axis's per-pair scatter, if larger
     time_offset_floor: float = 0.0    # s: added in quadrature to the time offset's standard error
+    range_bias: float = 0.0           # m: how long the radar may read its ranges (1 sd), see covariance()
     hac_lags: int = 0                 # neighbours in the Newey-West covariance (0: 4 (n / 100)^(2/9))
     huber: float = 2.0                # the Huber threshold on a measurement's RMS standardised residual
     require_motion: bool = False      # converged only when most pairs' motion (twist) is known
@@ -134,14 +145,17 @@ def _with_room(rows: np.ndarray, used: int, n: int) -> np.ndarray:
 
 
 #: the columns of :meth:`RunningStatistics.table` (and of the state file's measurements)
-TABLE_COLUMNS = ("stamp", "x", "y", "yaw", "score", "accepted", "vx", "vy", "wz", "offset")
-_ACCEPTED_COLUMNS = ("x", "y", "yaw", "vx", "vy", "wz", "offset")
+TABLE_COLUMNS = ("stamp", "x", "y", "yaw", "score", "accepted", "vx", "vy", "wz", "offset", "bias_x", "bias_y",
+                 "bias_yaw")
+_ACCEPTED_COLUMNS = ("x", "y", "yaw", "vx", "vy", "wz", "offset", "bias_x", "bias_y", "bias_yaw")
+_BIAS = slice(7, 10)  # the range-bias sensitivity in an accepted row
 
 
 def padded_table(rows) -> np.ndarray:
     """Measurement rows with fewer columns (older state files: 5 without the decisions, 6 without the
-    twist) as :data:`TABLE_COLUMNS` rows: ``accepted`` nan when missing (to be gated again), the
-    twist and offset 0 (such a measurement carries no time-offset term, as it was taken)."""
+    twist, 10 without the range-bias sensitivity) as :data:`TABLE_COLUMNS` rows: ``accepted`` nan
+    when missing (to be gated again), the twist and offset 0 (such a measurement carries no
+    time-offset term, as it was taken), the sensitivity 0 (unknown: no range-bias term)."""
     rows = np.asarray(rows, float)
     k = rows.shape[-1] if rows.size else len(TABLE_COLUMNS)
     rows = rows.reshape(-1, k)
@@ -166,7 +180,7 @@ class Fit:
 
 def predict(theta: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """The measurements (n, 3) that ``theta`` = (x, y, yaw, tau) predicts for pairs with
-    :data:`_ACCEPTED_COLUMNS` ``rows`` (n, 7; unknown twists count as none)."""
+    :data:`_ACCEPTED_COLUMNS` ``rows`` (n, 10; unknown twists count as none)."""
     x, y, yaw, tau = theta
     vx, vy, wz = (np.nan_to_num(rows[:, k]) for k in (3, 4, 5))
     d = tau - rows[:, 6]
@@ -253,7 +267,7 @@ def _sandwich(f: Fit, rows: np.ndarray, config: StatisticsConfig, free: slice, p
 
 
 def fit(rows: np.ndarray, config: StatisticsConfig, iterations: int = 12) -> Fit:
-    """The robust regression (see the module docstring) over accepted ``rows`` (n, 7:
+    """The robust regression (see the module docstring) over accepted ``rows`` (n, 10:
     :data:`_ACCEPTED_COLUMNS`, in time order), from their medians.
 
     **Observability.** The time offset is estimated only once the pairs' motion tells it: from
@@ -298,9 +312,23 @@ def covariance(f: Fit, rows: np.ndarray, config: StatisticsConfig) -> np.ndarray
             sens = np.r_[-np.linalg.pinv(H[:3, :3]) @ H[:3, 3], 1.0]  # d (x, y, yaw, tau) / d tau
             cov += np.outer(sens, sens) * window_var
     cov[:3, :3] += np.diag(se_floor(config, f.scale) ** 2)
+    shift = float(config.range_bias) * range_bias_shift(f, rows)
+    cov[:3, :3] += np.outer(shift, shift)
     if f.time_offset_observable:
         cov[3, 3] += float(config.time_offset_floor) ** 2
     return cov
+
+
+def range_bias_shift(f: Fit, rows: np.ndarray) -> np.ndarray:
+    """(3,) how the estimate moves (m, m, rad) per metre the radar reads long: the pairs' range-bias
+    sensitivities, averaged with their weights in the fit. It adds ``range_bias^2 s s^T`` to the
+    covariance, which no number of pairs narrows: the same structure on the same side biases every
+    pair alike (:mod:`.range_bias`); pairs with structure on the other side (the road driven back)
+    cancel it."""
+    if not len(rows) or rows.shape[1] < _BIAS.stop:  # rows without it (made by hand): no such term
+        return np.zeros(3)
+    w = np.asarray(f.weights, float)
+    return (w[:, None] * rows[:, _BIAS]).sum(axis=0) / max(float(w.sum()), 1e-12)
 
 
 def se_floor(config: StatisticsConfig, scale: np.ndarray) -> np.ndarray:
@@ -311,11 +339,12 @@ def se_floor(config: StatisticsConfig, scale: np.ndarray) -> np.ndarray:
 
 
 def unconverged_advice(fitted: int, se: np.ndarray, drift: np.ndarray | None, config: StatisticsConfig,
-                       scale: np.ndarray | None = None) -> str:
+                       scale: np.ndarray | None = None, one_sided: np.ndarray | None = None) -> str:
     """Why an estimate of ``fitted`` pairs is not converged: too few pairs, standard errors ``se``
     (m, m, rad) above ``converge_se`` (for good where their floor, :func:`se_floor` of the per-pair
-    ``scale``, is above it: more pairs of the same kind do not narrow that), or an estimate that
-    moved by ``drift`` (m, m, rad; None: too few fits yet) over the last ``stable_pairs`` fits."""
+    ``scale``, is above it, or the range-bias term ``one_sided`` (m, m, rad: ``range_bias`` x
+    :func:`range_bias_shift`) is: more pairs of the same kind do not narrow those), or an estimate
+    that moved by ``drift`` (m, m, rad; None: too few fits yet) over the last ``stable_pairs`` fits."""
     limits = np.asarray(config.converge_se)
 
     def named(values, which):
@@ -323,12 +352,13 @@ def unconverged_advice(fitted: int, se: np.ndarray, drift: np.ndarray | None, co
                          for n, v, o in zip(("x", "y", "yaw"), (*values[:2], np.degrees(values[2])), which) if o)
 
     over = se >= limits
-    floored = over & (se_floor(config, np.zeros(3) if scale is None else scale) >= limits)
+    sided = over & ((np.zeros(3) if one_sided is None else np.asarray(one_sided, float)) >= limits)
+    floored = over & ~sided & (se_floor(config, np.zeros(3) if scale is None else scale) >= limits)
     why = []
     if fitted < config.min_pairs:
         why.append(f"{fitted} of the {config.min_pairs} pairs it needs")
-    if np.any(over & ~floored):
-        why.append(f"standard errors {named(se, over & ~floored)} above {100 * limits[0]:.0f} cm, "
+    if np.any(over & ~floored & ~sided):
+        why.append(f"standard errors {named(se, over & ~floored & ~sided)} above {100 * limits[0]:.0f} cm, "
                    f"{100 * limits[1]:.0f} cm, {np.degrees(limits[2]):.1f} deg: more pairs (driving on, with "
                    "turns and changes of speed, past structure) narrow them")
     if np.any(floored):
@@ -336,6 +366,12 @@ def unconverged_advice(fitted: int, se: np.ndarray, drift: np.ndarray | None, co
                    f"scatter by {named(scale, floored)} a pair, and {config.floor_scatter:g} of that stands for "
                    "their bias, which more pairs of the same place do not narrow: drive where there is more "
                    "structure (buildings, poles, parked cars)")
+    if np.any(sided):
+        why.append(f"standard errors {named(se, sided)} cannot fall below the limits here: the structure lies on "
+                   f"one side, so a radar that reads its ranges long (low objects such as rails, kerbs and cars "
+                   f"are drawn up to about {100 * config.range_bias:.0f} cm farther out) would move the estimate by "
+                   f"{named(one_sided, sided)}: drive the same road the other way too, or where structure "
+                   "surrounds the vehicle")
     if drift is not None and np.any(drift >= limits):
         why.append(f"the estimate still moves ({named(drift, drift >= limits)} over the last "
                    f"{config.stable_pairs} fits)")
@@ -418,7 +454,7 @@ class RunningStatistics:
 
     @staticmethod
     def _row(m: Measurement) -> np.ndarray:
-        return np.array([m.x, m.y, m.yaw, m.vx, m.vy, m.wz, m.offset], float)
+        return np.array([m.x, m.y, m.yaw, m.vx, m.vy, m.wz, m.offset, m.bias_x, m.bias_y, m.bias_yaw], float)
 
     def _refit(self) -> None:
         # from the medians each time, not from the last fit: the estimate is a function of the
@@ -432,15 +468,16 @@ class RunningStatistics:
         n, k = self._total, len(ms)
         self._table = _with_room(self._table, n, n + k)
         self._table[n: n + k] = np.array([(m.stamp, m.x, m.y, m.yaw, m.score, float(m.accepted), m.vx, m.vy, m.wz,
-                                           m.offset) for m in ms], float).reshape(k, len(TABLE_COLUMNS))
+                                           m.offset, m.bias_x, m.bias_y, m.bias_yaw) for m in ms],
+                                         float).reshape(k, len(TABLE_COLUMNS))
         self._reasons.update((n + i, m.reason) for i, m in enumerate(ms) if m.reason)
         self._total = n + k
 
     @property
     def measurements(self) -> list[Measurement]:
         """Every measurement taken in, in order, made from the rows (new objects: O(n))."""
-        return [Measurement(t, x, y, yaw, score, bool(ok), self._reasons.get(i, ""), vx, vy, wz, offset)
-                for i, (t, x, y, yaw, score, ok, vx, vy, wz, offset) in enumerate(self._table[: self._total].tolist())]
+        return [Measurement(t, x, y, yaw, score, bool(ok), self._reasons.get(i, ""), *rest)
+                for i, (t, x, y, yaw, score, ok, *rest) in enumerate(self._table[: self._total].tolist())]
 
     @property
     def total(self) -> int:
@@ -454,7 +491,7 @@ class RunningStatistics:
 
     def table(self) -> np.ndarray:
         """Every measurement as a row of :data:`TABLE_COLUMNS` (stamp s, x m, y m, yaw rad, score,
-        accepted 1/0, vx vy m/s, wz rad/s, offset s), in order: a copy, O(n) with no Python object per
+        accepted 1/0, vx vy m/s, wz rad/s, offset s, range-bias sensitivity m/m m/m rad/m), in order: a copy, O(n) with no Python object per
         row (the state file's)."""
         return self._table[: self._total].copy()
 
@@ -471,7 +508,7 @@ class RunningStatistics:
 
     @property
     def accepted(self) -> np.ndarray:
-        """The accepted measurements' rows (n, 7): x, y, yaw, vx, vy, wz, offset (a copy)."""
+        """The accepted measurements' rows (n, 10): :data:`_ACCEPTED_COLUMNS` (a copy)."""
         return self._values[: self._used].copy()
 
     @property
@@ -508,7 +545,7 @@ class RunningStatistics:
                     "covariance": np.full((3, 3), np.nan).tolist(), "time_offset": float(c.time_offset),
                     "time_offset_std": np.nan, "covariance_with_time_offset": np.full((4, 4), np.nan).tolist(),
                     "time_offset_in_window": True, "time_offset_observable": False, "motion_known": 0.0,
-                    "converged": False}
+                    "converged": False, "range_bias_sensitivity": nan3}
         f = self._fit
         if self._summary is None:  # the O(n) part, once per fit
             rows = self._values[: self._fitted]
@@ -543,11 +580,12 @@ class RunningStatistics:
             advice.append(f"the time offset {1e3 * tau:+.1f} ms lies outside calibration.time_offset +- "
                           f"calibration.time_offset_window ({1e3 * c.time_offset:+.1f} +- "
                           f"{1e3 * c.time_offset_window:.0f} ms): check the clocks, or widen the window")
+        shift = range_bias_shift(f, self._values[: self._fitted])
         if not converged and not advice:
-            advice.append(unconverged_advice(self._fitted, se, drift, c, f.scale))
+            advice.append(unconverged_advice(self._fitted, se, drift, c, f.scale, c.range_bias * np.abs(shift)))
         return {**out, "estimate": f.theta[:3].tolist(), "mean": list(mean), "std": std.tolist(),
                 "standard_error": se.tolist(), "covariance": cov4[:3, :3].tolist(),
                 "time_offset": tau, "time_offset_std": tau_std, "covariance_with_time_offset": cov4.tolist(),
                 "time_offset_in_window": in_window, "time_offset_observable": bool(f.time_offset_observable),
-                "motion_known": known, "converged": converged,
+                "motion_known": known, "converged": converged, "range_bias_sensitivity": shift.tolist(),
                 "advice": "; ".join(advice)}

@@ -18,9 +18,9 @@ from radar_lidar_calib.config import defaults, write_param_file  # noqa: E402
 from radar_lidar_calib.datasets.recording import write_recording  # noqa: E402
 from radar_lidar_calib.datasets.simulator import SimConfig, Simulation  # noqa: E402
 from radar_lidar_calib.errors import ConfigError  # noqa: E402
-from radar_lidar_calib.pipeline import Calibrator  # noqa: E402
-from radar_lidar_calib.state_file import read_state, write_state  # noqa: E402
-from radar_lidar_calib.statistics import Measurement  # noqa: E402
+from radar_lidar_calib.pipeline import RANGE_BIAS, Calibrator  # noqa: E402
+from radar_lidar_calib.state_file import VERSION, read_state, write_state  # noqa: E402
+from radar_lidar_calib.statistics import TABLE_COLUMNS, Measurement  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 BIN = Path(sys.executable).parent
@@ -128,7 +128,8 @@ def test_state_file_round_trip_restores_the_statistics(tmp_path):
         wild = k in (12, 30, 31)  # outside the gate: rejected online, and must stay rejected
         cal.stats.add(Measurement(float(k), 0.2 + 0.01 * rng.normal() + 3.0 * wild, 0.02 + 0.01 * rng.normal(),
                                   -3.12 + 0.001 * rng.normal(), 0.3, vx=-10.0 + rng.normal(), vy=0.1 * rng.normal(),
-                                  wz=0.01 * rng.normal(), offset=0.001 * (k > 40)))
+                                  wz=0.01 * rng.normal(), offset=0.001 * (k > 40), bias_x=0.01 * rng.normal(),
+                                  bias_y=0.05 + 0.01 * rng.normal(), bias_yaw=1e-4 * rng.normal()))
     cal.stats.add(Measurement(60.0, float("nan"), 0.0, 0.0, 0.3))  # not finite: rejected, and kept as such
     path = write_state(tmp_path / "state.yaml", cal.result(), cal.state())
     r = cal.result()
@@ -137,7 +138,7 @@ def test_state_file_round_trip_restores_the_statistics(tmp_path):
                          "--frame-id lidar --child-frame-id radar")
     saved = read_state(path)
     table = cal.stats.table()  # every float comes back exactly, the NaN as NaN
-    assert saved["measurements"].shape == (61, 10) and np.array_equal(saved["measurements"], table, equal_nan=True)
+    assert saved["measurements"].shape == (61, 13) and np.array_equal(saved["measurements"], table, equal_nan=True)
     again = Calibrator(params)
     again.restore(saved)
     a = cal.result()
@@ -146,6 +147,20 @@ def test_state_file_round_trip_restores_the_statistics(tmp_path):
         assert b["x"] == a["x"] and b["yaw"] == a["yaw"] and b["std"] == a["std"]
         assert b["time_offset"] == a["time_offset"] and b["covariance_with_time_offset"] == a["covariance_with_time_offset"]
         assert b["covariance"] == a["covariance"] and b["converged"] == a["converged"] is True
+    # version 3 (no range-bias sensitivity): the same estimate, without the range-bias term
+    columns = "measurement_columns: [" + ", ".join(TABLE_COLUMNS) + "]"
+    v3 = tmp_path / "v3.yaml"
+    v3.write_text(path.read_text().replace(f"version: {VERSION}", "version: 3").replace(
+        columns, "measurement_columns: [" + ", ".join(TABLE_COLUMNS[:10]) + "]").split("measurements: |")[0]
+        + "measurements: |\n" + "".join("  " + ",".join(repr(v) for v in row[:5]) + f",{int(row[5])},"
+                                        + ",".join(repr(v) for v in row[6:10]) + "\n" for row in table.tolist()))
+    before = Calibrator(params)
+    before.restore(read_state(v3))
+    b3 = before.result()
+    assert b3["pairs_used"] == 57 and (b3["x"], b3["y"], b3["yaw"]) == (a["x"], a["y"], a["yaw"])
+    assert a["range_bias_sensitivity"][1] > 0.04 and b3["range_bias_sensitivity"] == [0.0, 0.0, 0.0]
+    assert b3["covariance"][1][1] == pytest.approx(a["covariance"][1][1] - (RANGE_BIAS * a["range_bias_sensitivity"][1])
+                                                   ** 2, rel=1e-3)
     # older versions (1: YAML lists, with and without the decisions; 2: no twist) restore as measurements
     # without a time-offset term: as a calibration of those rows alone gives
     plain = Calibrator(params)
@@ -161,8 +176,8 @@ def test_state_file_round_trip_restores_the_statistics(tmp_path):
         older.append(Calibrator(params))
         older[-1].restore(read_state(old))
     v2 = tmp_path / "v2.yaml"
-    v2.write_text(path.read_text().replace("version: 3", "version: 2").replace(
-        "measurement_columns: [stamp, x, y, yaw, score, accepted, vx, vy, wz, offset]",
+    v2.write_text(path.read_text().replace(f"version: {VERSION}", "version: 2").replace(
+        columns,
         "measurement_columns: [stamp, x, y, yaw, score, accepted]").split("measurements: |")[0]
         + "measurements: |\n" + "".join("  " + ",".join(repr(v) for v in row[:5]) + f",{int(row[5])}\n"
                                        for row in table.tolist()))

@@ -348,6 +348,39 @@ def test_the_floors_are_added_in_quadrature():
     assert cov[3, 3] == pytest.approx(without[3, 3] + 0.003 ** 2, rel=1e-9)
 
 
+def test_structure_on_one_side_keeps_the_across_track_error_open():
+    """Pairs that would converge: with every pair's structure on one side (a range-bias sensitivity
+    of 0.5 across the track) the covariance takes (range_bias x 0.5)^2 across it, exactly, which 150
+    pairs do not narrow; the estimate is not converged and the advice says why and what to do. The
+    same road driven back (the sensitivity flipping sign halfway) cancels it, and converges."""
+    from radar_lidar_calib.statistics import covariance, fit
+
+    truth = np.array([0.2, 0.02, np.radians(-178.8)])
+    t = np.arange(150) * 0.25
+    speeds, rates = 10 + 2.5 * np.sin(t / 4), 0.25 * np.sin(t / 3)
+    ms = _pairs_with_motion(np.random.default_rng(5), 150, speeds, rates, truth, 0.0, noise=(0.02, 0.02, 0.001))
+    config = StatisticsConfig(range_bias=0.1)
+    runs = {}
+    for name, sides in (("plain", np.zeros(150)), ("one side", np.full(150, 0.5)),
+                        ("both ways", np.where(np.arange(150) < 75, 0.5, -0.5))):
+        stats = RunningStatistics(config)
+        for m, s in zip(ms, sides):
+            stats.add(Measurement(m.stamp, m.x, m.y, m.yaw, m.score, vx=m.vx, vy=m.vy, wz=m.wz, bias_y=float(s)))
+        runs[name] = stats
+    plain, sided, both = (runs[k].summary() for k in ("plain", "one side", "both ways"))
+    assert plain["converged"] and both["converged"] and plain["range_bias_sensitivity"] == [0.0, 0.0, 0.0]
+    assert sided["estimate"] == plain["estimate"]  # the estimate is the same; only its uncertainty is not
+    rows = runs["one side"].accepted
+    f = fit(rows, config)
+    bare = covariance(f, rows, StatisticsConfig())
+    assert np.allclose(covariance(f, rows, config), bare + np.diag([0.0, 0.05 ** 2, 0.0, 0.0]), rtol=1e-12, atol=0)
+    assert sided["range_bias_sensitivity"][1] == pytest.approx(0.5) and sided["standard_error"][1] > 0.05
+    assert not sided["converged"] and "standard errors y" in sided["advice"]
+    assert "the structure lies on one side" in sided["advice"] and "drive the same road the other way too" \
+        in sided["advice"] and "would move the estimate by y 5.0 cm" in sided["advice"]
+    assert abs(both["range_bias_sensitivity"][1]) < 0.01
+
+
 def test_an_unobservable_offset_carries_its_window_into_the_along_track_axis():
     """A forward LiDAR at one speed: x_i = x - v (tau - offset), so x moves by +v per second of
     offset. The window's variance w^2 goes into x as v^2 w^2, with covariance v w^2; y, which the
