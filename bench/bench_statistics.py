@@ -4,7 +4,7 @@ the convergence check, /diagnostics), CPU ms per pair, averaged over ``--pairs``
 ``n`` (and one more) were loaded from a state file's worth of measurements (varying speed and turn rate, the
 time offset estimated, the node's statistics settings); and what glibc's malloc holds in use
 (mallinfo2, native memory included) per pair over them, with the shipped 128 kB mmap threshold.
-After the first 1 024 pairs that is the two row arrays' 136 bytes a pair and their room to grow:
+After the first 1 024 pairs that is the two row arrays' 184 bytes a pair and their room to grow:
 before, numpy's cache of freed buffers under 1 kB (7 of each size) fills as the fits' n-byte
 temporaries sweep through the sizes, to about 4 MB (``--sweep`` shows it on its own).
 

@@ -60,8 +60,8 @@ SE_FLOOR_SCATTER = 0.4
 #: the registrations that grows with the speed; on those drives it differed from the true offset by
 #: up to 4 ms (14 ms on a 12 s one) where x and y stayed within their standard errors
 TIME_OFFSET_FLOOR = 0.003
-#: m, one standard deviation: how long the radar may read the ranges of the structure it registers on
-#: (slant range of objects lower than the radar, an elevation beam, the bins' rounding; :mod:`.range_bias`)
+#: m, one standard deviation: the bias of the radar's ranges to the structure it registers on, long or
+#: short (slant range of objects lower than the radar, a wide beam on surfaces seen obliquely; :mod:`.range_bias`)
 RANGE_BIAS = 0.1
 #: s: the compensated time offset follows the estimate when they differ by more than this
 COMPENSATION_STEP = 0.002

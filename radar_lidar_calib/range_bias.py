@@ -1,17 +1,21 @@
-"""How a pair's registration moves when the radar reads its ranges long.
+"""How a pair's registration moves when the radar's ranges are biased (long or short).
 
-A spinning radar measures slant range, and forward propagation draws it as ground range: an object
-lower than the radar (a guard rail, a kerb, a car's body) at ground distance ``d`` and ``dz`` below
-it is drawn about ``dz^2 / (2 d)`` farther out (15 cm for a rail 1.4 m below a radar 7 m away); a
-beam wide in elevation and the range bins' rounding add more. Where structure surrounds the
-vehicle these radial shifts cancel in the translation; where it lies on one side only (a rail
-along a country road, a row of parked cars) the translation across it takes the whole shift, and
-averaging more pairs of the same road does not remove it.
+A spinning radar draws a structure where its echo comes from, and that is not always where the
+LiDAR sees it. Forward propagation draws slant range as ground range: an object lower than the
+radar (a guard rail, a kerb, a car's body) at ground distance ``d`` and ``dz`` below it is drawn
+about ``dz^2 / (2 d)`` farther out (15 cm for a rail 1.4 m below a radar 7 m away). A beam wide in
+azimuth returns first from the nearest part of a surface seen obliquely, which draws that surface
+nearer (a rail 7.2 m to the side, 14 m away along the beam, by about 0.4 m at a 2 deg beam). Where
+structure surrounds the vehicle these radial shifts cancel in the translation; where it lies on
+one side only (a rail along a country road, a row of parked cars) the translation across it takes
+them, and averaging more pairs of the same road does not remove them.
 
 :func:`range_bias_sensitivity` is that shift for one pair: the least-squares response of
 T_lidar_radar = (x, y, yaw) to every structure of the LiDAR BEV moved 1 m radially outward from the
-sensor (m, m, rad per m). About 0 in a street with buildings on both sides, near 1 across the
-track beside a single wall. The statistics turn its mean into a standard error that no number of
+sensor (m, m, rad per m): the registration moves by it per metre the radar reads short, by minus
+it per metre long. About
+0 in a street with buildings on both sides, 0.3 beside one long straight wall, 0.4-0.75 on the
+simulator's one-sided drives. The statistics turn its mean into a standard error that no number of
 pairs narrows (:func:`~.statistics.covariance`).
 """
 from __future__ import annotations
@@ -43,7 +47,7 @@ def _directions(grid: BevGrid) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
 
 
 def range_bias_sensitivity(lidar_bev: np.ndarray, grid: BevGrid) -> np.ndarray:
-    """(3,) d(x, y, yaw) / d(range bias): m, m, rad per metre the radar reads long, from the LiDAR
+    """(3,) how far the registration moves (m, m, rad) per metre the radar reads short, from the LiDAR
     BEV's structure (its gradients, smoothed by SMOOTHING px) beyond MIN_RADIUS; zeros for an image
     without structure. Gauss-Newton on the image: each cell's gradient ``g`` gives the pose
     Jacobian ``J = (g_x, g_y, g x p)`` and the radial shift's image change ``g . u``; the answer is

@@ -77,7 +77,7 @@ class Measurement:
     """One pair's estimate of T_lidar_radar: stamp (s), x, y (m), yaw (rad), score; the LiDAR's
     planar twist at the pair's time (vx, vy m/s in the LiDAR frame, wz rad/s; nan: unknown) and the
     time offset (s) the pair was compensated with; whether it was accepted, and why not; how its
-    registration moves per metre the radar reads long (bias_x, bias_y m/m, bias_yaw rad/m:
+    registration moves per metre the radar reads short (bias_x, bias_y m/m, bias_yaw rad/m:
     :func:`~.range_bias.range_bias_sensitivity`)."""
 
     stamp: float
@@ -118,7 +118,7 @@ class StatisticsConfig:
     floor: tuple = (0.0, 0.0, 0.0)    # m, m, rad: added in quadrature to the standard errors ...
     floor_scatter: float = 0.0        # ... or this fraction of each axis's per-pair scatter, if larger
     time_offset_floor: float = 0.0    # s: added in quadrature to the time offset's standard error
-    range_bias: float = 0.0           # m: how long the radar may read its ranges (1 sd), see covariance()
+    range_bias: float = 0.0           # m: the radar's range bias believed (1 sd, long or short), see covariance()
     hac_lags: int = 0                 # neighbours in the Newey-West covariance (0: 4 (n / 100)^(2/9))
     huber: float = 2.0                # the Huber threshold on a measurement's RMS standardised residual
     require_motion: bool = False      # converged only when most pairs' motion (twist) is known
@@ -320,7 +320,7 @@ def covariance(f: Fit, rows: np.ndarray, config: StatisticsConfig) -> np.ndarray
 
 
 def range_bias_shift(f: Fit, rows: np.ndarray) -> np.ndarray:
-    """(3,) how the estimate moves (m, m, rad) per metre the radar reads long: the pairs' range-bias
+    """(3,) how the estimate moves (m, m, rad) per metre the radar reads short: the pairs' range-bias
     sensitivities, averaged with their weights in the fit. It adds ``range_bias^2 s s^T`` to the
     covariance, which no number of pairs narrows: the same structure on the same side biases every
     pair alike (:mod:`.range_bias`); pairs with structure on the other side (the road driven back)
@@ -368,8 +368,8 @@ def unconverged_advice(fitted: int, se: np.ndarray, drift: np.ndarray | None, co
                    "structure (buildings, poles, parked cars)")
     if np.any(sided):
         why.append(f"standard errors {named(se, sided)} cannot fall below the limits here: the structure lies on "
-                   f"one side, so a radar that reads its ranges long (low objects such as rails, kerbs and cars "
-                   f"are drawn up to about {100 * config.range_bias:.0f} cm farther out) would move the estimate by "
+                   f"one side, so a bias of the radar's ranges (some {100 * config.range_bias:.0f} cm, long or short: objects "
+                   f"lower than it seen at a slant, surfaces seen obliquely through its wide beam) would move the estimate by "
                    f"{named(one_sided, sided)}: drive the same road the other way too, or where structure "
                    "surrounds the vehicle")
     if drift is not None and np.any(drift >= limits):
@@ -380,7 +380,7 @@ def unconverged_advice(fitted: int, se: np.ndarray, drift: np.ndarray | None, co
 
 @dataclass
 class RunningStatistics:
-    """Every measurement taken in, as one row of an array (80 bytes; a rejected one's reason
+    """Every measurement taken in, as one row of an array (104 bytes; a rejected one's reason
     besides), the accepted ones in another, and the last ``stable_pairs`` estimates. The regression
     (O(n), with temporaries of O(n)) runs after the accepted pairs :func:`refits_after` picks, so a
     pair costs O(``refit_pairs``) amortised however long the node runs; the estimate, its

@@ -1,4 +1,4 @@
-"""The registration's response to a radar that reads its ranges long: analytic cases, and MI itself."""
+"""The registration's response to a bias of the radar's ranges: analytic cases, and MI itself."""
 import cv2
 import numpy as np
 import pytest

@@ -506,7 +506,8 @@ def test_the_summary_of_nothing_and_the_mean_and_std_of_the_pairs():
         "estimate": [np.nan] * 3, "mean": [np.nan] * 3, "std": [np.nan] * 3, "standard_error": [np.nan] * 3,
         "covariance": np.full((3, 3), np.nan).tolist(), "time_offset": 0.02, "time_offset_std": np.nan,
         "covariance_with_time_offset": np.full((4, 4), np.nan).tolist(), "time_offset_in_window": True,
-        "time_offset_observable": False, "motion_known": 0.0, "converged": False})
+        "time_offset_observable": False, "motion_known": 0.0, "converged": False,
+        "range_bias_sensitivity": [np.nan] * 3})
     xs, ys, yaws = np.array([0.1, 0.3, 0.2, 0.6]), np.array([-1.0, -1.2, -0.9, -1.1]), np.array([3.1, -3.1, 3.12, 3.13])
     stats = RunningStatistics(StatisticsConfig(gate_after=10))
     _feed(stats, xs, ys, yaws)

@@ -637,6 +637,8 @@ class CalibrationNode(Node):
             "advice": self.cal.advice(s),
             "translator_fallbacks": self.cal.fallbacks["fallbacks"], "translator_guarded": self.cal.fallbacks["guarded"],
             "standard_error_x": s["standard_error"][0], "standard_error_y": s["standard_error"][1],
+            "range_bias_sensitivity_x": s["range_bias_sensitivity"][0],
+            "range_bias_sensitivity_y": s["range_bias_sensitivity"][1],
             "pairs_used": s["pairs_used"], "pairs_rejected": s["pairs_rejected"], "pairs_bootstrap": boot,
             "converged": s["converged"], "pairs_processed": self.counts["pairs_processed"],
             "pairs_dropped": self.counts["pairs_dropped"], "pairs_pending": len(self.queue) + self.registering,
