@@ -556,8 +556,8 @@ class RunningStatistics:
                 self._cov = covariance(f, rows, c)
             self._summary = {"mean": [float(moved[:, 0].mean()), float(moved[:, 1].mean()), yaw_mean],
                              "std": dev.std(axis=0, ddof=1) if len(rows) > 1 else np.full(3, np.nan),
-                             "known": float(np.mean(np.isfinite(rows[:, 5])))}
-        mean, std, known = (self._summary[k] for k in ("mean", "std", "known"))
+                             "known": float(np.mean(np.isfinite(rows[:, 5]))), "shift": range_bias_shift(f, rows)}
+        mean, std, known, shift = (self._summary[k] for k in ("mean", "std", "known", "shift"))
         cov4 = self._cov
         se = np.sqrt(np.diag(cov4)[:3])
         tau, tau_std = float(f.theta[3]), float(np.sqrt(cov4[3, 3])) if c.estimate_time_offset else 0.0
@@ -580,7 +580,6 @@ class RunningStatistics:
             advice.append(f"the time offset {1e3 * tau:+.1f} ms lies outside calibration.time_offset +- "
                           f"calibration.time_offset_window ({1e3 * c.time_offset:+.1f} +- "
                           f"{1e3 * c.time_offset_window:.0f} ms): check the clocks, or widen the window")
-        shift = range_bias_shift(f, self._values[: self._fitted])
         if not converged and not advice:
             advice.append(unconverged_advice(self._fitted, se, drift, c, f.scale, c.range_bias * np.abs(shift)))
         return {**out, "estimate": f.theta[:3].tolist(), "mean": list(mean), "std": std.tolist(),
