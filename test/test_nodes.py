@@ -477,6 +477,15 @@ def test_calibration_stack_runs_the_four_nodes_in_one_process(ros, tmp_path):
     assert "Traceback" not in (tmp_path / "stack.log").read_text()
 
 
+def test_a_stop_while_the_nodes_are_made_is_a_clean_stop():
+    """A SIGINT that comes while a process still makes its nodes (calibration_stack, stopped as soon
+    as its four node names showed, exited 1: its calibration node's next publisher failed on the
+    context rclpy's handler had shut down): exit 0, no traceback."""
+    out = subprocess.run([sys.executable, str(HERE / "helpers" / "stop_while_starting.py")], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0 and "Traceback" not in out.stderr, out.stderr
+
+
 def test_the_launch_file_starts_the_four_node_executables():
     import ast
     import re

@@ -253,8 +253,9 @@ TRIM_PERIOD = 30.0
 
 
 def main_for(node_class, argv=None, name: str | None = None, free_payloads: bool = False) -> int:
-    """Init rclpy with ``argv`` (ROS args included), spin ``node_class``; 0 on a clean stop,
-    2 on a configuration error (one line on stderr). First :func:`fastdds_profile`: its transport
+    """Init rclpy with ``argv`` (ROS args included), spin ``node_class``; 0 on a clean stop (a SIGINT
+    or SIGTERM while the nodes are still being made included), 2 on a configuration error (one line
+    on stderr). First :func:`fastdds_profile`: its transport
     for every node, and ``free_payloads`` (the processes that hold the estimate for hours), which
     also take :func:`fixed_mmap_threshold` and a trim every :data:`TRIM_PERIOD` s. The others do
     the per-scan work and hold it (:func:`held_working_set`: flat, with no page fault per scan;
@@ -270,8 +271,8 @@ def main_for(node_class, argv=None, name: str | None = None, free_payloads: bool
     rclpy.init(args=sys.argv if argv is None else argv)  # rclpy's own SIGINT / SIGTERM handlers shut it down
     nodes, executor = [], None
     try:
-        classes = node_class if isinstance(node_class, (list, tuple)) else [node_class]
-        nodes = [c() for c in classes]
+        for c in node_class if isinstance(node_class, (list, tuple)) else [node_class]:
+            nodes.append(c())
         if free_payloads:
             steady_timer(nodes[0], TRIM_PERIOD, release_free_memory)  # the node keeps its timers
         executor = SingleThreadedExecutor()  # see the module docstring
@@ -283,6 +284,11 @@ def main_for(node_class, argv=None, name: str | None = None, free_payloads: bool
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # stopped while a node was being made: its publishers and timers fail on the context that
+        # rclpy's signal handler shut down, and that is a clean stop, not a fault
     finally:
         for n in nodes:
             close = getattr(n, "close", None)
