@@ -342,9 +342,10 @@ def unconverged_advice(fitted: int, se: np.ndarray, drift: np.ndarray | None, co
                        scale: np.ndarray | None = None, one_sided: np.ndarray | None = None) -> str:
     """Why an estimate of ``fitted`` pairs is not converged: too few pairs, standard errors ``se``
     (m, m, rad) above ``converge_se`` (for good where their floor, :func:`se_floor` of the per-pair
-    ``scale``, is above it, or the range-bias term ``one_sided`` (m, m, rad: ``range_bias`` x
-    :func:`range_bias_shift`) is: more pairs of the same kind do not narrow those), or an estimate
-    that moved by ``drift`` (m, m, rad; None: too few fits yet) over the last ``stable_pairs`` fits."""
+    ``scale``, and the range-bias term ``one_sided`` (m, m, rad: ``range_bias`` x
+    :func:`range_bias_shift`), in quadrature, are above it: more pairs of the same kind do not narrow
+    those; named for the larger of the two), or an estimate that moved by ``drift`` (m, m, rad;
+    None: too few fits yet) over the last ``stable_pairs`` fits."""
     limits = np.asarray(config.converge_se)
 
     def named(values, which):
@@ -352,8 +353,11 @@ def unconverged_advice(fitted: int, se: np.ndarray, drift: np.ndarray | None, co
                          for n, v, o in zip(("x", "y", "yaw"), (*values[:2], np.degrees(values[2])), which) if o)
 
     over = se >= limits
-    sided = over & ((np.zeros(3) if one_sided is None else np.asarray(one_sided, float)) >= limits)
-    floored = over & ~sided & (se_floor(config, np.zeros(3) if scale is None else scale) >= limits)
+    floor = se_floor(config, np.zeros(3) if scale is None else scale)
+    term = np.zeros(3) if one_sided is None else np.abs(np.asarray(one_sided, float))
+    stuck = over & (np.hypot(floor, term) >= limits)
+    sided = stuck & (term >= floor)
+    floored = stuck & ~sided
     why = []
     if fitted < config.min_pairs:
         why.append(f"{fitted} of the {config.min_pairs} pairs it needs")

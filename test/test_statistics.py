@@ -379,6 +379,17 @@ def test_structure_on_one_side_keeps_the_across_track_error_open():
     assert "the structure lies on one side" in sided["advice"] and "drive the same road the other way too" \
         in sided["advice"] and "would move the estimate by y 5.0 cm" in sided["advice"]
     assert abs(both["range_bias_sensitivity"][1]) < 0.01
+    # the floor and the range-bias term together (1.5 cm each: 2.1 cm in quadrature) hold y above 2 cm,
+    # named for the larger; 1.2 and 1.4 cm (1.8 cm) do not, and more pairs narrow it
+    from radar_lidar_calib.statistics import unconverged_advice
+
+    c = StatisticsConfig(floor_scatter=0.5, range_bias=0.1)
+    held = unconverged_advice(40, np.array([0.01, 0.025, 0.0]), None, c, np.array([0.01, 0.03, 0.0]),
+                              np.array([0.0, 0.0151, 0.0]))
+    assert "standard errors y 2.5 cm cannot fall below the limits here: the structure lies on one side" in held
+    narrowed = unconverged_advice(40, np.array([0.01, 0.025, 0.0]), None, c, np.array([0.01, 0.024, 0.0]),
+                                  np.array([0.0, 0.014, 0.0]))
+    assert "standard errors y 2.5 cm above 2 cm" in narrowed and "cannot fall" not in narrowed
 
 
 def test_an_unobservable_offset_carries_its_window_into_the_along_track_axis():
