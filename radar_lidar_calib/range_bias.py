@@ -37,9 +37,7 @@ SMOOTHING = 1.0
 def _directions(grid: BevGrid) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Flattened: each cell centre's x, y (m, the sensor's frame), its unit radial direction, and
     whether it lies beyond MIN_RADIUS."""
-    v, u = np.mgrid[0:grid.rows, 0:grid.cols]
-    x = (grid.x_top - (v + 0.5) * grid.resolution).ravel()
-    y = (grid.y_left - (u + 0.5) * grid.resolution).ravel()
+    x, y = grid.cell_centres().reshape(-1, 2).T
     r = np.hypot(x, y)
     far = r > MIN_RADIUS
     inv = np.where(far, 1.0 / np.maximum(r, 1e-9), 0.0)

@@ -325,7 +325,7 @@ def range_bias_shift(f: Fit, rows: np.ndarray) -> np.ndarray:
     covariance, which no number of pairs narrows: the same structure on the same side biases every
     pair alike (:mod:`.range_bias`); pairs with structure on the other side (the road driven back)
     cancel it."""
-    if not len(rows) or rows.shape[1] < _BIAS.stop:  # rows without it (made by hand): no such term
+    if not len(rows):
         return np.zeros(3)
     w = np.asarray(f.weights, float)
     return (w[:, None] * rows[:, _BIAS]).sum(axis=0) / max(float(w.sum()), 1e-12)

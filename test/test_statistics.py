@@ -287,9 +287,10 @@ def test_a_time_offset_outside_its_window_is_reported_not_clamped():
 
 
 def _rows(vx, vy, wz, offset=0.0):
-    """Regression rows (x, y, yaw to be filled; the twist; the compensated offset)."""
+    """Regression rows (x, y, yaw to be filled; the twist; the compensated offset; no range-bias
+    sensitivity)."""
     n = len(vx)
-    return np.column_stack([np.zeros((n, 3)), vx, vy, wz, np.full(n, offset)])
+    return np.column_stack([np.zeros((n, 3)), vx, vy, wz, np.full(n, offset), np.zeros((n, 3))])
 
 
 def test_the_standard_errors_are_the_estimates_own_scatter():
