@@ -113,7 +113,10 @@ def azimuth_correlation(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid) -> 
     rings = []
     for img in (radar, lidar):
         polar = cv2.warpPolar(np.asarray(img, np.float32), (n_r, AZIMUTH_BINS), (grid.cols / 2, grid.rows / 2),
-                              n_r, cv2.INTER_LINEAR + cv2.WARP_POLAR_LINEAR)  # rows: azimuth, columns: radius (px)
+                              n_r, cv2.INTER_LINEAR + cv2.WARP_POLAR_LINEAR + cv2.WARP_FILL_OUTLIERS)
+        # rows: azimuth, columns: radius (px); without WARP_FILL_OUTLIERS the samples whose
+        # neighbours fall off the image (the outermost ring at 0 and 90 deg) keep whatever memory
+        # the output was given, at times NaN
         ring = np.ascontiguousarray(polar[:, first:].T)
         ring = (ring - ring.mean(axis=1, keepdims=True)) * weight
         rings.append(cv2.dft(ring, flags=cv2.DFT_ROWS | cv2.DFT_COMPLEX_OUTPUT))

@@ -226,6 +226,26 @@ def _searched(pairs, truth, monkeypatch):
     return {k: np.abs(v) for k, v in err.items()}, cost
 
 
+def test_the_azimuth_correlation_reads_no_memory_it_did_not_write(monkeypatch):
+    """The polar resampling writes every cell it returns: with its output memory NaN beforehand
+    (as memory reused from the heap may be), the correlation is finite and the same as with zeroed
+    memory. The outermost ring's samples at 0 and 90 deg need a neighbour beyond the image; left
+    unwritten they once sent the full-circle yaw search 135 deg off in about 1 process of 20."""
+    import radar_lidar_calib.register as register
+
+    real = register.cv2.warpPolar
+    rng = np.random.default_rng(3)
+    radar = rng.random(GRID.shape).astype(np.float32)  # structure out to the image's edges
+    lidar = np.roll(radar, (2, -3), axis=(0, 1))
+    results = []
+    for fill in (0.0, np.nan):
+        monkeypatch.setattr(register.cv2, "warpPolar", lambda src, dsize, *a, fill=fill: real(
+            src, dsize, *a, dst=np.full(dsize[::-1], fill, np.float32)))
+        results.append(register.azimuth_correlation(radar, lidar, GRID))
+    assert np.all(np.isfinite(results[1]))
+    np.testing.assert_array_equal(results[0], results[1])
+
+
 @pytest.mark.parametrize("scene,rig", [("street_canyon", "mulran"), ("parking_lot", "large_offset"),
                                        ("feature_poor_road", "sideways")])
 def test_the_azimuth_search_is_as_accurate_as_the_exhaustive_one_at_a_tenth_of_the_cost(scene, rig, monkeypatch):
