@@ -61,9 +61,12 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=6, help="pairs per simulated drive")
     args = ap.parse_args()
     grid = BevGrid(300, 300, 0.5)
+    p = defaults()
+    max_shift = p["calibration.max_lever_arm"] + p["calibration.search_window"]  # as a calibration bounds it
     calls = []
-    real = cv2.phaseCorrelate
+    real, bounded = cv2.phaseCorrelate, register.bounded_shift
     register.cv2.phaseCorrelate = lambda *a: calls.append(1) or real(*a)
+    register.bounded_shift = lambda *a: calls.append(1) or bounded(*a)
     print("| pairs | search | n | ms per search (p90) | phase correlations | yaw error deg, median (p90) | > 5 deg |")
     print("|---|---|---|---|---|---|---|")
     for name, (pairs, reference) in pair_sets(args.pairs).items():
@@ -72,7 +75,7 @@ def main() -> None:
             del calls[:]
             for radar, lidar in pairs:
                 t = time.perf_counter()
-                reg = register.phase_register(radar, lidar, grid, search=search)
+                reg = register.phase_register(radar, lidar, grid, search=search, max_shift=max_shift)
                 ms.append(1e3 * (time.perf_counter() - t))
                 err.append(abs(np.degrees(np.angle(np.exp(1j * (reg.yaw - reference))))))
             err = np.array(err)

@@ -23,7 +23,8 @@
       yaw_window: 3.14159265     # rad, yaw search half-width around the initial guess
       search_window: 1.5         # m, (x, y) search half-width around each pair's start
       min_score: 0.05            # pairs with a lower registration score (NCC) are rejected
-      max_lever_arm: 10.0        # m, the bootstrap takes only a mounting with |x| and |y| within this
+      max_lever_arm: 10.0        # m, the bootstrap takes only a mounting with |x| and |y| within this;
+                                 # phase correlation's translation only within this + search_window
       estimate_time_offset: true # estimate the radar's stamp lateness with x, y, yaw
       time_offset: 0.0           # s, radar stamp minus the true time of its data (start, or fixed value)
       time_offset_window: 0.1    # s, believed within +- this of time_offset (outside: reported, not clamped)

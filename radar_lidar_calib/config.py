@@ -81,7 +81,8 @@ PARAMETERS = {p.name: p for p in [
     _p("calibration.search_window", 1.5, "m, half-width of the (x, y) search around the start of each pair"),
     _p("calibration.min_score", 0.05, "pairs whose registration score (NCC) is lower are rejected"),
     _p("calibration.max_lever_arm", 10.0, "m, the bootstrap takes only a mounting with |x| and |y| within this "
-       "(the radar and the LiDAR on one vehicle)", range=(0.5, 1000.0)),
+       "(the radar and the LiDAR on one vehicle), and phase correlation looks for the translation only within "
+       "this plus search_window", range=(0.5, 1000.0)),
     _p("calibration.estimate_time_offset", True, "estimate the radar's time offset (its stamps minus the true "
        "times of its data, on the LiDAR's clock) with x, y, yaw"),
     _p("calibration.time_offset", 0.0, "s, the radar's time offset: the start of the estimate, or its fixed value"),

@@ -102,17 +102,18 @@ class PairRegistration(NamedTuple):
 
 
 def register_pair(translator, grid, method: str, window, yaw_window: float, radar_bev, lidar_bev, start,
-                  guard: bool = False) -> PairRegistration:
+                  guard: bool = False, max_shift: float | None = None) -> PairRegistration:
     """One pair: translation, phase correlation (every yaw without a ``start``, else +- 10 deg
     around it; a held start keeps its translation, :func:`held`), then MI from there (method
     ``mi``). With ``guard`` (a learned translator), a pair whose translation did not keep the
     radar's structure (its phase correlation's own pose, held or not, against the raw radar's) is
-    registered on the raw radar instead (:mod:`.guard`). A pure function of its arguments, so it
-    can run in a worker process."""
+    registered on the raw radar instead (:mod:`.guard`). ``max_shift`` (m): phase correlation's
+    translation only within +- this on x and y (``calibration.max_lever_arm``). A pure function of
+    its arguments, so it can run in a worker process."""
     radar, raw = np.asarray(translator(radar_bev), np.float32), np.asarray(radar_bev, np.float32)
 
     def coarse(image):
-        return coarse_registration(image, lidar_bev, grid, start, yaw_window)
+        return coarse_registration(image, lidar_bev, grid, start, yaw_window, max_shift)
 
     if guard and lit_fraction(radar) < MIN_LIT:  # nothing drawn: nothing to register
         return _refined(raw, lidar_bev, grid, method, window, held(coarse(raw), start, window, raw, lidar_bev, grid),
@@ -129,13 +130,15 @@ def register_pair(translator, grid, method: str, window, yaw_window: float, rada
     return reg
 
 
-def coarse_registration(radar_bev, lidar_bev, grid: BevGrid, start, yaw_window: float) -> Registration:
+def coarse_registration(radar_bev, lidar_bev, grid: BevGrid, start, yaw_window: float,
+                        max_shift: float | None = None) -> Registration:
     """Phase correlation of a radar BEV (raw or translated) onto the LiDAR BEV: every yaw without a
-    ``start``, else +- 10 deg (at most ``yaw_window``) around its yaw."""
+    ``start``, else +- 10 deg (at most ``yaw_window``) around its yaw; the translation within
+    ``max_shift`` (m, None: anywhere)."""
     if start is None:
-        return phase_register(radar_bev, lidar_bev, grid)
+        return phase_register(radar_bev, lidar_bev, grid, max_shift=max_shift)
     return phase_register(radar_bev, lidar_bev, grid, yaw_center=float(start[2]),
-                          yaw_window=min(yaw_window, np.radians(10.0)))
+                          yaw_window=min(yaw_window, np.radians(10.0)), max_shift=max_shift)
 
 
 def held(coarse: Registration, start, window, radar_bev, lidar_bev, grid: BevGrid) -> Registration:
@@ -182,7 +185,7 @@ def calibration_registration(params: dict, translator, grid, radar_bev, lidar_be
     search windows, and the guard of a learned translator."""
     cal = _settings(params)
     return register_pair(translator, grid, params["calibration.method"], cal["window"], cal["yaw_window"],
-                         radar_bev, lidar_bev, start, guarded(params, translator))
+                         radar_bev, lidar_bev, start, guarded(params, translator), cal["max_shift"])
 
 
 def guarded(params: dict, translator) -> bool:
@@ -195,6 +198,8 @@ def guarded(params: dict, translator) -> bool:
 
 def _settings(params: dict) -> dict:
     return {"yaw_window": float(params.get("calibration.yaw_window", np.pi)),
+            # phase correlation's translation: a mounting's reach, and the motion a pair may add
+            "max_shift": float(params.get("calibration.max_lever_arm", 10.0)) + float(params.get("calibration.search_window", 1.5)),
             "window": (float(params.get("calibration.search_window", 1.5)),) * 2 + (np.radians(3.0),)}
 
 
@@ -217,7 +222,7 @@ class Calibrator:
         self.misfit_reported = False
         self.method = method
         settings = _settings(params)
-        self.yaw_window, self.window = settings["yaw_window"], settings["window"]
+        self.yaw_window, self.window, self.max_shift = settings["yaw_window"], settings["window"], settings["max_shift"]
         self.stats = RunningStatistics(statistics_config(params))
         self.params = params
         self.modes: dict[str, int] = {}
@@ -257,7 +262,7 @@ class Calibrator:
     def process(self, pair: BevPair) -> Measurement:
         """Translate, register and take in one pair."""
         reg = register_pair(self.translator, self.grid, self.method, self.window, self.yaw_window, pair.radar_bev,
-                            pair.lidar_bev, self.start(pair), self.guard)
+                            pair.lidar_bev, self.start(pair), self.guard, self.max_shift)
         return self.take(pair, reg.x, reg.y, reg.yaw, reg.score, reg.radar, reg.fallback)
 
     def start(self, pair: BevPair | None = None):

@@ -4,10 +4,11 @@ Both images are on the same :class:`~.bev.BevGrid`, each sensor at the centre. T
 the radar image onto the LiDAR one: ``p_lidar = R(yaw) p_radar + [x, y]`` (ARCHITECTURE.md), so
 ``warp(radar, x, y, yaw)`` is the radar image redrawn in the LiDAR frame.
 
-- :func:`phase_register`: a rotation search (every ``yaw_step`` over the window, then finer),
-  each candidate rotation followed by OpenCV phase correlation for the translation; the score is
-  the normalised cross-correlation of the aligned images (-1..1), near 0 when the images share
-  no structure.
+- :func:`phase_register`: a rotation search (the azimuth correlation's candidates, or every
+  ``yaw_step`` over the window, then finer), each candidate rotation followed by phase
+  correlation for the translation (OpenCV's, or its peak looked for within a mounting's reach:
+  :func:`bounded_shift`); the score is the normalised cross-correlation of the aligned images
+  (-1..1), near 0 when the images share no structure.
 - :func:`mi_register`: mutual information (linearly binned joint histogram, continuous in the
   pose; normalised MI as an option) maximised
   over (x, y, yaw) from a start (phase correlation's result or the running estimate) inside a
@@ -83,11 +84,47 @@ def ncc(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.clip(np.dot(a, b) / den, -1.0, 1.0)) if den > 0 else 0.0
 
 
-def _phase(a: np.ndarray, b: np.ndarray, window: np.ndarray, grid: BevGrid, yaw: float):
+def _spectrum(img: np.ndarray, window: np.ndarray) -> np.ndarray:
+    """The DFT (complex, 2 channels) of a windowed image, for :func:`bounded_shift`."""
+    return cv2.dft(np.ascontiguousarray(img * window), flags=cv2.DFT_COMPLEX_OUTPUT)
+
+
+@lru_cache(maxsize=8)
+def _peak_indices(n: int, limit: int) -> np.ndarray:
+    """Indices -limit - 2 .. limit + 2 (wrapped into 0 .. n - 1) of a DFT axis of length ``n``."""
+    return np.arange(-limit - 2, limit + 3) % n
+
+
+def bounded_shift(a_spectrum: np.ndarray, b_spectrum: np.ndarray, limit: int) -> tuple[float, float]:
+    """Phase correlation's shift (px, columns and rows) of image b against image a from their
+    :func:`_spectrum`, its peak looked for only within +- ``limit`` px on each axis; sub-pixel by
+    the weighted centroid of the 5 x 5 cells about the peak, as ``cv2.phaseCorrelate`` does."""
+    cross = cv2.mulSpectrums(b_spectrum, a_spectrum, 0, conjB=True)
+    z = cross.view(np.complex64)  # the same memory: whitened in place (3 x faster than cv2.magnitude on its channels)
+    z /= np.abs(z) + np.float32(1e-12)
+    surface = cv2.idft(cross, flags=cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE)
+    rows, cols = surface.shape
+    near = surface[np.ix_(_peak_indices(rows, limit), _peak_indices(cols, limit))]  # shifts -limit-2 .. limit+2
+    inner = near[2:-2, 2:-2]
+    i, j = np.unravel_index(int(np.argmax(inner)), inner.shape)
+    cells = near[i:i + 5, j:j + 5]
+    total = float(cells.sum())
+    offsets = np.arange(-2, 3, dtype=np.float64)
+    di = float(offsets @ cells.sum(axis=1)) / total if total else 0.0
+    dj = float(cells.sum(axis=0) @ offsets) / total if total else 0.0
+    return j - limit + dj, i - limit + di
+
+
+def _phase(a: np.ndarray, b: np.ndarray, window: np.ndarray, grid: BevGrid, yaw: float,
+           b_spectrum: np.ndarray | None = None, limit: int = 0):
     """Phase correlation's shift of ``b`` against ``a`` (px) and the NCC of the two once aligned:
     OpenCV's response sums a neighbourhood of the peak and can exceed 1 for a smeared peak, so it
-    cannot rank rotations; the NCC of the aligned images can."""
-    (du, dv), _ = cv2.phaseCorrelate(a, b, window)
+    cannot rank rotations; the NCC of the aligned images can. With ``b_spectrum`` (``b``'s
+    :func:`_spectrum`) the peak is looked for within +- ``limit`` px only (:func:`bounded_shift`)."""
+    if b_spectrum is None:
+        (du, dv), _ = cv2.phaseCorrelate(a, b, window)
+    else:
+        du, dv = bounded_shift(_spectrum(a, window), b_spectrum, limit)
     aligned = cv2.warpAffine(a, np.array([[1.0, 0.0, du], [0.0, 1.0, dv]]), (grid.cols, grid.rows),
                              flags=cv2.INTER_LINEAR, borderValue=0)
     return du, dv, ncc(aligned, b)
@@ -148,23 +185,29 @@ def yaw_candidates(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, n: int =
 
 def phase_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, yaw_center: float = 0.0,
                    yaw_window: float = np.pi, yaw_step: float = np.radians(2.0),
-                   search: str = "azimuth") -> Registration:
+                   search: str = "azimuth", max_shift: float | None = None) -> Registration:
     """Rotation search with phase correlation for the translation (see the module docstring).
 
     ``yaw_window`` (rad): search ``yaw_center +- yaw_window`` (pi: any yaw, e.g. MulRan's
     backwards LiDAR). ``search`` ``azimuth``: the candidates are the best peaks of
     :func:`azimuth_correlation` in the window (and, in a window, its centre), then from the best
-    one ``yaw_step`` at a time while the score rises (a peak the translation smeared, e.g. a
-    radar 3 m from the LiDAR among parked cars): about 10-14 phase correlations for any window;
+    two ``yaw_step`` at a time while the score rises (a peak the translation smeared, e.g. a
+    radar 3 m from the LiDAR among parked cars): about 14-18 phase correlations for any window;
     ``exhaustive``: every ``yaw_step`` over the window (180 for the full circle). The best is
     refined twice, each time at the vertex of the parabola through it and its neighbours at +-
-    half and +- an eighth of ``yaw_step``.
+    half and +- an eighth of ``yaw_step``. ``max_shift`` (m): the translation is looked for only
+    within +- this on x and y (a mounting's reach from the LiDAR): on a road that repeats itself a
+    peak one pole along can outscore the right one at some yaws and not at others, which misleads
+    the yaw search; None: anywhere in the image.
     """
     if search not in SEARCHES:
         raise ValueError(f"search {search!r} is not one of {SEARCHES}")
     a = np.asarray(radar, np.float32)
     b = np.asarray(lidar, np.float32)
     window = _hanning(grid.rows, grid.cols)
+    limit = 0 if max_shift is None else int(np.ceil(max_shift / grid.resolution))
+    bounded = max_shift is not None and limit + 2 < min(grid.rows, grid.cols) // 2
+    b_spectrum = _spectrum(b, window) if bounded else None
     best = (-1.0, 0.0, 0.0, 0.0)
 
     scores: dict[float, float] = {}
@@ -172,7 +215,7 @@ def phase_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, yaw_cent
     def score(yaw: float) -> float:
         nonlocal best
         if yaw not in scores:
-            du, dv, scores[yaw] = _phase(warp(a, grid, 0.0, 0.0, yaw), b, window, grid, yaw)
+            du, dv, scores[yaw] = _phase(warp(a, grid, 0.0, 0.0, yaw), b, window, grid, yaw, b_spectrum, limit)
             if scores[yaw] > best[0]:
                 best = (scores[yaw], yaw, du, dv)
         return scores[yaw]
@@ -187,8 +230,10 @@ def phase_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, yaw_cent
         candidates = yaw_center + np.linspace(-yaw_window, yaw_window, n, endpoint=not full)
     for yaw in candidates:
         score(float(yaw))
-    if search == "azimuth":  # climb from the best candidate, a step at a time, while the score rises
-        c = best[1]
+    # climb from the best CLIMB_STARTS candidates, a step at a time, while the score rises: where
+    # a candidate's own yaw is unlucky (its translation peak flips to another at the next degree),
+    # the right one may not score best until it has climbed
+    for c in (sorted(scores, key=scores.get, reverse=True)[:CLIMB_STARTS] if search == "azimuth" else []):
         inside = [d for d in (yaw_step, -yaw_step) if full or abs(c + d - yaw_center) <= yaw_window]
         d = max(inside, key=lambda d: score(c + d), default=0.0)
         for _ in range(CLIMB_STEPS if d else 0):
@@ -210,8 +255,8 @@ def phase_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, yaw_cent
 
 
 SEARCHES = ("azimuth", "exhaustive")
-#: at most this many steps of ``yaw_step`` climbed from the best azimuth candidate
-CLIMB_STEPS = 5
+#: at most this many steps of ``yaw_step`` climbed from each of the CLIMB_STARTS best azimuth candidates
+CLIMB_STEPS, CLIMB_STARTS = 5, 2
 
 
 @lru_cache(maxsize=8)

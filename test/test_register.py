@@ -226,6 +226,33 @@ def _searched(pairs, truth, monkeypatch):
     return {k: np.abs(v) for k, v in err.items()}, cost
 
 
+def test_phase_correlation_within_a_mountings_reach_takes_the_near_peak_of_a_place_that_repeats():
+    """The LiDAR image holds the radar's scene twice: 1.5 m away, and brighter 20 m along (the
+    next stretch of a road of regular poles). Unbounded, phase correlation takes the brighter far
+    peak; with ``max_shift`` 11.5 m the near one, as precisely as OpenCV's own (0.02 px), and the
+    shift search agrees with ``cv2.phaseCorrelate`` wherever its peak lies within the bound."""
+    import cv2
+
+    from radar_lidar_calib.register import _hanning, _spectrum, bounded_shift
+
+    rng = np.random.default_rng(8)
+    radar = np.zeros(GRID.shape, np.float32)
+    radar[rng.integers(60, 240, 250), rng.integers(60, 240, 250)] = 1.0
+    radar = cv2.GaussianBlur(radar, (0, 0), 1.0)
+    near, far = (1.0, -1.5), (20.0, 0.5)  # (x, y) m
+    lidar = warp(radar, GRID, *near, 0.3) + 1.6 * warp(radar, GRID, *far, 0.3)
+    free = phase_register(radar, lidar, GRID, yaw_center=0.3, yaw_window=np.radians(4))
+    bounded = phase_register(radar, lidar, GRID, yaw_center=0.3, yaw_window=np.radians(4), max_shift=11.5)
+    assert np.allclose([free.x, free.y], far, atol=0.1), free
+    assert np.allclose([bounded.x, bounded.y, bounded.yaw], [*near, 0.3], atol=[0.1, 0.1, np.radians(0.3)]), bounded
+    window = _hanning(*GRID.shape)
+    for shift in [(3.3, -2.6), (-5.2, 7.7), (-19.6, 19.4)]:  # px
+        moved = cv2.warpAffine(radar, np.array([[1.0, 0.0, shift[0]], [0.0, 1.0, shift[1]]]), GRID.shape[::-1])
+        expected, _ = cv2.phaseCorrelate(radar, moved, window)
+        got = bounded_shift(_spectrum(radar, window), _spectrum(moved, window), 23)
+        assert np.allclose(got, expected, atol=0.02), (shift, got, expected)
+
+
 def test_the_azimuth_correlation_reads_no_memory_it_did_not_write(monkeypatch):
     """The polar resampling writes every cell it returns: with its output memory NaN beforehand
     (as memory reused from the heap may be), the correlation is finite and the same as with zeroed
@@ -251,7 +278,7 @@ def test_the_azimuth_correlation_reads_no_memory_it_did_not_write(monkeypatch):
 def test_the_azimuth_search_is_as_accurate_as_the_exhaustive_one_at_a_tenth_of_the_cost(scene, rig, monkeypatch):
     """A full-circle yaw search from the azimuth correlation's candidates, on simulated pairs of
     three rigs (a radar behind, 3 m beside and 90 deg to the LiDAR): the yaw as close to the truth
-    as every-2-deg phase correlation finds it, with about 12 phase correlations instead of 186."""
+    as every-2-deg phase correlation finds it, with about 15 phase correlations instead of 186."""
     from radar_lidar_calib.config import defaults
     from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
     from radar_lidar_calib.datasets.sources import simulation_samples
@@ -270,6 +297,30 @@ def test_the_azimuth_search_is_as_accurate_as_the_exhaustive_one_at_a_tenth_of_t
     assert np.all(err["azimuth"][ok] < err["exhaustive"][ok] + 0.5), err
     assert np.median(err["azimuth"]) < np.median(err["exhaustive"]) + 0.1, err
     assert cost["exhaustive"] >= 180 and cost["azimuth"] <= 20, cost
+
+
+def test_the_azimuth_search_holds_on_a_road_of_sparse_poles():
+    """The last 6 pairs of a 2.5 s country road (rig 90 deg to the LiDAR): at the right yaw,
+    unbounded phase correlation's peak flips from one degree to the next to a shift 21 m along,
+    which once sent a search 179 deg off. Bounded as a calibration bounds it, and climbing from
+    the best two candidates, every pair's yaw is within 2 deg of the truth."""
+    from radar_lidar_calib.config import defaults
+    from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
+    from radar_lidar_calib.datasets.sources import simulation_samples
+    from radar_lidar_calib.pipeline import Calibrator
+    from radar_lidar_calib.transforms import planar
+
+    sim = Simulation(SimConfig(scene="feature_poor_road", duration=2.5, seed=5, rig="sideways"))
+    params = {**defaults(), **sim.parameters()}
+    cal = Calibrator(params, None, "phase", keep_pairs=6)
+    for sensor, sample in simulation_samples(sim, pairable_only=0.05):
+        cal.add(sensor, sample)
+    cal.flush()
+    truth = planar(sim.rig.T_lidar_radar)[2]
+    reach = params["calibration.max_lever_arm"] + params["calibration.search_window"]
+    err = [abs(np.degrees(np.angle(np.exp(1j * (phase_register(p.radar_bev, p.lidar_bev, GRID, max_shift=reach).yaw
+                                                - truth))))) for p, _ in cal.last_pairs]
+    assert len(err) == 6 and max(err) < 2.0, err
 
 
 def test_the_azimuth_search_on_real_radar_and_lidar_and_on_turned_oxford_scans(samples, monkeypatch):
