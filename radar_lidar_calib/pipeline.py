@@ -198,10 +198,11 @@ def guarded(params: dict, translator) -> bool:
 
 
 def _settings(params: dict) -> dict:
+    search = float(params.get("calibration.search_window", 1.5))
     return {"yaw_window": float(params.get("calibration.yaw_window", np.pi)),
             # phase correlation's translation: a mounting's reach, and the motion a pair may add
-            "max_shift": float(params.get("calibration.max_lever_arm", 10.0)) + float(params.get("calibration.search_window", 1.5)),
-            "window": (float(params.get("calibration.search_window", 1.5)),) * 2 + (np.radians(3.0),)}
+            "max_shift": float(params.get("calibration.max_lever_arm", 10.0)) + search,
+            "window": (search, search, np.radians(3.0))}
 
 
 class Calibrator:

@@ -86,13 +86,15 @@ def ncc(a: np.ndarray, b: np.ndarray) -> float:
 
 def _spectrum(img: np.ndarray, window: np.ndarray) -> np.ndarray:
     """The DFT (complex, 2 channels) of a windowed image, for :func:`bounded_shift`."""
-    return cv2.dft(np.ascontiguousarray(img * window), flags=cv2.DFT_COMPLEX_OUTPUT)
+    return cv2.dft(img * window, flags=cv2.DFT_COMPLEX_OUTPUT)
 
 
 @lru_cache(maxsize=8)
 def _peak_indices(n: int, limit: int) -> np.ndarray:
     """Indices -limit - 2 .. limit + 2 (wrapped into 0 .. n - 1) of a DFT axis of length ``n``."""
-    return np.arange(-limit - 2, limit + 3) % n
+    indices = np.arange(-limit - 2, limit + 3) % n
+    indices.flags.writeable = False
+    return indices
 
 
 def bounded_shift(a_spectrum: np.ndarray, b_spectrum: np.ndarray, limit: int) -> tuple[float, float]:

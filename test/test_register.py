@@ -302,8 +302,8 @@ def test_the_azimuth_search_is_as_accurate_as_the_exhaustive_one_at_a_tenth_of_t
 def test_the_azimuth_search_holds_on_a_road_of_sparse_poles():
     """The last 6 pairs of a 2.5 s country road (rig 90 deg to the LiDAR): at the right yaw,
     unbounded phase correlation's peak flips from one degree to the next to a shift 21 m along,
-    which once sent a search 179 deg off. Bounded as a calibration bounds it, and climbing from
-    the best two candidates, every pair's yaw is within 2 deg of the truth."""
+    which sent a search 179 deg off. Bounded as a calibration bounds it, every pair's yaw is within
+    2 deg of the truth."""
     from radar_lidar_calib.config import defaults
     from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
     from radar_lidar_calib.datasets.sources import simulation_samples
@@ -326,7 +326,9 @@ def test_the_azimuth_search_holds_on_a_road_of_sparse_poles():
 def test_the_azimuth_search_on_real_radar_and_lidar_and_on_turned_oxford_scans(samples, monkeypatch):
     """RADIATE (a real Navtech and HDL-32E): per pair, the azimuth search's yaw is as close to the
     drive's calibrated yaw (raw radar, MI, every pair) as the exhaustive search's, at a tenth of
-    the phase correlations; Oxford: a scan registered onto the next one turned by a known yaw
+    the phase correlations, and within 3 deg bounded as a calibration bounds it (there one pair's
+    best candidate scores below another's until both have climbed: from the best alone it lands
+    148 deg off); Oxford: a scan registered onto the next one turned by a known yaw
     (their own motion is under a degree) lands on that yaw, through any angle."""
     from radar_lidar_calib.bev import BevGrid
     from radar_lidar_calib.config import defaults
@@ -339,7 +341,7 @@ def test_the_azimuth_search_on_real_radar_and_lidar_and_on_turned_oxford_scans(s
         pytest.skip("no RADIATE or Oxford sample in ../shared/data")
     params = {**defaults(), **PARAMETERS}
     assert BevGrid.from_params(params) == GRID
-    cal = Calibrator(params, None, "mi", keep_pairs=20)
+    cal = Calibrator(params, None, "mi", keep_pairs=100)  # every pair
     for sensor, sample in recording_samples(samples["radiate"][0], params):
         cal.add(sensor, sample)
     cal.flush()
@@ -349,6 +351,10 @@ def test_the_azimuth_search_on_real_radar_and_lidar_and_on_turned_oxford_scans(s
     err, cost = _searched(pairs, [reference] * len(pairs), monkeypatch)
     assert np.median(err["azimuth"]) < np.median(err["exhaustive"]) + 0.2 and err["azimuth"].max() < 3.0, err
     assert cost["exhaustive"] >= 180 and cost["azimuth"] <= 20, cost
+    reach = params["calibration.max_lever_arm"] + params["calibration.search_window"]
+    bounded = [abs(np.degrees(np.angle(np.exp(1j * (phase_register(r, l, GRID, max_shift=reach).yaw - reference)))))
+               for r, l in pairs]
+    assert max(bounded) < 3.0, bounded
     # Oxford: scan k onto scan k + 1 turned by a known yaw
     files = samples["oxford"][:4]
     grid = BevGrid(300, 300, 0.5)
