@@ -120,7 +120,7 @@ def cmd_train(args) -> int:
                          min_structure=args.min_structure, radar_window=tuple(args.radar_window),
                          lidar_blur=args.lidar_blur, balance_sources=args.balance_sources,
                          radar_only_share=args.radar_only_share, radar_randomise=args.radar_randomise,
-                         network={**({"d_norm": args.d_norm} if args.d_norm != "instance" else {}),
+                         ema=args.ema, network={**({"d_norm": args.d_norm} if args.d_norm != "instance" else {}),
                                   **({"range_channel": True} if args.range_channel else {})})
     try:
         result = train(dataset, args.out, config, resume=args.resume, progress=not args.quiet,
@@ -369,6 +369,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--identity-weight", type=float, default=2.0, help="weight of eq. (5) in the loss (the paper's 2)")
     p.add_argument("--shift-weight", type=float, default=0.0,
                    help="weight of a loss on how far a translation moves the content, px (default 0: off)")
+    p.add_argument("--ema", type=float, default=0.0, metavar="DECAY",
+                   help="also keep a moving average of the generator's weights, this decay per iteration "
+                        "(e.g. 0.999), which export and evaluate-translation then use (default 0: off)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--lr", type=float, default=2e-4, help="Adam learning rate (the paper's 2e-4)")
     p.add_argument("--d-lr", type=float, default=0.0, help="the discriminators' learning rate (0: --lr)")

@@ -462,3 +462,42 @@ def test_only_the_recordings_radar_crops_are_randomised(tmp_path, monkeypatch):
     assert 3 <= len(seen) <= 9 and set(seen) == {10}  # about half the draws are of the simulated source
     with pytest.raises(ValueError, match="radar-randomise.* 1.5"):
         train(data, "/nonexistent", TrainConfig(radar_randomise=1.5), progress=False, log=None)
+
+
+def test_the_moving_average_of_the_generator_is_what_export_and_evaluation_take_and_it_resumes(tmp_path):
+    from radar_lidar_calib.gan.evaluate import generator_rows
+    from radar_lidar_calib.gan.train import Discriminators, Generators, radar_generator_state
+    from radar_lidar_calib.gan.networks import init_weights
+
+    ds = _toy_dataset(size=40)
+    d = 0.6
+    cfg = TrainConfig(preset="tiny", epochs=3, crop=32, iterations_per_epoch=1, seed=2, ema=d)
+    train(ds, tmp_path, cfg, progress=False, log=None)
+    torch.manual_seed(2)  # the run's first weights, drawn as train draws them
+    gens, _ = Generators(PRESETS["tiny"]), Discriminators(PRESETS["tiny"])
+    init_weights(gens)
+    g = [gens.G.state_dict()] + [radar_generator_state({"generators": load_checkpoint(
+        tmp_path / f"checkpoint_epoch_{i}.pt")["generators"]}) for i in (1, 2, 3)]
+    ema = load_checkpoint(tmp_path / "latest.pt")["ema_G"]
+    for k, v in ema.items():  # one update per iteration: e_n = d e_(n-1) + (1 - d) G_n, e_0 = G_0
+        expected = g[0][k].float()
+        for step in g[1:]:
+            expected = d * expected + (1 - d) * step[k].float()
+        assert torch.allclose(v, expected, atol=1e-6), k
+    assert any(not torch.allclose(ema[k], g[3][k]) for k in ema)  # not the last weights
+    # export and evaluation run the average
+    x = ds.radar[:1].astype(np.float32) / 255
+    gen = Generator(PRESETS["tiny"])
+    gen.load_state_dict(ema)
+    with torch.no_grad():
+        eager = Translator(gen).eval()(torch.from_numpy(x)[:, None])[:, 0].numpy()
+    model = load_translator(export_checkpoint(tmp_path / "latest.pt", tmp_path / "m.pt"), BevGrid(40, 40, 0.5))
+    assert np.abs(model(x[0]) - eager[0]).max() < 1e-5
+    (row,) = generator_rows([tmp_path / "latest.pt"]).values()
+    assert np.abs(row(x) - eager).max() < 1e-5
+    # resuming carries the average on: the same as the uninterrupted run
+    train(ds, tmp_path / "b", cfg, resume=str(tmp_path / "checkpoint_epoch_2.pt"), progress=False, log=None)
+    resumed = load_checkpoint(tmp_path / "b" / "latest.pt")["ema_G"]
+    assert all(torch.equal(ema[k], resumed[k]) for k in ema)
+    with pytest.raises(ValueError, match="ema"):
+        train(ds, tmp_path / "c", TrainConfig(preset="tiny", epochs=1, ema=1.0), progress=False, log=None)

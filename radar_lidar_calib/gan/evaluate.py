@@ -178,7 +178,7 @@ def generator_rows(checkpoints, device: str = "cpu", grid=None, floor: float = 0
     """{"CycleGAN (epoch N)": callable} of each checkpoint's radar-to-LiDAR generator; with
     ``grid`` (rows, cols, resolution), checkpoints trained for another BEV grid are refused."""
     from .networks import Generator, NetworkConfig, Translator
-    from .train import load_checkpoint
+    from .train import load_checkpoint, radar_generator_state
 
     rows = {}
     for path in checkpoints:
@@ -189,7 +189,7 @@ def generator_rows(checkpoints, device: str = "cpu", grid=None, floor: float = 0
             raise ValueError(f"checkpoint {path}: trained for a {trained[0]:g} x {trained[1]:g} BEV at "
                              f"{trained[2]:g} m/px, the data is {grid[0]} x {grid[1]} at {grid[2]} m/px")
         gen = Generator(NetworkConfig(**json.loads(state["network"])))
-        gen.load_state_dict({k[2:]: v for k, v in state["generators"].items() if k.startswith("G.")})
+        gen.load_state_dict(radar_generator_state(state))
         window = tuple(json.loads(state["config"]).get("radar_window", (0.0, 1.0))) if "config" in state else (0.0, 1.0)
         model = Translator(gen, floor=floor, window=window, tta=tta, resolution=float(trained[2])).eval()
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ..translate import export_translator
 from .networks import SCALE, Generator, NetworkConfig, Translator, parameter_count
-from .train import load_checkpoint
+from .train import load_checkpoint, radar_generator_state
 
 
 def export_checkpoint(checkpoint: str | Path, out: str | Path, floor: float = 0.0, tta: int = 1) -> Path:
@@ -17,7 +17,7 @@ def export_checkpoint(checkpoint: str | Path, out: str | Path, floor: float = 0.
     state = load_checkpoint(checkpoint)
     net = NetworkConfig(**json.loads(state["network"]))
     gen = Generator(net)
-    gen.load_state_dict({k[2:]: v for k, v in state["generators"].items() if k.startswith("G.")})
+    gen.load_state_dict(radar_generator_state(state))
     data = json.loads(state["data"])
     window = tuple(json.loads(state["config"]).get("radar_window", (0.0, 1.0)))
     rows, cols, res = data["grid"]

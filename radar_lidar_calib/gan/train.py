@@ -19,10 +19,13 @@ Loss of the generators, per iteration::
 
 Discriminators: 0.5 (L(D(real), 1) + L(D(fake), 0)) with fakes drawn from a 50-image pool. Adam
 (2e-4, betas 0.5 / 0.999), constant for the first half of the epochs, then linearly to zero.
-N(0, 0.02) init, seeded. Random crops with random 90-degree turns and flips. Checkpoints are
-plain tensors and numbers (``torch.load(weights_only=True)``); ``resume`` continues one.
-Data-parallel with torch.distributed when launched by ``torchrun`` (gloo on CPU, nccl on CUDA):
-each rank trains on its share of the radar images and gradients are averaged (DDP).
+N(0, 0.02) init, seeded. ``ema`` > 0 also keeps an exponential moving average of G's weights
+(decay ``ema`` per iteration; Yazici et al. 2019), which export and evaluation then take as the
+radar-to-LiDAR generator (:func:`radar_generator_state`). Random crops with random 90-degree
+turns and flips. Checkpoints are plain tensors and numbers (``torch.load(weights_only=True)``);
+``resume`` continues one. Data-parallel with torch.distributed when launched by ``torchrun``
+(gloo on CPU, nccl on CUDA): each rank trains on its share of the radar images and gradients are
+averaged (DDP).
 """
 from __future__ import annotations
 
@@ -65,6 +68,7 @@ class TrainConfig:
     lidar_blur: float = 0.0            # px: LiDAR BEVs smoothed by a Gaussian of this sigma for training (0: off)
     radar_window: tuple = (0.0, 1.0)   # radar images levelled to clip((x - lo) / (hi - lo), 0, 1) (kept by export)
     radar_randomise: float = 0.0       # share of the recordings' radar draws given another radar's look (randomised_radar)
+    ema: float = 0.0                   # per-iteration decay of a moving average of G's weights (0: off)
     network: dict = field(default_factory=dict)  # overrides of the preset's NetworkConfig
 
     def network_config(self) -> NetworkConfig:
@@ -309,6 +313,8 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
         raise ValueError(f"radar_only_share (--radar-only-share) is {config.radar_only_share:g}: give a share in [0, 1)")
     if not 0.0 <= config.radar_randomise <= 1.0:
         raise ValueError(f"radar_randomise (--radar-randomise) is {config.radar_randomise:g}: give a share in [0, 1]")
+    if not 0.0 <= config.ema < 1.0:
+        raise ValueError(f"ema (--ema) is {config.ema:g}: give a decay in [0, 1), e.g. 0.999 (0: off)")
     gens, discs = Generators(net_cfg), Discriminators(net_cfg)
     init_weights(gens)
     init_weights(discs)
@@ -326,6 +332,11 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
         opt_g.load_state_dict(state["opt_g"])
         opt_d.load_state_dict(state["opt_d"])
         start_epoch, history = int(state["epoch"]), json.loads(state["history"])
+    ema = None
+    if config.ema > 0:  # G's moving average, started from G's weights (or the checkpoint's average)
+        ema = {k: v.detach().clone().float() for k, v in gens.G.state_dict().items()}
+        if resume and "ema_G" in state:
+            ema = {k: v.float() for k, v in state["ema_G"].items()}
     gens.to(device)
     discs.to(device)
     g_step, d_step = gens, discs
@@ -402,6 +413,11 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
             opt_g.zero_grad(set_to_none=True)
             scaler.scale(loss_g).backward()
             scaler.step(opt_g)
+            if ema is not None:
+                with torch.no_grad():
+                    for k, v in gens.G.state_dict().items():
+                        ema[k] = ema[k].to(v.device).lerp_(v.float(), 1.0 - config.ema) \
+                            if v.is_floating_point() else v.clone()
             # the generator step's gradients on D are dropped here (D's requires_grad stays on: DDP
             # needs the same parameters in every backward)
             opt_d.zero_grad(set_to_none=True)
@@ -427,6 +443,8 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
                      "history": json.dumps(history), "config": json.dumps(asdict(config)),
                      "network": json.dumps(net_cfg.to_dict()), "data": json.dumps(dataset.summary()),
                      "pool_x": _stack(pool_x.images), "pool_y": _stack(pool_y.images), "scaler": scaler.state_dict()}
+            if ema is not None:
+                state["ema_G"] = ema
             path = out_dir / f"checkpoint_epoch_{epoch + 1}.pt"
             buffer = io.BytesIO()
             torch.save({k: _cpu(v) for k, v in state.items()}, buffer)
@@ -472,6 +490,14 @@ def _cpu(v):
     if isinstance(v, torch.Tensor):
         return v.detach().cpu()
     return v
+
+
+def radar_generator_state(state: dict) -> dict:
+    """The weights of the radar-to-LiDAR generator G in a checkpoint ``state``: the moving average
+    of its weights where the run kept one (``--ema``), else G's own."""
+    if "ema_G" in state:
+        return dict(state["ema_G"])
+    return {k[2:]: v for k, v in state["generators"].items() if k.startswith("G.")}
 
 
 def load_checkpoint(path: str | Path) -> dict:
