@@ -155,6 +155,7 @@ def test_export_load_and_eager_agree_and_the_loader_refuses_what_it_must(tmp_pat
     model = export_checkpoint(tmp_path / "latest.pt", tmp_path / "model.pt")
     tr = load_translator(model, BevGrid(40, 40, 0.5))
     assert tr.metadata["grid"] == {"rows": 40, "cols": 40, "resolution": 0.5}
+    assert tr.metadata["weights"] == "the last step's"
     assert tr.metadata["network"]["width"] == PRESETS["tiny"].width and tr.metadata["data"]["pairs"] == len(ds)
     state = load_checkpoint(tmp_path / "latest.pt")
     gen = Generator(PRESETS["tiny"])
@@ -492,7 +493,7 @@ def test_the_moving_average_of_the_generator_is_what_export_and_evaluation_take_
     with torch.no_grad():
         eager = Translator(gen).eval()(torch.from_numpy(x)[:, None])[:, 0].numpy()
     model = load_translator(export_checkpoint(tmp_path / "latest.pt", tmp_path / "m.pt"), BevGrid(40, 40, 0.5))
-    assert np.abs(model(x[0]) - eager[0]).max() < 1e-5
+    assert np.abs(model(x[0]) - eager[0]).max() < 1e-5 and model.metadata["weights"].startswith("moving average")
     (row,) = generator_rows([tmp_path / "latest.pt"]).values()
     assert np.abs(row(x) - eager).max() < 1e-5
     # resuming carries the average on: the same as the uninterrupted run

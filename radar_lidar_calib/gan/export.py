@@ -31,6 +31,7 @@ def export_checkpoint(checkpoint: str | Path, out: str | Path, floor: float = 0.
                              ("; a second channel, each cell's range from the sensor at the image centre "
                               "(0 .. 100 m to -1 .. 1), is made inside" if net.range_channel else ""),
             "floor": float(floor), "tta": int(tta), "radar_window": list(window),
+            "weights": "moving average (--ema)" if "ema_G" in state else "the last step's",
             "network": {**net.to_dict(), "parameters": parameter_count(gen)},
             "training": {**json.loads(state["config"]), "epoch": int(state["epoch"])},
             "data": data, "checkpoint": str(checkpoint)}
