@@ -334,9 +334,8 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
         start_epoch, history = int(state["epoch"]), json.loads(state["history"])
     ema = None
     if config.ema > 0:  # G's moving average, started from G's weights (or the checkpoint's average)
-        ema = {k: v.detach().clone().float() for k, v in gens.G.state_dict().items()}
-        if resume and "ema_G" in state:
-            ema = {k: v.float() for k, v in state["ema_G"].items()}
+        start = (state.get("ema_G") if resume else None) or gens.G.state_dict()
+        ema = {k: v.detach().clone().float() for k, v in start.items()}
     gens.to(device)
     discs.to(device)
     g_step, d_step = gens, discs
@@ -415,9 +414,8 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
             scaler.step(opt_g)
             if ema is not None:
                 with torch.no_grad():
-                    for k, v in gens.G.state_dict().items():
-                        ema[k] = ema[k].to(v.device).lerp_(v.float(), 1.0 - config.ema) \
-                            if v.is_floating_point() else v.clone()
+                    for k, v in gens.G.state_dict().items():  # G has parameters only (no buffers)
+                        ema[k] = ema[k].to(v.device).lerp_(v.float(), 1.0 - config.ema)
             # the generator step's gradients on D are dropped here (D's requires_grad stays on: DDP
             # needs the same parameters in every backward)
             opt_d.zero_grad(set_to_none=True)
