@@ -6,8 +6,9 @@ walls where there are none): its registration then lands metres away, or turned.
 search), and where the two poses differ by more than :data:`GUARD_PIXELS` / :data:`GUARD_YAW` the
 raw radar itself says which pose is right: the mutual information of the raw radar BEV with the
 LiDAR BEV at either pose (both images blurred by :data:`GUARD_BLUR` px, so that a pose a pixel off
-is not punished). A pair whose translated pose loses, or whose translation is empty, is registered
-on the raw radar instead and counted (``translator_fallbacks``). A model that loses on most pairs
+is not punished). A pair whose translated pose loses, or whose translation is empty, or whose
+translation scores under the statistics' floor (``calibration.min_score``) where the raw radar
+reaches it, is registered on the raw radar instead and counted (``translator_fallbacks``). A model that loses on most pairs
 does not fit the radar (:func:`misfit_advice`).
 """
 from __future__ import annotations

@@ -102,12 +102,14 @@ class PairRegistration(NamedTuple):
 
 
 def register_pair(translator, grid, method: str, window, yaw_window: float, radar_bev, lidar_bev, start,
-                  guard: bool = False, max_shift: float | None = None) -> PairRegistration:
+                  guard: bool = False, max_shift: float | None = None, min_score: float = 0.0) -> PairRegistration:
     """One pair: translation, phase correlation (every yaw without a ``start``, else +- 10 deg
     around it; a held start keeps its translation, :func:`held`), then MI from there (method
     ``mi``). With ``guard`` (a learned translator), a pair whose translation did not keep the
     radar's structure (its phase correlation's own pose, held or not, against the raw radar's) is
-    registered on the raw radar instead (:mod:`.guard`). ``max_shift`` (m): phase correlation's
+    registered on the raw radar instead (:mod:`.guard`), as is one whose translation scores under
+    ``min_score`` (the statistics' floor, which would drop it) where the raw radar reaches it.
+    ``max_shift`` (m): phase correlation's
     translation only within +- this on x and y (a calibration's: ``calibration.max_lever_arm`` +
     ``calibration.search_window``). A pure function of
     its arguments, so it can run in a worker process."""
@@ -125,9 +127,10 @@ def register_pair(translator, grid, method: str, window, yaw_window: float, rada
     if guard:
         pose = reg[:3] if kept is translated else (translated.x, translated.y, translated.yaw)
         raw_coarse = coarse(raw)
-        if not translation_kept(radar, pose, (raw_coarse.x, raw_coarse.y, raw_coarse.yaw), raw, lidar_bev, grid):
-            return _refined(raw, lidar_bev, grid, method, window, held(raw_coarse, start, window, raw, lidar_bev, grid),
-                            fallback=True)
+        raw_kept = held(raw_coarse, start, window, raw, lidar_bev, grid)
+        if (not translation_kept(radar, pose, (raw_coarse.x, raw_coarse.y, raw_coarse.yaw), raw, lidar_bev, grid)
+                or reg.score < min_score <= raw_kept.score):
+            return _refined(raw, lidar_bev, grid, method, window, raw_kept, fallback=True)
     return reg
 
 
@@ -186,7 +189,8 @@ def calibration_registration(params: dict, translator, grid, radar_bev, lidar_be
     search windows, and the guard of a learned translator."""
     cal = _settings(params)
     return register_pair(translator, grid, params["calibration.method"], cal["window"], cal["yaw_window"],
-                         radar_bev, lidar_bev, start, guarded(params, translator), cal["max_shift"])
+                         radar_bev, lidar_bev, start, guarded(params, translator), cal["max_shift"],
+                         float(params.get("calibration.min_score", 0.05)))
 
 
 def guarded(params: dict, translator) -> bool:
@@ -264,7 +268,7 @@ class Calibrator:
     def process(self, pair: BevPair) -> Measurement:
         """Translate, register and take in one pair."""
         reg = register_pair(self.translator, self.grid, self.method, self.window, self.yaw_window, pair.radar_bev,
-                            pair.lidar_bev, self.start(pair), self.guard, self.max_shift)
+                            pair.lidar_bev, self.start(pair), self.guard, self.max_shift, self.stats.config.min_score)
         return self.take(pair, reg.x, reg.y, reg.yaw, reg.score, reg.radar, reg.fallback)
 
     def start(self, pair: BevPair | None = None):

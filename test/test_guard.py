@@ -123,3 +123,31 @@ def test_the_calibrator_counts_the_fallbacks_and_tells_a_misfit_once(drive, tmp_
     # off, and for filters and the raw radar, there is no guard
     assert not Calibrator({**params, "calibration.translator_guard": False}, mirror).guard
     assert not Calibrator(params).guard and Calibrator(params).result()["translator_fallbacks"] == 0
+
+
+class Speckled(torch.nn.Module):
+    """A 'translator' that keeps the scene where it is but buries it in fixed speckle: its
+    registration lands right and scores low."""
+
+    def forward(self, x):
+        g = torch.Generator().manual_seed(5)
+        return (0.5 * x + torch.rand(x.shape, generator=g) ** 8).clamp(0, 1)
+
+
+def test_a_translation_under_the_score_floor_falls_back_where_the_raw_radar_reaches_it(drive, tmp_path):
+    """A pair the statistics would drop for its translation's score is registered on the raw radar
+    when the raw radar scores above the floor (and is kept as it is otherwise)."""
+    pairs, truth, _ = drive
+    noisy = _model(Speckled(), tmp_path, "speckled")
+    pair = pairs[2]
+    args = (GRID, "mi", WINDOW, np.pi, pair.radar_bev, pair.lidar_bev, None)
+    low = register_pair(noisy, *args, guard=True)
+    raw = register_pair(lambda b: b, *args)
+    assert not low.fallback and low.score < 0.5 * raw.score and _error(low, truth)[0] < 1.0
+    floor = 0.5 * (low.score + raw.score)
+    back = register_pair(noisy, *args, guard=True, min_score=floor)
+    assert back.fallback and back.score == pytest.approx(raw.score) and np.array_equal(back.radar, pair.radar_bev)
+    assert _error(back, truth)[0] < 0.5
+    # the raw radar cannot reach the floor either: nothing to gain, the translation stays
+    assert not register_pair(noisy, *args, guard=True, min_score=2 * raw.score).fallback
+    assert not register_pair(noisy, *args, min_score=floor).fallback  # unguarded
