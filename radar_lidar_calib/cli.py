@@ -120,7 +120,8 @@ def cmd_train(args) -> int:
                          min_structure=args.min_structure, radar_window=tuple(args.radar_window),
                          lidar_blur=args.lidar_blur, balance_sources=args.balance_sources,
                          radar_only_share=args.radar_only_share, radar_randomise=args.radar_randomise,
-                         ema=args.ema, network={**({"d_norm": args.d_norm} if args.d_norm != "instance" else {}),
+                         ema=args.ema, teacher=args.teacher or "", teacher_weight=args.teacher_weight,
+                         teacher_init=args.teacher_init, network={**({"d_norm": args.d_norm} if args.d_norm != "instance" else {}),
                                   **({"range_channel": True} if args.range_channel else {})})
     try:
         result = train(dataset, args.out, config, resume=args.resume, progress=not args.quiet,
@@ -372,6 +373,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ema", type=float, default=0.0, metavar="DECAY",
                    help="also keep a moving average of the generator's weights, this decay per iteration "
                         "(e.g. 0.999), which export and evaluate-translation then use (default 0: off)")
+    p.add_argument("--teacher", metavar="MODEL.pt",
+                   help="an exported generator that G also follows (L1) on the recordings' radar, not on radar:PATH "
+                        "scans: keeps what it draws on the radar it knows while G learns the real scans")
+    p.add_argument("--teacher-weight", type=float, default=10.0, help="weight of the --teacher loss (default 10)")
+    p.add_argument("--teacher-init", action="store_true", help="start G from the --teacher's weights")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--lr", type=float, default=2e-4, help="Adam learning rate (the paper's 2e-4)")
     p.add_argument("--d-lr", type=float, default=0.0, help="the discriminators' learning rate (0: --lr)")

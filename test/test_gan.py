@@ -502,3 +502,33 @@ def test_the_moving_average_of_the_generator_is_what_export_and_evaluation_take_
     assert all(torch.equal(ema[k], resumed[k]) for k in ema)
     with pytest.raises(ValueError, match="ema"):
         train(ds, tmp_path / "c", TrainConfig(preset="tiny", epochs=1, ema=1.0), progress=False, log=None)
+
+
+def test_a_teacher_is_followed_on_the_recordings_radar_only_and_must_fit_the_run(tmp_path):
+    """--teacher: G is pulled (L1) toward an exported generator's output on the recordings' radar
+    crops, not on radar:PATH scans; --teacher-init starts G at the teacher (no gap then); a teacher
+    of another network or radar window, or not a model, is refused by name."""
+    ds = _toy_dataset(size=40)
+    base = dict(preset="tiny", crop=32, seed=3)
+    train(ds, tmp_path / "t", TrainConfig(**base, epochs=1, iterations_per_epoch=5), progress=False, log=None)
+    teacher = str(export_checkpoint(tmp_path / "t" / "latest.pt", tmp_path / "teacher.pt"))
+    # started at the teacher and not moved: G's output is the teacher's
+    same = train(ds, tmp_path / "i", TrainConfig(**base, epochs=1, iterations_per_epoch=4, lr=0.0, teacher=teacher,
+                                                 teacher_init=True), progress=False, log=None)
+    assert same["history"][0]["teacher"] == 0.0
+    # from its own first weights: the loss pulls G toward the teacher, far more than the GAN terms alone
+    run = dict(**base, epochs=2, iterations_per_epoch=12, lr=2e-3, teacher=teacher)
+    pulled = [h["teacher"] for h in train(ds, tmp_path / "p", TrainConfig(**run, teacher_weight=100.0),
+                                          progress=False, log=None)["history"]]
+    free = [h["teacher"] for h in train(ds, tmp_path / "f", TrainConfig(**run, teacher_weight=0.0),
+                                        progress=False, log=None)["history"]]
+    assert pulled[0] > 0 and pulled[-1] < 0.5 * free[-1], (pulled, free)
+    # real radar-only scans are not the teacher's to judge
+    real = BevDataset(ds.radar, ds.lidar, ds.radar[:0], ds.stamps, ds.source, ["radar:oxford"], ds.grid)
+    assert [h["teacher"] for h in train(real, tmp_path / "r", TrainConfig(**run), progress=False,
+                                        log=None)["history"]] == [0.0, 0.0]
+    for cfg, say in ((TrainConfig(**base, teacher=teacher, network={"range_channel": True}), "network"),
+                     (TrainConfig(**base, teacher=teacher, radar_window=(0.1, 0.5)), "radar window"),
+                     (TrainConfig(**base, teacher=str(tmp_path / "t" / "latest.pt")), "not a TorchScript")):
+        with pytest.raises(ValueError, match=f"--teacher.*{say}"):
+            train(ds, tmp_path / "x", cfg, progress=False, log=None)

@@ -16,6 +16,10 @@ Loss of the generators, per iteration::
   translation must draw the scene where the input has it; an unpaired CycleGAN is free to move it
   (a shift in G and the opposite one in F keep the cycle), and any such move is a bias of the
   calibration (docs/gan.md: the self-trained generators' along-track shift).
+- ``L_teacher`` (ours, ``teacher``/``teacher_weight``): ||G(x) - T(x)||_1 on the radar crops of
+  recordings (not of ``radar:`` sources), T an exported generator (knowledge distillation,
+  Hinton et al. 2015). It keeps what T draws for the radar it was trained on while the GAN terms
+  fit G to the real scans T was never shown; ``teacher_init`` also starts G from T's weights.
 
 Discriminators: 0.5 (L(D(real), 1) + L(D(fake), 0)) with fakes drawn from a 50-image pool. Adam
 (2e-4, betas 0.5 / 0.999), constant for the first half of the epochs, then linearly to zero.
@@ -69,6 +73,9 @@ class TrainConfig:
     radar_window: tuple = (0.0, 1.0)   # radar images levelled to clip((x - lo) / (hi - lo), 0, 1) (kept by export)
     radar_randomise: float = 0.0       # share of the recordings' radar draws given another radar's look (randomised_radar)
     ema: float = 0.0                   # per-iteration decay of a moving average of G's weights (0: off)
+    teacher: str = ""                  # exported generator that G follows on the recordings' radar (L_teacher; "": off)
+    teacher_weight: float = 10.0       # weight of L_teacher
+    teacher_init: bool = False         # G starts from the teacher's weights
     network: dict = field(default_factory=dict)  # overrides of the preset's NetworkConfig
 
     def network_config(self) -> NetworkConfig:
@@ -318,6 +325,9 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
     gens, discs = Generators(net_cfg), Discriminators(net_cfg)
     init_weights(gens)
     init_weights(discs)
+    teacher = _teacher(config, net_cfg) if config.teacher else None
+    if teacher is not None and config.teacher_init:
+        gens.G.load_state_dict(teacher.state_dict())
     opt_g = torch.optim.Adam(gens.parameters(), lr=config.lr, betas=(config.beta1, 0.999))
     d_lr = config.d_lr or config.lr
     opt_d = torch.optim.Adam(discs.parameters(), lr=d_lr, betas=(config.beta1, 0.999))
@@ -338,6 +348,8 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
         ema = {k: v.detach().clone().float() for k, v in start.items()}
     gens.to(device)
     discs.to(device)
+    if teacher is not None:
+        teacher.to(device)
     g_step, d_step = gens, discs
     if world > 1:
         from torch.nn.parallel import DistributedDataParallel as DDP
@@ -368,7 +380,8 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
     weights = (source_weights(dataset, config.radar_only_share)
                if config.balance_sources or config.radar_only_share > 0 else None)
     ranges = dataset_ranges(dataset) if net_cfg.range_channel else None
-    simulated = ~radar_only(dataset) if config.radar_randomise > 0 else None  # real radar-only scans stay as they are
+    recorded = ~radar_only(dataset)
+    simulated = recorded if config.radar_randomise > 0 else None  # real radar-only scans stay as they are
     for epoch in range(start_epoch, config.epochs):
         factor = lr_factor(epoch, config.epochs)
         for opt, base in ((opt_g, config.lr), (opt_d, d_lr)):
@@ -380,7 +393,7 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
         shuffle = np.random.default_rng([config.seed, epoch])
         order = (shuffle.permutation(n) if weights is None else
                  shuffle.choice(n, size=per_epoch * config.batch_size * world, p=weights))[rank::world]  # each rank its share
-        sums = {k: 0.0 for k in ("G", "D", "cycle", "identity", "shift")}
+        sums = {k: 0.0 for k in ("G", "D", "cycle", "identity", "shift", "teacher")}
         bar = range(per_epoch)
         if progress and rank == 0:
             from tqdm import tqdm
@@ -409,6 +422,13 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
                     loss_shift = (content_shift(fake_y[:, :1], x).abs().mean()
                                   + content_shift(fake_x[:, :1], y).abs().mean())
                     loss_g = loss_g + config.shift_weight * loss_shift
+                loss_teacher = torch.zeros((), device=device)
+                follow = torch.from_numpy(recorded[pick]).to(device) if teacher is not None else None
+                if follow is not None and bool(follow.any()):
+                    with torch.no_grad():
+                        target = teacher(_with(x[follow], None if rx is None else rx[follow]))
+                    loss_teacher = l1(fake_y[follow][:, :1], target) * (float(follow.sum()) / len(pick))
+                    loss_g = loss_g + config.teacher_weight * loss_teacher
             opt_g.zero_grad(set_to_none=True)
             scaler.scale(loss_g).backward()
             scaler.step(opt_g)
@@ -429,7 +449,7 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
             scaler.step(opt_d)
             scaler.update()
             for key, v in (("G", loss_gan), ("D", loss_d), ("cycle", loss_cycle), ("identity", loss_idt),
-                           ("shift", loss_shift)):
+                           ("shift", loss_shift), ("teacher", loss_teacher)):
                 sums[key] += float(v.detach())
             if progress and rank == 0 and hasattr(bar, "set_postfix"):
                 bar.set_postfix({k: f"{v / (it + 1):.3f}" for k, v in sums.items()})
@@ -455,6 +475,29 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
         _check_in_sync(gens)
         _leave_process_group()
     return {"history": history, "rank": rank, "world": world}
+
+
+def _teacher(config: TrainConfig, net_cfg: NetworkConfig) -> Generator:
+    """The radar-to-LiDAR generator of the exported model ``config.teacher``, frozen; it must have
+    been trained with the same network and radar window (ValueError otherwise)."""
+    from ..errors import ConfigError
+    from ..translate import read_metadata
+
+    try:
+        meta = read_metadata(config.teacher)
+    except ConfigError as exc:
+        raise ValueError(f"teacher (--teacher): {exc}") from exc
+    net = {k: v for k, v in meta.get("network", {}).items() if k != "parameters"}
+    if net != net_cfg.to_dict():
+        raise ValueError(f"teacher (--teacher) {config.teacher}: network {net}, not this run's {net_cfg.to_dict()}")
+    window = tuple(float(v) for v in meta.get("radar_window", (0.0, 1.0)))
+    if window != tuple(float(v) for v in config.radar_window):
+        raise ValueError(f"teacher (--teacher) {config.teacher}: radar window {window}, not this run's "
+                         f"{tuple(config.radar_window)} (--radar-window)")
+    gen = Generator(net_cfg)
+    gen.load_state_dict(meta["_module"].generator.state_dict())
+    gen.requires_grad_(False)
+    return gen.eval()
 
 
 def _leave_process_group() -> None:
