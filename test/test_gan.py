@@ -532,3 +532,6 @@ def test_a_teacher_is_followed_on_the_recordings_radar_only_and_must_fit_the_run
                      (TrainConfig(**base, teacher=str(tmp_path / "t" / "latest.pt")), "not a TorchScript")):
         with pytest.raises(ValueError, match=f"--teacher.*{say}"):
             train(ds, tmp_path / "x", cfg, progress=False, log=None)
+    coarse = BevDataset(ds.radar, ds.lidar, ds.radar[:0], ds.stamps, ds.source, ds.sources, (40, 40, 1.0))
+    with pytest.raises(ValueError, match="--teacher.*0.5 m/px grid.* 1 m/px"):
+        train(coarse, tmp_path / "x", TrainConfig(**base, teacher=teacher), progress=False, log=None)

@@ -325,7 +325,7 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
     gens, discs = Generators(net_cfg), Discriminators(net_cfg)
     init_weights(gens)
     init_weights(discs)
-    teacher = _teacher(config, net_cfg) if config.teacher else None
+    teacher = _teacher(config, net_cfg, dataset.grid) if config.teacher else None
     if teacher is not None and config.teacher_init:
         gens.G.load_state_dict(teacher.state_dict())
     opt_g = torch.optim.Adam(gens.parameters(), lr=config.lr, betas=(config.beta1, 0.999))
@@ -477,9 +477,10 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
     return {"history": history, "rank": rank, "world": world}
 
 
-def _teacher(config: TrainConfig, net_cfg: NetworkConfig) -> Generator:
+def _teacher(config: TrainConfig, net_cfg: NetworkConfig, grid) -> Generator:
     """The radar-to-LiDAR generator of the exported model ``config.teacher``, frozen; it must have
-    been trained with the same network and radar window (ValueError otherwise)."""
+    been trained with the same network, radar window and grid resolution (m per pixel) as this run
+    on ``grid`` (rows, cols, resolution) (ValueError otherwise)."""
     from ..errors import ConfigError
     from ..translate import read_metadata
 
@@ -494,6 +495,10 @@ def _teacher(config: TrainConfig, net_cfg: NetworkConfig) -> Generator:
     if window != tuple(float(v) for v in config.radar_window):
         raise ValueError(f"teacher (--teacher) {config.teacher}: radar window {window}, not this run's "
                          f"{tuple(config.radar_window)} (--radar-window)")
+    res = float(meta.get("grid", {}).get("resolution", 0.0))
+    if abs(res - float(grid[2])) > 1e-9:
+        raise ValueError(f"teacher (--teacher) {config.teacher}: trained for a {res:g} m/px grid, this run's "
+                         f"BEVs are {float(grid[2]):g} m/px (bev.resolution)")
     gen = Generator(net_cfg)
     gen.load_state_dict(meta["_module"].generator.state_dict())
     gen.requires_grad_(False)
