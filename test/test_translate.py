@@ -44,7 +44,7 @@ def test_the_shipped_generator_turns_radar_into_the_lidar_image():
     """On a drive held out from its training (Table 3's parking lot, seed 7), each translated pair,
     put into the LiDAR frame with the true extrinsic, correlates with the LiDAR BEV 1.5 times as well
     as the raw radar does, and turned by 90 deg it does not: the structure is the scene's, not a
-    texture. It draws about 2 % of the cells (the radar: 29 %), so its PSNR is about an empty
+    texture. It draws about 0.6 % of the cells (the radar: 29 %), so its PSNR is about an empty
     image's, not far below (docs/validation.md, Table 3)."""
     from skimage.metrics import peak_signal_noise_ratio as psnr
 
