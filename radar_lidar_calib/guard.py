@@ -8,8 +8,8 @@ raw radar itself says which pose is right: the mutual information of the raw rad
 LiDAR BEV at either pose (both images blurred by :data:`GUARD_BLUR` px, so that a pose a pixel off
 is not punished). A pair whose translated pose loses, or whose translation is empty, or whose
 translation scores under the statistics' floor (``calibration.min_score``) where the raw radar
-reaches it, is registered on the raw radar instead and counted (``translator_fallbacks``). A model that loses on most pairs
-does not fit the radar (:func:`misfit_advice`).
+reaches it, is registered on the raw radar instead and counted (``translator_fallbacks``). A
+model that loses on most pairs does not fit the radar (:func:`misfit_advice`).
 """
 from __future__ import annotations
 

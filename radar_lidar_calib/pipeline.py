@@ -109,10 +109,9 @@ def register_pair(translator, grid, method: str, window, yaw_window: float, rada
     radar's structure (its phase correlation's own pose, held or not, against the raw radar's) is
     registered on the raw radar instead (:mod:`.guard`), as is one whose translation scores under
     ``min_score`` (the statistics' floor, which would drop it) where the raw radar reaches it.
-    ``max_shift`` (m): phase correlation's
-    translation only within +- this on x and y (a calibration's: ``calibration.max_lever_arm`` +
-    ``calibration.search_window``). A pure function of
-    its arguments, so it can run in a worker process."""
+    ``max_shift`` (m): phase correlation's translation only within +- this on x and y (a
+    calibration's: ``calibration.max_lever_arm`` + ``calibration.search_window``). A pure function
+    of its arguments, so it can run in a worker process."""
     radar, raw = np.asarray(translator(radar_bev), np.float32), np.asarray(radar_bev, np.float32)
 
     def coarse(image):
