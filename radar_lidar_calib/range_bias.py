@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from .bev import BevGrid
+from .linalg import frobenius, gram, inverse, matmul
 
 #: m: structure nearer than this to the sensor is left out (its direction is ill defined)
 MIN_RADIUS = 3.0
@@ -57,8 +58,11 @@ def range_bias_sensitivity(lidar_bev: np.ndarray, grid: BevGrid) -> np.ndarray:
     x, y, ux, uy, far = _directions(grid)
     k = np.flatnonzero(far & ((gx != 0) | (gy != 0)))  # the cells with structure: a few % of the image
     gx, gy, x, y = gx[k].astype(np.float64), gy[k].astype(np.float64), x[k], y[k]
-    J = np.stack([gx, gy, gy * x - gx * y])
-    H = J @ J.T
-    if not len(k) or not np.isfinite(H).all() or np.linalg.cond(H) > 1e12:
+    J = np.stack([gx, gy, gy * x - gx * y], axis=1)
+    H = gram(J, J)
+    if not len(k) or not np.isfinite(H).all():
         return np.zeros(3)
-    return np.linalg.solve(H, J @ (gx * ux[k] + gy * uy[k]))
+    H_inv = inverse(H)
+    if not np.isfinite(H_inv).all() or frobenius(H) * frobenius(H_inv) > 1e12:  # no structure to tell it
+        return np.zeros(3)
+    return matmul(H_inv, gram(J, (gx * ux[k] + gy * uy[k])[:, None]))[:, 0]

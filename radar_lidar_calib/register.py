@@ -24,8 +24,10 @@ from functools import lru_cache
 
 import cv2
 import numpy as np
+from scipy.special import entr
 
 from .bev import BevGrid
+from .linalg import dot, inverse, matmul
 
 
 @dataclass
@@ -49,7 +51,8 @@ def wrap_angle(a):
 def _pixel_metric(grid: BevGrid) -> tuple[np.ndarray, np.ndarray]:
     """The 3 x 3 pixel-from-metric affine of ``grid`` and its inverse (the warps' inner loop)."""
     A = np.vstack([grid.pixel_from_metric(), [0, 0, 1]])
-    return A, np.linalg.inv(A)
+    return A, inverse(A)
+
 
 
 def warp_matrix(grid: BevGrid, x: float, y: float, yaw: float) -> np.ndarray:
@@ -57,7 +60,7 @@ def warp_matrix(grid: BevGrid, x: float, y: float, yaw: float) -> np.ndarray:
     A, A_inv = _pixel_metric(grid)
     c, s = np.cos(yaw), np.sin(yaw)
     T = np.array([[c, -s, x], [s, c, y], [0, 0, 1.0]])
-    return (A @ T @ A_inv)[:2]
+    return matmul(matmul(A, T), A_inv)[:2]
 
 
 def warp(image: np.ndarray, grid: BevGrid, x: float, y: float, yaw: float,
@@ -72,16 +75,16 @@ def warp(image: np.ndarray, grid: BevGrid, x: float, y: float, yaw: float,
 
 def ncc(a: np.ndarray, b: np.ndarray) -> float:
     """Zero-mean normalised cross-correlation of two images (-1 .. 1; 0 when either is flat):
-    centred in the images' own float type, then BLAS dot products (8 x faster than centring in
-    float64 on 300 x 300; the same to 1e-6)."""
+    centred in the images' own float type, the sums of products in a fixed order (:func:`.linalg.dot`,
+    no BLAS kernel): the yaw search decides between nearly equal scores."""
     a, b = np.asarray(a), np.asarray(b)
     if a.dtype.kind != "f" or b.dtype != a.dtype:
         a, b = a.astype(np.float64), b.astype(np.float64)
     a, b = a.ravel(), b.ravel()
     a = a - a.dtype.type(a.mean(dtype=np.float64))
     b = b - b.dtype.type(b.mean(dtype=np.float64))
-    den = np.sqrt(float(np.dot(a, a)) * float(np.dot(b, b)))
-    return float(np.clip(np.dot(a, b) / den, -1.0, 1.0)) if den > 0 else 0.0
+    den = np.sqrt(dot(a, a) * dot(b, b))
+    return float(np.clip(dot(a, b) / den, -1.0, 1.0)) if den > 0 else 0.0
 
 
 def _spectrum(img: np.ndarray, window: np.ndarray) -> np.ndarray:
@@ -112,8 +115,8 @@ def bounded_shift(a_spectrum: np.ndarray, b_spectrum: np.ndarray, limit: int) ->
     cells = near[i:i + 5, j:j + 5]
     total = float(cells.sum())
     offsets = np.arange(-2, 3, dtype=np.float64)
-    di = float(offsets @ cells.sum(axis=1)) / total if total else 0.0
-    dj = float(cells.sum(axis=0) @ offsets) / total if total else 0.0
+    di = dot(offsets, cells.sum(axis=1)) / total if total else 0.0
+    dj = dot(cells.sum(axis=0), offsets) / total if total else 0.0
     return j - limit + dj, i - limit + di
 
 
@@ -127,6 +130,7 @@ def _phase(a: np.ndarray, b: np.ndarray, window: np.ndarray, grid: BevGrid, yaw:
         (du, dv), _ = cv2.phaseCorrelate(a, b, window)
     else:
         du, dv = bounded_shift(_spectrum(a, window), b_spectrum, limit)
+    du, dv = snap(du, SHIFT_QUANTUM), snap(dv, SHIFT_QUANTUM)  # another machine's DFT: the same shift
     aligned = cv2.warpAffine(a, np.array([[1.0, 0.0, du], [0.0, 1.0, dv]]), (grid.cols, grid.rows),
                              flags=cv2.INTER_LINEAR, borderValue=0)
     return du, dv, ncc(aligned, b)
@@ -136,6 +140,20 @@ def _phase(a: np.ndarray, b: np.ndarray, window: np.ndarray, grid: BevGrid, yaw:
 AZIMUTH_BINS, AZIMUTH_MIN_RADIUS = 360, 5.0
 #: rad: the yaw candidates of :func:`yaw_candidates` are at least this far apart
 CANDIDATE_SEPARATION = np.radians(4.0)
+#: the lattices the poses an image is resampled at are rounded to (:func:`snap`): phase correlation's
+#: shift (px) and the azimuth correlation's candidates (rad), both from a float32 DFT whose last bits
+#: differ between processors (by up to 4e-5 px and 1e-8 rad on the simulated road of sparse poles),
+#: and every yaw the search scores (rad), each far finer than it is known
+SHIFT_QUANTUM, CANDIDATE_QUANTUM, YAW_QUANTUM = 1.0 / 64.0, np.radians(0.01), np.radians(1e-3)
+
+
+def snap(value, quantum: float):
+    """``value`` rounded to a multiple of ``quantum``: a value moved by another machine's last bits
+    (its DFT, its ``log``) gives the same one, and the same comparisons after it (a yaw search's, an
+    optimiser's), except where it lies within those last bits of a midpoint between two multiples.
+    A float for a scalar, else an array."""
+    out = np.round(np.asarray(value, float) / quantum) * quantum
+    return float(out) if out.ndim == 0 else out
 
 
 def azimuth_correlation(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid) -> np.ndarray:
@@ -182,7 +200,7 @@ def yaw_candidates(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, n: int =
     fm, f0, fp = cc[(peaks - 1) % len(cc)], cc[peaks], cc[(peaks + 1) % len(cc)]
     curvature = fm - 2 * f0 + fp
     offset = np.where(curvature < 0, 0.5 * (fm - fp) / np.where(curvature < 0, curvature, -1.0), 0.0)
-    return wrap_angle(yaws[peaks] + np.clip(offset, -0.5, 0.5) * step)
+    return snap(wrap_angle(yaws[peaks] + np.clip(offset, -0.5, 0.5) * step), CANDIDATE_QUANTUM)
 
 
 def phase_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, yaw_center: float = 0.0,
@@ -216,6 +234,7 @@ def phase_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, yaw_cent
 
     def score(yaw: float) -> float:
         nonlocal best
+        yaw = snap(yaw, YAW_QUANTUM)
         if yaw not in scores:
             du, dv, scores[yaw] = _phase(warp(a, grid, 0.0, 0.0, yaw), b, window, grid, yaw, b_spectrum, limit)
             if scores[yaw] > best[0]:
@@ -292,8 +311,9 @@ def _levels(img: np.ndarray, bins: int) -> np.ndarray:
 
 
 def _entropy(p: np.ndarray) -> float:
-    p = p[p > 0]
-    return float(-np.sum(p * np.log(p)))
+    """-sum p log p (nats), by scipy's ``entr`` (the C library's ``log``: numpy's own ``log`` takes
+    other last bits on processors with AVX-512)."""
+    return float(entr(p).sum())
 
 
 def _mi_of_levels(la: np.ndarray, lb: np.ndarray, bins: int, normalized: bool, mask=None) -> float:
@@ -307,11 +327,15 @@ def _mi_of_levels(la: np.ndarray, lb: np.ndarray, bins: int, normalized: bool, m
     return float(h_a + h_b - h_ab)
 
 
+#: nats: the lattice :class:`_MiCost` rounds its value to (:func:`snap`)
+COST_QUANTUM = 2.0 ** -36
 #: sub-levels per histogram bin in :class:`_MiCost`'s linear binning (a 16-bit histogram): a
 #: moving pixel's weight moves between its two bins in steps of 1/256
 SUB_LEVELS = 256
 #: the share of a sub-level's weight that goes to the upper of its two bins
 _UPPER_SHARE = (np.arange(SUB_LEVELS) + 0.5) / SUB_LEVELS
+#: the same shares in units of 1 / (2 SUB_LEVELS), as integers: a histogram weighted by them is exact
+_UPPER_ODD = 2 * np.arange(SUB_LEVELS, dtype=np.int64) + 1
 
 
 class _MiCost:
@@ -341,7 +365,8 @@ class _MiCost:
                     0.0)
         sub = (v * SUB_LEVELS).astype(np.uint16)
         h = cv2.calcHist([sub], [0], None, [bins * SUB_LEVELS], [0, bins * SUB_LEVELS]).reshape(bins, SUB_LEVELS)
-        upper = h.astype(np.float64) @ _UPPER_SHARE  # weight each bin gives the next
+        # the weight each bin gives the next, in integers (exact, no BLAS kernel's order of summation)
+        upper = (h.astype(np.int64) * _UPPER_ODD).sum(axis=1) / (2.0 * SUB_LEVELS)
         marginal = h.sum(axis=1, dtype=np.float64) - upper
         marginal[1:] += upper[:-1]
         s = sub.ravel()[self.lit].astype(np.intp)
@@ -358,8 +383,12 @@ class _MiCost:
         p = self.joint(warp(self.a, self.grid, x, y, yaw)) / self.n
         h_ab, h_a = _entropy(p), _entropy(p.sum(1))
         if self.normalized:
-            return -float((h_a + self.h_b) / h_ab) if h_ab > 0 else -1.0
-        return -float(h_a + self.h_b - h_ab)
+            cost = -float((h_a + self.h_b) / h_ab) if h_ab > 0 else -1.0
+        else:
+            cost = -float(h_a + self.h_b - h_ab)
+        # rounded far below what the optimiser resolves (its ftol: 1e-6 of the cost), far above the last
+        # bits another machine's arithmetic gives it: Powell then takes the same steps there
+        return snap(cost, COST_QUANTUM)
 
 
 def mi_register(radar: np.ndarray, lidar: np.ndarray, grid: BevGrid, start=(0.0, 0.0, 0.0),

@@ -41,6 +41,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .linalg import dot, gram, inverse, matmul, solve
+
 
 def wrap(a):
     return (np.asarray(a, float) + np.pi) % (2 * np.pi) - np.pi
@@ -207,9 +209,9 @@ def _residuals(theta: np.ndarray, rows: np.ndarray) -> np.ndarray:
 
 def _hac_meat(u: np.ndarray, lags: int) -> np.ndarray:
     """Newey-West sum of the score contributions ``u`` (n, p) in time order, Bartlett weights."""
-    M = u.T @ u
+    M = gram(u, u)
     for lag in range(1, min(lags, len(u) - 1) + 1):
-        G = u[lag:].T @ u[:-lag]
+        G = gram(u[lag:], u[:-lag])
         M += (1.0 - lag / (lags + 1.0)) * (G + G.T)
     return M
 
@@ -220,7 +222,7 @@ def _normal_equations(theta, rows, r, w, scale, free):
     J = _jacobian(theta, rows)[:, :, free].reshape(3 * n, -1)
     wr = (w[:, None] / scale[None, :] ** 2).reshape(-1)
     Jw = J * wr[:, None]
-    H = Jw.T @ J
+    H = gram(Jw, J)
     u = (Jw * r.reshape(-1)[:, None]).reshape(n, 3, -1).sum(axis=1)
     return H, u
 
@@ -243,7 +245,7 @@ def _irls(rows: np.ndarray, config: StatisticsConfig, theta: np.ndarray, free: s
         if tau_free:
             H[3, 3] += 1.0 / prior_var
             g[3] += (tau0 - theta[3]) / prior_var
-        step = np.linalg.lstsq(H, g, rcond=None)[0]
+        step = solve(H, g)
         theta[free] += step
         theta[2] = float(wrap(theta[2]))
         if np.all(np.abs(step[:3]) < 1e-5) and (not tau_free or abs(step[-1]) < 1e-6):  # 0.01 mm, 1 us
@@ -262,8 +264,8 @@ def _sandwich(f: Fit, rows: np.ndarray, config: StatisticsConfig, free: slice, p
         H, M = H.copy(), M.copy()
         H[3, 3] += prior
         M[3, 3] += prior
-    Hi = np.linalg.pinv(H)
-    return H, Hi @ M @ Hi
+    Hi = inverse(H)
+    return H, matmul(matmul(Hi, M), Hi)
 
 
 def fit(rows: np.ndarray, config: StatisticsConfig, iterations: int = 12) -> Fit:
@@ -286,7 +288,7 @@ def fit(rows: np.ndarray, config: StatisticsConfig, iterations: int = 12) -> Fit
         H, data_only = _sandwich(f, rows, config, slice(0, 4))
         # what the offset adds beyond x, y, yaw (the Schur complement): nothing when the twist is the
         # same in every pair, and then the pseudo-inverse's finite variance would mean nothing
-        told = H[3, 3] - H[3, :3] @ np.linalg.solve(H[:3, :3], H[:3, 3])
+        told = H[3, 3] - dot(H[3, :3], solve(H[:3, :3], H[:3, 3]))
         if told > 1e-9 * H[3, 3] and data_only[3, 3] < (0.5 * float(config.time_offset_window)) ** 2:
             return f
     theta[3] = tau0
@@ -309,7 +311,7 @@ def covariance(f: Fit, rows: np.ndarray, config: StatisticsConfig) -> np.ndarray
         _, cov[:3, :3] = _sandwich(f, rows, config, slice(0, 3))
         if config.estimate_time_offset:
             H, _ = _normal_equations(f.theta, rows, _residuals(f.theta, rows), f.weights, f.scale, slice(0, 4))
-            sens = np.r_[-np.linalg.pinv(H[:3, :3]) @ H[:3, 3], 1.0]  # d (x, y, yaw, tau) / d tau
+            sens = np.r_[-solve(H[:3, :3], H[:3, 3]), 1.0]  # d (x, y, yaw, tau) / d tau
             cov += np.outer(sens, sens) * window_var
     cov[:3, :3] += np.diag(se_floor(config, f.scale) ** 2)
     shift = float(config.range_bias) * range_bias_shift(f, rows)

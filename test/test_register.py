@@ -377,3 +377,36 @@ def test_a_search_around_a_start_across_the_seam_at_180_deg(search):
     reg = phase_register(radar, lidar, GRID, yaw_center=np.radians(179.0), yaw_window=np.radians(10), search=search)
     assert abs(np.degrees(np.angle(np.exp(1j * (reg.yaw - truth[2]))))) < 0.5, np.degrees(reg.yaw)
     assert np.hypot(reg.x - truth[0], reg.y - truth[1]) < 0.5
+
+
+def _another_processor(monkeypatch):
+    """Another processor's last bits: its float32 DFT moves the azimuth correlation and phase
+    correlation's shifts (by 1e-7 of the one, 1e-7 px: the size measured between processors with
+    and without AVX-512), its ``log`` the MI cost (by 1e-15 of it)."""
+    from radar_lidar_calib import register
+
+    rng = np.random.default_rng(9)
+    correlation, shift, entropy = register.azimuth_correlation, register.bounded_shift, register._entropy
+    monkeypatch.setattr(register, "azimuth_correlation",
+                        lambda *a: correlation(*a) * (1 + 1e-7 * rng.standard_normal(register.AZIMUTH_BINS)))
+    monkeypatch.setattr(register, "bounded_shift", lambda *a: tuple(v + 1e-7 * rng.standard_normal() for v in shift(*a)))
+    monkeypatch.setattr(register, "_entropy", lambda p: entropy(p) * (1 + 1e-15))
+
+
+def test_a_registration_is_the_same_bits_with_another_processors_last_bits(street_pairs, monkeypatch):
+    """The poses an image is resampled at are snapped and the MI cost rounded (register.snap): with
+    another processor's last bits every registration, a full-circle search and one around a start,
+    comes out the same to the bit. Without, the MI's start moves by those bits and its optimiser
+    ends elsewhere on the cost's steps (the warp's 1/32 px interpolation table): centimetres."""
+    from radar_lidar_calib.pipeline import Start, register_pair
+
+    pairs, truth, grid, _ = street_pairs
+    starts = (None, Start(*(truth + [0.2, -0.15, np.radians(0.5)])))
+
+    def registrations():
+        return [register_pair(lambda bev: bev, grid, "mi", (1.5, 1.5, np.radians(3.0)), np.pi, p.radar_bev,
+                              p.lidar_bev, s, max_shift=11.5)[:4] for p in pairs[:8] for s in starts]
+
+    here = registrations()
+    _another_processor(monkeypatch)
+    assert registrations() == here
