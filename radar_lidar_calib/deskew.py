@@ -19,6 +19,7 @@ import numpy as np
 
 from .bev import BevGrid
 from .lidar import LidarBevStyle, LidarScan, finite_points, scan_bev
+from .linalg import matmul
 from .radar import RadarPoints, RadarScan, bins_in_grid
 from .trajectory import Window
 from .transforms import matrix_from_planar
@@ -29,7 +30,7 @@ TIME_RESOLUTION = 1e-4
 
 def radar_mount(T_body_lidar: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
     """T_body_radar from the LiDAR's mounting and T_lidar_radar = (x, y, yaw) (radar at the LiDAR's height)."""
-    return np.asarray(T_body_lidar, float) @ matrix_from_planar(x, y, yaw)
+    return matmul(np.asarray(T_body_lidar, float), matrix_from_planar(x, y, yaw))
 
 
 def deskew_points(xyz: np.ndarray, times: np.ndarray, window: Window, T_body_sensor: np.ndarray, t_ref: float,

@@ -16,6 +16,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .lidar import LidarScan
+from .linalg import matmul
 from .odometry import OdometrySample
 from .transforms import inverse, se3_log
 
@@ -97,10 +98,10 @@ class LidarOdometry:
         return [self._sample(t1)]
 
     def _sample(self, t1: float) -> OdometrySample:
-        T = self.T_body_lidar @ self._icp.last_pose @ self._T_lidar_body
+        T = matmul(matmul(self.T_body_lidar, self._icp.last_pose), self._T_lidar_body)
         linear = angular = np.zeros(3)
         if self._last is not None and t1 > self._last.stamp:
-            xi = se3_log(inverse(self._last.T_frame_child) @ T) / (t1 - self._last.stamp)  # body twist (v, w)
+            xi = se3_log(matmul(inverse(self._last.T_frame_child), T)) / (t1 - self._last.stamp)  # body twist (v, w)
             linear, angular = xi[:3], xi[3:]
         self._last = OdometrySample(t1, T, linear, angular, "odom", "base_link")
         return self._last

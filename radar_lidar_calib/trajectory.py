@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .imu import GRAVITY, ImuSample
+from .linalg import matmul
 from .odometry import OdometrySample
 from .transforms import inverse, se3_exp, se3_log
 
@@ -49,8 +50,8 @@ def interpolate_poses(poses: StampedPoses, t: np.ndarray) -> np.ndarray:
         return np.broadcast_to(T[0], t.shape + (4, 4)).copy()
     k = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
     alpha = (t - times[k]) / (times[k + 1] - times[k])
-    xi = se3_log(inverse(T[k]) @ T[k + 1])
-    return T[k] @ se3_exp(alpha[..., None] * xi)
+    xi = se3_log(matmul(inverse(T[k]), T[k + 1]))
+    return matmul(T[k], se3_exp(alpha[..., None] * xi))
 
 
 class BSpline:
@@ -77,7 +78,7 @@ class BSpline:
         knots = poses.times[0] + dt * np.arange(-2, n + 2)
         self.t0, self.dt = float(knots[0]), dt
         self.controls = interpolate_poses(poses, knots)
-        self.omega = se3_log(inverse(self.controls[:-1]) @ self.controls[1:])  # omega[k] = Omega_{k+1}
+        self.omega = se3_log(matmul(inverse(self.controls[:-1]), self.controls[1:]))  # omega[k] = Omega_{k+1}
 
     @property
     def span(self) -> tuple[float, float]:
@@ -93,8 +94,8 @@ class BSpline:
         b1 = (5 + 3 * u - 3 * u ** 2 + u ** 3) / 6
         b2 = (1 + 3 * u + 3 * u ** 2 - 2 * u ** 3) / 6
         b3 = u ** 3 / 6
-        return (self.controls[i - 1] @ se3_exp(b1 * self.omega[i - 1]) @ se3_exp(b2 * self.omega[i])
-                @ se3_exp(b3 * self.omega[i + 1]))
+        return matmul(matmul(matmul(self.controls[i - 1], se3_exp(b1 * self.omega[i - 1])), se3_exp(b2 * self.omega[i])),
+                      se3_exp(b3 * self.omega[i + 1]))
 
 
 @dataclass
@@ -110,8 +111,8 @@ class Window:
         times = np.atleast_1d(np.asarray(times, float))
         if self.spline is None:
             return np.broadcast_to(np.eye(4), times.shape + (4, 4)).copy()
-        body = inverse(self.spline.pose(t_ref))[0] @ self.spline.pose(times)
-        return inverse(T_body_sensor) @ body @ T_body_sensor
+        body = matmul(inverse(self.spline.pose(t_ref))[0], self.spline.pose(times))
+        return matmul(matmul(inverse(T_body_sensor), body), T_body_sensor)
 
     def twist(self, T_body_sensor: np.ndarray, t: float, h: float = 0.05) -> np.ndarray:
         """The sensor's planar twist at ``t`` in its own frame: (vx, vy) m/s and the yaw rate rad/s
@@ -353,7 +354,7 @@ class TrajectoryEstimator:
         from gtsam.symbol_shorthand import B, V, X
 
         prior_v, prior_b = 1.0, np.r_[[0.1] * 3, [0.01] * 3]
-        v0 = sample.T_frame_child[:3, :3] @ np.asarray(sample.linear, float)  # the odometry's twist
+        v0 = np.einsum("ij,j->i", sample.T_frame_child[:3, :3], np.asarray(sample.linear, float))  # the odometry's twist
         b0 = self.keys[-1][3] if self.keys else np.zeros(6)
         self._isam = gtsam.ISAM2(gtsam.ISAM2Params())
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
@@ -381,9 +382,9 @@ class TrajectoryEstimator:
             prev = (est.atPose3(X(k - 1)).matrix(), np.asarray(est.atVector(V(k - 1)), float))
             seg = self._propagate(t_prev, prev[0], prev[1], self.keys[-1][3], t_end=t)
             if seg is not None and len(seg) > 1:  # spread the end mismatch over the segment
-                err = se3_log(inverse(seg.T[-1]) @ T)
+                err = se3_log(matmul(inverse(seg.T[-1]), T))
                 alpha = (seg.times - seg.times[0]) / max(seg.times[-1] - seg.times[0], 1e-9)
-                seg.T = seg.T @ se3_exp(alpha[:, None] * err)
+                seg.T = matmul(seg.T, se3_exp(alpha[:, None] * err))
                 self.segments.append(seg)
         self.keys.append((t, T, v, bias))
 
@@ -465,18 +466,18 @@ class TrajectoryEstimator:
         bias = np.zeros(3)
         if self.keys:
             _, T, v, b = self.keys[-1]
-            v_body, bias = T[:3, :3].T @ v, b[3:]
+            v_body, bias = np.einsum("ji,j->i", T[:3, :3], v), b[3:]
         elif self.odom:
             v_body = np.asarray(self.odom[-1].linear, float)
         t = np.concatenate([[lo], times[(times > lo) & (times < hi)], [hi]])
         mid = 0.5 * (t[:-1] + t[1:])
         w_imu = np.column_stack([np.interp(mid, times, gyro[:, i]) for i in range(3)]) - bias
-        w_body = w_imu @ self.T_body_imu[:3, :3].T
+        w_body = np.einsum("nj,ij->ni", w_imu, self.T_body_imu[:3, :3])
         dt = np.diff(t)[:, None]
         steps = se3_exp(np.hstack([v_body * dt, w_body * dt]))  # constant body twist over each interval
         T = [np.eye(4)]
         for s in steps:  # one 4 x 4 product per IMU sample (10 ms), not per point
-            T.append(T[-1] @ s)
+            T.append(matmul(T[-1], s))
         return StampedPoses(t, np.array(T))
 
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .linalg import matmul
+
 
 def matrix(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     """``(..., 4, 4)`` from rotation matrices ``(..., 3, 3)`` and translations ``(..., 3)``."""
@@ -103,7 +105,7 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
     rot = Rotation.from_rotvec(phi.reshape(-1, 3)).as_matrix().reshape(phi.shape[:-1] + (3, 3))
     a, b = _v_coefficients(theta)
     W = hat(phi)
-    V = np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
+    V = np.eye(3) + a[..., None, None] * W + b[..., None, None] * matmul(W, W)
     return matrix(rot, np.einsum("...ij,...j->...i", V, rho))
 
 
@@ -117,7 +119,7 @@ def se3_log(T: np.ndarray) -> np.ndarray:
     t = np.where(small, 1.0, theta)
     c = np.where(small, 1.0 / 12.0 + theta ** 2 / 720.0,
                  (1 - t * np.sin(t) / (2 * np.where(small, 1.0, 1 - np.cos(t)))) / t ** 2)
-    V_inv = np.eye(3) - 0.5 * W + c[..., None, None] * (W @ W)
+    V_inv = np.eye(3) - 0.5 * W + c[..., None, None] * matmul(W, W)
     return np.concatenate([np.einsum("...ij,...j->...i", V_inv, T[..., :3, 3]), phi], axis=-1)
 
 

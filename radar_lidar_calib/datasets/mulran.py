@@ -23,6 +23,7 @@ import numpy as np
 from ..errors import DecodeError
 from ..imu import ImuSample
 from ..lidar import LidarScan, SpinModel
+from ..linalg import matmul
 from ..messages import ns_seconds
 from ..radar import PRESETS, RadarScan, polar_image, read_radar_png
 from ..transforms import inverse, matrix
@@ -238,7 +239,7 @@ def _convert(folder: Path, bag_path: Path, storage: str, records, poses, types, 
             bar.update()
         if poses is not None:
             stamps, T = poses
-            rel = inverse(T[0]) @ T
+            rel = matmul(inverse(T[0]), T)
             linear, angular = _body_twist(stamps * 1e-9, rel)
             for s, t, v, w in zip(stamps, rel, linear, angular):
                 msg = odometry_message(OdometrySample(ns_seconds(s), t, v, w), types, 1e-4, 1e-2)
@@ -255,7 +256,7 @@ def _body_twist(times: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarra
         return np.zeros((len(times), 3)), np.zeros((len(times), 3))
     lo = np.r_[0, np.arange(len(times) - 2), len(times) - 2]
     hi = np.r_[1, np.arange(2, len(times)), len(times) - 1]
-    xi = se3_log(inverse(T[lo]) @ T[hi]) / np.maximum(times[hi] - times[lo], 1e-9)[:, None]
+    xi = se3_log(matmul(inverse(T[lo]), T[hi])) / np.maximum(times[hi] - times[lo], 1e-9)[:, None]
     return xi[:, :3], xi[:, 3:]
 
 

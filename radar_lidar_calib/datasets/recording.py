@@ -112,7 +112,7 @@ def _write_mulran(sim: Simulation, out: Path, progress: bool) -> Path:
                 sample = sim.imu_sample(k)
                 ns = sim.stamp_ns(imu.times[k])
                 R = _rotation(sample.orientation)
-                mag = R.T @ MAGNETIC_FIELD + rng.normal(0, 0.002, 3)
+                mag = np.einsum("ji,j->i", R, MAGNETIC_FIELD) + rng.normal(0, 0.002, 3)
                 imu_lines.append(imu_row(ns, sample, mag))
                 stamps.append((ns, "imu"))
             bar.update()

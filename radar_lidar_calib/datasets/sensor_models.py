@@ -14,6 +14,7 @@ import numpy as np
 import cv2
 
 from ..imu import GRAVITY
+from ..linalg import matmul
 from ..radar import RadarLayout, normalised_intensity, sweep_times
 from ..transforms import inverse, rotation_log
 from .drive import Drive
@@ -71,7 +72,7 @@ def lidar_sweep(world: World, drive: Drive, T_base_lidar: np.ndarray, model: Lid
     """The LiDAR turn that starts at ``start`` s."""
     B, C = model.beams, model.columns
     times = start + model.scan_period * np.arange(C) / C
-    T_world_lidar = drive.pose(times) @ T_base_lidar
+    T_world_lidar = matmul(drive.pose(times), T_base_lidar)
     el, az = model.elevations()[:, None], model.azimuths()[None, :]
     d_lidar = np.stack(np.broadcast_arrays(np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)), -1)
     d_world = np.einsum("cij,bcj->bci", T_world_lidar[:, :3, :3], d_lidar)
@@ -177,7 +178,7 @@ def radar_sweep(world: World, drive: Drive, T_base_radar: np.ndarray, model: Rad
         offsets = np.concatenate([offsets, np.radians([o for o, _ in model.sidelobes])])
         gains = np.concatenate([gains, _db([g for _, g in model.sidelobes])])
     n_sub = len(offsets)
-    T_world_radar = drive.pose(times) @ T_base_radar
+    T_world_radar = matmul(drive.pose(times), T_base_radar)
     ang = (az[:, None] + offsets[None]).ravel()
     d_radar = np.stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)], -1)
     R = np.repeat(T_world_radar[:, :3, :3], n_sub, axis=0)
@@ -279,9 +280,9 @@ class ImuTrack:
 def ideal_imu(drive: Drive, T_base_imu: np.ndarray, times: np.ndarray, h: float = 1e-3):
     """Noise-free angular rate (N, 3) rad/s and specific force (N, 3) m/s^2 of the IMU frame,
     by central differences of its pose (errors O(h^2) on the C2 drive)."""
-    T = {dt: drive.pose(times + dt) @ T_base_imu for dt in (-h, 0.0, h)}
+    T = {dt: matmul(drive.pose(times + dt), T_base_imu) for dt in (-h, 0.0, h)}
     R = T[0.0][:, :3, :3]
-    omega = rotation_log(np.swapaxes(T[-h][:, :3, :3], 1, 2) @ T[h][:, :3, :3]) / (2 * h)
+    omega = rotation_log(matmul(np.swapaxes(T[-h][:, :3, :3], 1, 2), T[h][:, :3, :3])) / (2 * h)
     acc_world = (T[h][:, :3, 3] - 2 * T[0.0][:, :3, 3] + T[-h][:, :3, 3]) / h ** 2
     force = np.einsum("nji,nj->ni", R, acc_world + np.array([0.0, 0.0, GRAVITY]))
     return omega, force, T[0.0]
@@ -303,7 +304,7 @@ def imu_track(drive: Drive, T_base_imu: np.ndarray, model: ImuModel, t0: float, 
     accel = force + ab + rng.normal(0, model.accel_noise, (n, 3))
     wobble = Rotation.from_rotvec(rng.normal(0, model.orientation_noise, (n, 3))).as_matrix()
     T_noisy = T.copy()
-    T_noisy[:, :3, :3] = T[:, :3, :3] @ wobble
+    T_noisy[:, :3, :3] = matmul(T[:, :3, :3], wobble)
     return ImuTrack(times, gyro, accel, quaternion(T_noisy), gb, ab)
 
 
@@ -339,18 +340,18 @@ def odometry_track(drive: Drive, model: OdometryModel, t0: float, t1: float,
 
     times = np.arange(int(np.ceil(t0 * model.rate)), int(np.floor(t1 * model.rate)) + 1) / model.rate
     T_true = drive.pose(times)
-    step = inverse(T_true[:-1]) @ T_true[1:]
+    step = matmul(inverse(T_true[:-1]), T_true[1:])
     length = np.linalg.norm(step[:, :3, 3], axis=1)
     m = len(step)
     noise = np.column_stack([length * rng.normal(0, model.scale_noise, m),
                              length * rng.normal(0, model.lateral_noise, m), np.zeros(m),
                              rng.normal(0, model.tilt_noise, (m, 2)) * (length[:, None] > 0),
                              length * rng.normal(0, model.yaw_noise, m)])
-    noisy = step @ matrix_from_xyzrpy(noise)
+    noisy = matmul(step, matrix_from_xyzrpy(noise))
     T = np.empty_like(T_true)
     T[0] = np.eye(4)
     for i in range(m):  # compose the drifting increments (one 4 x 4 product per 0.1 s)
-        T[i + 1] = T[i] @ noisy[i]
+        T[i + 1] = matmul(T[i], noisy[i])
     R = drive.rotation(times)
     linear = np.einsum("nji,nj->ni", R, drive.velocity(times))
     omega, _, _ = ideal_imu(drive, np.eye(4), times)

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..imu import ImuSample
 from ..lidar import LidarScan
+from ..linalg import matmul
 from ..messages import ns_seconds
 from ..odometry import OdometrySample
 from ..radar import PRESETS, RadarLayout, RadarScan
@@ -46,7 +47,7 @@ class Rig:
 
     @property
     def T_lidar_radar(self) -> np.ndarray:
-        return inverse(self.T_base("lidar")) @ self.T_base("radar")
+        return matmul(inverse(self.T_base("lidar")), self.T_base("radar"))
 
 
 #: Rigs: MulRan's (the LiDAR faces backwards), and others with larger offsets and other yaws.

@@ -16,6 +16,7 @@ import numpy as np
 from ..errors import BadInput, DecodeError
 from ..imu import imu_from_msg
 from ..lidar import MAX_POINT_TIME_OFFSET, SpinModel, finite_points, scan_from_pointcloud2
+from ..linalg import matmul
 from ..messages import ns_seconds, rosbags_typestore
 from ..odometry import OdometrySample, odometry_from_msg, path_arrays
 from ..radar import RadarLayout, scan_from_image_msg
@@ -173,7 +174,7 @@ class MessageDecoder:
             return sample
         self._odom_back[topic] = 0
         if last is not None and sample.stamp > last.stamp:
-            jump = float(np.linalg.norm(T[:3, 3] - last.T_frame_child[:3, 3]))
+            jump = float(np.sqrt(np.sum((T[:3, 3] - last.T_frame_child[:3, 3]) ** 2)))
             dt = sample.stamp - last.stamp
             if jump > MAX_SPEED * dt + 0.5:
                 raise DecodeError(topic, "pose.position", f"a jump of {jump:.2f} m in {dt:.3f} s",
@@ -270,7 +271,7 @@ def mulran_samples(folder: str | Path) -> Iterator[tuple[str, object]]:
     streams = [records]
     if (folder / "global_pose.csv").is_file():
         stamps, T = read_global_pose(folder)
-        rel = inverse(T[0]) @ T
+        rel = matmul(inverse(T[0]), T)
         streams.append((int(s), 1, "odom", OdometrySample(ns_seconds(s), t)) for s, t in zip(stamps, rel))
     for _, _, sensor, data in heapq.merge(*streams, key=lambda e: (e[0], e[1])):
         yield sensor, data

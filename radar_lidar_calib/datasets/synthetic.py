@@ -53,7 +53,7 @@ def ray_hits(scene: Scene, directions: np.ndarray):
     wall_idx = np.argmin(t, axis=1) if t.shape[1] else np.zeros(len(directions), int)
     wall_t = t[np.arange(len(directions)), wall_idx] if t.shape[1] else np.full(len(directions), np.inf)
     if len(scene.poles):
-        proj = directions @ scene.poles.T
+        proj = np.einsum("nk,pk->np", directions, scene.poles)
         disc = proj ** 2 - (scene.poles ** 2).sum(1)[None] + scene.pole_radii[None] ** 2
         with np.errstate(invalid="ignore"):
             tp = np.where((disc >= 0) & (proj > 0), proj - np.sqrt(np.maximum(disc, 0)), np.inf)

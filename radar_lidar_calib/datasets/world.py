@@ -279,7 +279,7 @@ class _Builder:
                                   np.column_stack([np.full_like(uu, -1), uu]), np.column_stack([np.ones_like(uu), uu])])
             local = pts * half[i]
             c, s = np.cos(yaw[i]), np.sin(yaw[i])
-            world = centre[i] + local @ np.array([[c, s], [-s, c]])
+            world = centre[i] + np.einsum("nk,kj->nj", local, np.array([[c, s], [-s, c]]))
             keep[i] = self.route.distance(world).min() > self.road + 0.3
         return keep
 
