@@ -41,6 +41,15 @@ DRIVES = [
     "sim:feature_poor_road:32:30:mulran:radar_latency=0.04",
     "sim:feature_poor_road:33:30:forward",
 ]
+#: docs/validation.md's latency drives: 60 s of the MulRan rig at 5-12 m/s with turns and stops
+LATENCY_DRIVES = [
+    "sim:street_canyon:51:60:mulran:radar_latency=-0.03",
+    "sim:street_canyon:54:60:mulran:radar_latency=0.04",
+    "sim:open_campus:55:60:mulran:radar_latency=0.04",
+    "sim:parking_lot:52:60:mulran:radar_latency=0.04",
+    "sim:street_canyon:53:60:mulran:radar_latency=0.08",
+    "sim:street_canyon:5:15:mulran:radar_latency=0.04:speed=10:stops=0:start=40",
+]
 
 
 def row(spec: str, translator: str, dump: Path | None = None) -> dict:
