@@ -1,5 +1,5 @@
 """What a restart costs: the time from starting ``calibration_node`` on a state file to its first
-published ``~/extrinsic``, for state files of several sizes (and a node started on a file that is
+published ``~/extrinsic`` (the state file's accepted calibration), for state files of several sizes (and a node started on a file that is
 not a state file, which is moved aside: the time until the node runs).
 
     .venv/bin/python bench/bench_restart.py [--sizes 0 1000 20000] [--repeat 3]
@@ -30,6 +30,7 @@ BIN = Path(sys.executable).parent
 def state_file(path: Path, n: int) -> Path:
     from radar_lidar_calib.config import defaults
     from radar_lidar_calib.pipeline import Calibrator
+    from radar_lidar_calib.publication import FixedParts, from_summary
     from radar_lidar_calib.state_file import write_state
 
     rng = np.random.default_rng(0)
@@ -39,7 +40,9 @@ def state_file(path: Path, n: int) -> Path:
                             -(10 + 2.5 * np.sin(t / 4)), 0.02 * rng.normal(size=n), 0.1 * np.sin(t / 3), np.zeros(n)])
     cal = Calibrator(defaults())
     cal.restore({"measurements": rows})
-    return write_state(path, cal.result(with_pairs=False), cal.state())
+    accepted = from_summary(cal.stats.summary(), FixedParts(), "converged", float(t[-1])) if n else None
+    return write_state(path, cal.result(with_pairs=False),
+                       {**cal.state(), "accepted": accepted.record() if accepted is not None else None})
 
 
 def first_extrinsic(state: Path, timeout: float = 120.0) -> float:

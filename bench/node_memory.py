@@ -58,8 +58,8 @@ def main() -> int:
                     trimmed = time.time()
             if k % 3000 == 0:
                 traced = tracemalloc.get_traced_memory()[0] / 1e6 if args.trace else float("nan")
-                print(f"{(time.time() - start) / 60:.1f} min: pairs {node.counts['pairs_processed']}, dropped "
-                      f"{node.counts['pairs_dropped']}, RSS {status_mb():.1f} MB, traced {traced:.2f} MB", flush=True)
+                print(f"{(time.time() - start) / 60:.1f} min: pairs {node.reg.counts['pairs_processed']}, dropped "
+                      f"{node.reg.counts['pairs_dropped']}, RSS {status_mb():.1f} MB, traced {traced:.2f} MB", flush=True)
                 if args.trace and k == 6000:
                     base = tracemalloc.take_snapshot()
             k += 1

@@ -6,7 +6,7 @@ calibration_stack (one process), with default parameters. Run by hand:
 
 The drive: a 4 Hz radar, a 10 Hz 64 x 1024 LiDAR, a 100 Hz IMU and 10 Hz odometry
 (`simulate`'s defaults), written as an mcap bag and played by ``bag_player``. For each
-deployment it prints the time to the first ~/extrinsic (from the start of the playback and
+deployment it prints the time to the first running estimate, ~/estimate (from the start of the playback and
 from the first pair's data: the first radar sweep and the LiDAR turn after it), the pairs
 registered per second after it, the CPU per process (% of one core over the playback; the
 registration worker apart), and per stage the messages that arrived against those sent, and
@@ -43,22 +43,23 @@ def machine_times() -> np.ndarray:
 
 
 class Listener:
-    """The latched ~/extrinsic (wall time of the first) and every node's last /diagnostics, with
-    the calibration node's pairs_processed over time."""
+    """The running estimate, latched ~/estimate (wall time of the first; ~/extrinsic carries only an
+    accepted calibration), and every node's last /diagnostics, with the calibration node's
+    pairs_processed over time."""
 
     def __init__(self):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import TransformStamped
+        from geometry_msgs.msg import PoseWithCovarianceStamped
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         self.rclpy = rclpy
         self.node = rclpy.create_node("realtime_bench")
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.first_extrinsic, self.extrinsic = None, None
+        self.first_estimate, self.estimate = None, None
         self.status: dict[str, dict] = {}
         self.processed: list[tuple[float, int]] = []
-        self.node.create_subscription(TransformStamped, f"/{CALIBRATION}/extrinsic", self.on_tf, latched)
+        self.node.create_subscription(PoseWithCovarianceStamped, f"/{CALIBRATION}/estimate", self.on_estimate, latched)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, 50)
         self.running = True
         self.thread = threading.Thread(target=self.spin, daemon=True)
@@ -68,12 +69,12 @@ class Listener:
         while self.running and self.rclpy.ok():
             self.rclpy.spin_once(self.node, timeout_sec=0.1)
 
-    def on_tf(self, msg):
+    def on_estimate(self, msg):
         now = time.monotonic()
-        if self.first_extrinsic is None:
-            self.first_extrinsic = now
-        q = msg.transform.rotation
-        self.extrinsic = (msg.transform.translation.x, msg.transform.translation.y, 2 * math.atan2(q.z, q.w))
+        if self.first_estimate is None:
+            self.first_estimate = now
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        self.estimate = (p.x, p.y, math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z)))
 
     def on_diag(self, msg):
         for s in msg.status:
@@ -83,7 +84,7 @@ class Listener:
                 self.processed.append((time.monotonic(), int(self.status[name]["pairs_processed"])))
 
     def reset(self):
-        self.first_extrinsic, self.extrinsic, self.status, self.processed = None, None, {}, []
+        self.first_estimate, self.estimate, self.status, self.processed = None, None, {}, []
 
     def close(self):
         self.running = False
@@ -171,7 +172,7 @@ def run_deployment(kind: str, rec: Path, extra: list[str], listener: Listener, l
         for f in logs.values():
             f.close()
     cal = status.get(CALIBRATION, {})
-    first = listener.first_extrinsic
+    first = listener.first_estimate
     # the playback started when its first message went out: about t0 (+ the player's own start)
     start_play = t0 + max(0.0, wall - duration)
     series = [(t, n) for t, n in listener.processed if t <= t_end]
@@ -179,14 +180,14 @@ def run_deployment(kind: str, rec: Path, extra: list[str], listener: Listener, l
     rate = (after[-1][1] - after[0][1]) / (after[-1][0] - after[0][0]) if len(after) >= 2 and after[-1][0] > after[0][0] else float("nan")
     return {
         "deployment": kind, "wall_s": wall, "bag_s": duration,
-        "first_extrinsic_s": (first - start_play) if first else float("nan"),
-        "first_extrinsic_after_first_pair_s": (first - start_play - first_pair) if first else float("nan"),
+        "first_estimate_s": (first - start_play) if first else float("nan"),
+        "first_estimate_after_first_pair_s": (first - start_play - first_pair) if first else float("nan"),
         "pairs_per_s_after_first": rate,
         "pairs_processed": int(cal.get("pairs_processed", 0)), "pairs_used": int(cal.get("pairs_used", 0)),
         "pairs_dropped": int(cal.get("pairs_dropped", 0)), "pairs_bootstrap": int(cal.get("pairs_bootstrap", 0)),
         "radar_scans": counts.get("/radar/polar", 0),
         "cpu_percent": {n: 100 * (cpu1[n] - cpu0.get(n, 0.0)) / wall for n in cpu1},
-        "sent": counts, "status": status, "extrinsic": listener.extrinsic,
+        "sent": counts, "status": status, "estimate": listener.estimate,
         "pairs_processed_over_time": [(round(t - start_play, 2), n) for t, n in series],
         "machine_percent": {k: 100 * v / (busy + idle + steal) for k, v in (("busy", busy), ("idle", idle),
                                                                              ("steal", steal))},
@@ -252,13 +253,13 @@ def main() -> int:
         rclpy.try_shutdown()
     print(f"\n{args.scene} seed {args.seed}, {args.duration:.0f} s at rate 1; {os.cpu_count()} cores; "
           f"parameters: defaults{' ' + ' '.join(args.params) if args.params else ''}\n")
-    print("| deployment | first extrinsic after the first pair (s) | from the start (s) | pairs/s after it | "
+    print("| deployment | first estimate after the first pair (s) | from the start (s) | pairs/s after it | "
           "registered / radar scans | dropped pairs | CPU % of a core | machine busy / idle / stolen % |")
     print("|---|---|---|---|---|---|---|---|")
     for r in results:
         cpu = ", ".join(f"{n} {v:.0f}" for n, v in r["cpu_percent"].items())
         m = r["machine_percent"]
-        print(f"| {r['deployment']} | {r['first_extrinsic_after_first_pair_s']:.1f} | {r['first_extrinsic_s']:.1f} | "
+        print(f"| {r['deployment']} | {r['first_estimate_after_first_pair_s']:.1f} | {r['first_estimate_s']:.1f} | "
               f"{r['pairs_per_s_after_first']:.2f} | {r['pairs_processed']} / {r['radar_scans']} | "
               f"{r['pairs_dropped']} | {cpu} | {m['busy']:.0f} / {m['idle']:.0f} / {m['steal']:.0f} |")
     for r in results:

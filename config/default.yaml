@@ -20,6 +20,8 @@
       encoder_size: 5600
     calibration:
       initial_guess: []          # [x, y, yaw] (m, rad) of T_lidar_radar from CAD; [] searches every yaw
+      fixed: []                  # [z, roll, pitch] (m, rad) of the radar in the LiDAR frame from CAD; [] unknown
+      fixed_std: [0.02, 0.0087, 0.0087]  # their standard deviations (m, rad) in the published covariance
       yaw_window: 3.14159265     # rad, yaw search half-width around the initial guess
       search_window: 1.5         # m, (x, y) search half-width around each pair's start
       min_score: 0.05            # pairs with a lower registration score (NCC) are rejected
@@ -74,6 +76,7 @@
       state_period: 30.0         # s between periodic saves of the state file
       state_file_policy: move_aside  # unreadable or foreign state file: move_aside (start fresh) | strict (stop)
       publish_tf_static: true    # /tf_static when tf2_msgs is importable
+      publish: accepted          # accepted (restored or CAD, then converged ones) | running (every estimate) on ~/extrinsic
       debug_images: true         # radar, translated, LiDAR and overlay BEV images
       diagnostics_period: 1.0    # s between /diagnostics messages
       sensor_qos: sensor_data    # sensor_data (best effort) | reliable

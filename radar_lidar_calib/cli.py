@@ -223,7 +223,9 @@ def cmd_evaluate_translation(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
+    from .exports import write_exports
     from .pipeline import calibrate_recording
+    from .publication import FixedParts, from_result
     from .report import ground_truth_beside, result_lines, write_result
 
     params = _params(args)
@@ -241,10 +243,14 @@ def cmd_calibrate(args) -> int:
     if args.output:
         write_result(result, args.output)
     truth = ground_truth_beside(args.input, args.ground_truth)
+    whole = from_result(result, FixedParts.from_params(params)) if args.output else None
     for line in result_lines(result, truth):
         print(line)
     if args.output:
         print(f"result: {args.output}")
+    if whole is not None:  # the forms users paste: URDF joint, sensor-kit YAML, static_transform_publisher
+        for path in write_exports(Path(args.output).with_suffix(""), whole, params):
+            print(f"export: {path}")
     if args.plots:
         from .plots import write_plots
 

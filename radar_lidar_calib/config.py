@@ -77,6 +77,10 @@ PARAMETERS = {p.name: p for p in [
     _p("pairing.queue_size", 8, "scans queued per sensor while waiting for a partner"),
     _p("pairing.reorder_window", 1.0, "s, scans wait this long for out-of-order arrivals before pairing (the nodes get topics out of step by up to about a second under load)"),
     _p("calibration.initial_guess", [], "[x, y, yaw] (m, rad) of T_lidar_radar from CAD, or [] to search every yaw"),
+    _p("calibration.fixed", [], "[z, roll, pitch] (m, rad) of the radar in the LiDAR frame from CAD: the parts of "
+       "the published transform that are not estimated; [] unknown (0, variance 1e6)"),
+    _p("calibration.fixed_std", [0.02, 0.0087, 0.0087], "[z, roll, pitch] standard deviations (m, rad) of "
+       "calibration.fixed, in the published covariance"),
     _p("calibration.yaw_window", math.pi, "rad, yaw search half-width around the initial guess (pi: any yaw)"),
     _p("calibration.search_window", 1.5, "m, half-width of the (x, y) search around the start of each pair"),
     _p("calibration.min_score", 0.05, "pairs whose registration score (NCC) is lower are rejected"),
@@ -124,6 +128,9 @@ PARAMETERS = {p.name: p for p in [
        "configuration: move_aside (renamed <file>.unreadable-<UTC time>, said and counted; the node starts "
        "fresh) or strict (the node does not start)", ("move_aside", "strict")),
     _p("node.publish_tf_static", True, "publish /tf_static (when tf2_msgs is importable)"),
+    _p("node.publish", "accepted", "what ~/extrinsic, ~/extrinsic_pose and /tf_static carry: accepted (the restored "
+       "or CAD calibration, then each converged one that moved by half its standard error) or running (every "
+       "estimate)", ("accepted", "running")),
     _p("node.debug_images", True, "publish debug BEV images (radar, translated, LiDAR, overlay)", dynamic=True),
     _p("node.diagnostics_period", 1.0, "s between /diagnostics messages", range=(0.05, 60.0)),
     _p("node.sensor_qos", "sensor_data", "QoS of the sensor subscriptions: sensor_data (best effort) or reliable",
@@ -196,7 +203,7 @@ def validate(params: dict, source: str = "parameters") -> dict:
 
 
 def _number_list(value, length: int, name: str, source: str) -> list:
-    if name == "calibration.initial_guess":
+    if name in ("calibration.initial_guess", "calibration.fixed"):
         length = 0 if len(value) == 0 else 3
     if len(value) != length or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
         raise ConfigError(f"{source}: parameter {name!r} = {list(value)!r}; expected {length} numbers")

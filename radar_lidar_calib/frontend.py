@@ -263,3 +263,62 @@ class BevFrontEnd:
         its radar BEV as radar_bev_node deskewed it since."""
         return self.draw(Pair((np.asarray(radar_bev, np.float32), True), source.lidar, source.radar_stamp,
                               source.lidar_stamp), True)
+
+
+class BevInput:
+    """``node.input: bev`` as the calibration node takes it (:class:`BevFrontEnd` in :attr:`front`):
+    before the radar's mounting is known the raw radar BEVs pair, after it the deskewed ones. The
+    pairs drawn before it wait (:meth:`hold`) for radar_bev_node's deskewed BEVs of their scans, which
+    it publishes once it gets the mounting, and are drawn again with them; a deskewed BEV of a scan
+    whose pair was formed raw is not paired again (its old stamp would reset the pairing). Safe for
+    one thread adding and others holding."""
+
+    def __init__(self, params: dict, keep: int):
+        import threading
+
+        self.front = BevFrontEnd(params)
+        self.keep = int(keep)
+        self.held: dict = {}  # radar stamp -> a pair's source, until its deskewed radar BEV comes
+        self.early: dict = {}  # radar stamp -> a deskewed BEV that came before its pair asked for it
+        self.raw_newest = -np.inf  # s: the newest raw radar BEV taken
+        self._lock = threading.Lock()
+
+    def add(self, sensor: str, sample, mount_known: bool) -> tuple[list[BevPair], list[BevPair]]:
+        """(new pairs, pairs drawn again) after one sample: ``pose`` (a batch of (stamp, T_odom_body)),
+        or (stamp, image) of ``lidar_bev``, ``radar_bev_raw`` or ``radar_bev``."""
+        if sensor == "pose":
+            return self.front.add_poses(sample), []
+        stamp, image = sample
+        if sensor == "lidar_bev":
+            return self.front.add_lidar_bev(stamp, image), []
+        with self._lock:
+            held = self.held.pop(stamp, None) if sensor == "radar_bev" else None
+        if held is not None:  # a bootstrap pair's radar, now deskewed
+            return [], [self.front.redraw(held, image)]
+        if (sensor == "radar_bev") != mount_known:
+            return [], []  # before the mounting is known the raw BEVs count, after it the deskewed ones
+        if sensor == "radar_bev_raw":
+            self.raw_newest = max(self.raw_newest, stamp)
+        elif stamp <= self.raw_newest:  # its pair was formed raw, and will be drawn again with this BEV
+            with self._lock:
+                self.early[stamp] = image
+                while len(self.early) > self.keep:
+                    self.early.pop(min(self.early))
+            return [], []
+        return self.front.add_radar_bev(stamp, image, sensor == "radar_bev"), []
+
+    def hold(self, sources, keep_sources: bool) -> list[BevPair]:
+        """The pairs the calibration wants drawn again (``sources``): those whose deskewed BEV came
+        already, drawn; the others held until it comes (at most :attr:`keep`)."""
+        self.front.keep_sources = keep_sources
+        ready = []
+        with self._lock:
+            for src in sources:
+                image = self.early.pop(src.radar_stamp, None)
+                if image is not None:
+                    ready.append(self.front.redraw(src, image))
+                else:
+                    self.held[src.radar_stamp] = src
+            while len(self.held) > self.keep:
+                self.held.pop(min(self.held))
+        return ready

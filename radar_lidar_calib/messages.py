@@ -136,3 +136,35 @@ def compressed_image_message(array: np.ndarray, stamp: float, frame_id: str, typ
     return types.msg("sensor_msgs/msg/CompressedImage")(header=types.header(stamp, frame_id),
                                                       format=f"{encoding}; {codec} compressed ",
                                                       data=types.byte_array(data.tobytes()))
+
+
+def transform_message(T: np.ndarray, stamp: float, parent: str, child: str, types: MessageTypes):
+    """A ``geometry_msgs/TransformStamped`` of T_parent_child (4 x 4)."""
+    from .transforms import quaternion
+
+    msg = types.msg("geometry_msgs/msg/TransformStamped")(header=types.header(stamp, parent), child_frame_id=child)
+    msg.transform.translation.x, msg.transform.translation.y, msg.transform.translation.z = (float(v) for v in T[:3, 3])
+    r = msg.transform.rotation
+    r.x, r.y, r.z, r.w = (float(v) for v in quaternion(T))
+    return msg
+
+
+def pose_message(T: np.ndarray, covariance6: np.ndarray, stamp: float, frame: str, types: MessageTypes):
+    """A ``geometry_msgs/PoseWithCovarianceStamped`` of the pose T (4 x 4) in ``frame`` with its 6 x 6
+    covariance (ROS order x, y, z, roll, pitch, yaw)."""
+    from .transforms import quaternion
+
+    msg = types.msg("geometry_msgs/msg/PoseWithCovarianceStamped")(header=types.header(stamp, frame))
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    p.x, p.y, p.z = (float(v) for v in T[:3, 3])
+    q.x, q.y, q.z, q.w = (float(v) for v in quaternion(T))
+    msg.pose.covariance = [float(v) for v in np.asarray(covariance6, float).ravel()]
+    return msg
+
+
+def status_message(name: str, level: int, text: str, values: dict, types: MessageTypes, hardware_id: str = ""):
+    """A ``diagnostic_msgs/DiagnosticStatus``: ``level`` 0 OK, 1 WARN, 2 ERROR; ``values`` as KeyValues."""
+    msg = types.msg
+    return msg("diagnostic_msgs/msg/DiagnosticStatus")(
+        level=bytes([int(level)]), name=name, message=text, hardware_id=hardware_id,
+        values=[msg("diagnostic_msgs/msg/KeyValue")(key=str(k), value=str(v)) for k, v in values.items()])

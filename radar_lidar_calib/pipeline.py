@@ -452,10 +452,17 @@ class Calibrator:
         """The result JSON (a contract): T_lidar_radar as x, y, yaw with its statistics, the time
         offset with its std and the 4 x 4 covariance, and every pair (``with_pairs``; the state file
         keeps them in :meth:`state` instead)."""
+        from .publication import FixedParts
+
         s = self.stats.summary()
         est = s["estimate"]
+        fixed = FixedParts.from_params(self.params)
         return {
             "x": est[0], "y": est[1], "yaw": est[2],
+            # the rig's fixed parts (calibration.fixed; not estimated): the whole T_lidar_radar is
+            # Trans(x, y, z) Rz(yaw) Ry(pitch) Rx(roll)
+            "z": fixed.z, "roll": fixed.roll, "pitch": fixed.pitch,
+            "fixed_std": list(fixed.std) if fixed.known else None,
             "std": dict(zip(("x", "y", "yaw"), s["std"])),
             "covariance": s["covariance"],
             "time_offset": s["time_offset"], "time_offset_std": s["time_offset_std"],

@@ -2,7 +2,8 @@
 
 Written atomically (a temporary file in the same folder, fsync, rename), so a reader -- or a
 restart after SIGKILL -- sees the previous file or the whole new one, never half of one. It also
-holds the equivalent ``static_transform_publisher`` command. Read back by :func:`read_state`.
+holds the accepted calibration (``state.accepted``, the node's, :mod:`.publication`) and its
+``static_transform_publisher`` command. Read back by :func:`read_state`, restored by :func:`restore`.
 
 The measurements are one block of comma-separated rows under ``measurements``, the columns named
 by ``measurement_columns``: written by one format operation per 4096 rows and read by numpy, so a
@@ -36,12 +37,6 @@ _DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 _LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
-def static_transform_command(x: float, y: float, yaw: float, parent: str, child: str) -> str:
-    """The tf2_ros command that publishes T_parent_child = (x, y, yaw) (Jazzy's flag syntax)."""
-    return (f"ros2 run tf2_ros static_transform_publisher --x {x:.6f} --y {y:.6f} --z 0 --yaw {yaw:.8f} "
-            f"--pitch 0 --roll 0 --frame-id {parent} --child-frame-id {child}")
-
-
 def _clean(value):
     if isinstance(value, dict):
         return {k: _clean(v) for k, v in value.items()}
@@ -68,11 +63,16 @@ def measurement_text(table: np.ndarray, indent: str = "  ") -> str:
 def write_state(path: str | Path, result: dict, state: dict) -> Path:
     """Write the state (``Calibrator.result()`` without its pair list, plus ``Calibrator.state()``,
     whose ``measurements`` is the (n, 13) table)."""
+    from .exports import static_transform_publisher
+
     summary = {k: v for k, v in result.items() if k != "pairs"}
-    cmd = None
-    if all(result.get(k) is not None and math.isfinite(result[k]) for k in ("x", "y", "yaw")):
-        cmd = static_transform_command(result["x"], result["y"], result["yaw"], result["parent_frame"],
-                                       result["child_frame"])
+    cmd, accepted = None, state.get("accepted")
+    if accepted:  # the accepted calibration, whole
+        cmd = static_transform_publisher(result["parent_frame"], result["child_frame"],
+                                         [accepted[k] for k in ("x", "y", "z", "roll", "pitch", "yaw")])
+    elif all(result.get(k) is not None and math.isfinite(result[k]) for k in ("x", "y", "yaw")):
+        cmd = static_transform_publisher(result["parent_frame"], result["child_frame"],
+                                         [result["x"], result["y"], 0.0, 0.0, 0.0, result["yaw"]])
     rest = {k: v for k, v in state.items() if k not in TABLES}
     doc = {"version": VERSION, "T_lidar_radar": _clean(summary), "static_transform_publisher": cmd,
            "state": _clean(rest), "measurement_columns": list(TABLE_COLUMNS)}
@@ -141,3 +141,31 @@ def read_state(path: str | Path) -> dict | None:
         return state
     except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, ValueError) as exc:
         raise ConfigError(f"{path}: not a radar_lidar_calib state file ({type(exc).__name__}: {exc})") from exc
+
+
+def restore(cal, path: str | Path, strict: bool = False):
+    """``cal`` (a :class:`~.pipeline.Calibrator`) restored from the state file ``path``: (the state
+    restored, None when there is no file; where an unusable file was moved aside; the line that says
+    why, ''). A file that cannot be read, is of another configuration (frames, BEV grid, translator)
+    or cannot be restored is moved aside (``strict``: a :class:`~.errors.ConfigError`), and ``cal`` is
+    then left as it was given (fresh)."""
+    try:
+        state = read_state(path)
+        if state is None:
+            return None, None, ""
+        saved, mine = state.get("configuration") or {}, cal.configuration()
+        differ = [f"{k} {saved[k]!r} (this node: {mine[k]!r})" for k in mine if k in saved and saved[k] != mine[k]]
+        if differ:
+            raise ConfigError(f"{path}: a state file of another configuration: {', '.join(differ)}")
+        cal.restore(state)
+        return state, None, ""
+    except Exception as exc:  # noqa: BLE001 -- unreadable, foreign, or not restorable: never the caller's end
+        cause = exc if isinstance(exc, ConfigError) else ConfigError(
+            f"{path}: cannot be restored ({type(exc).__name__}: {exc})")
+        if strict:
+            raise cause from exc
+        try:
+            moved = move_aside(path)
+        except OSError as err:  # e.g. a read-only folder: the file stays, and is not written over
+            return None, None, f"{cause}; it cannot be moved aside ({err}): starting fresh, without a state file"
+        return None, moved, f"{cause}; moved aside to {moved}; starting fresh"

@@ -336,21 +336,22 @@ def test_imu_stopping_mid_run_falls_back_says_so_and_a_silent_sensor_shows(tmp_p
         last = -1
         while time.monotonic() < end:  # until the worker is done with every pair
             time.sleep(1.0)
-            if node.counts["pairs_processed"] == last and not node.queue and node.inbox.empty():
+            if node.reg.counts["pairs_processed"] == last and not node.reg.pending and node.front.inbox.empty():
                 break
-            last = node.counts["pairs_processed"]
+            last = node.reg.counts["pairs_processed"]
         modes = node.cal.modes
         assert modes.get("imu+odometry", 0) >= 3 and modes.get("odometry", 0) >= 2, modes
         warnings = [t for level, t in node.log.lines if level == "warning"]
         assert any("deskew: imu+odometry -> odometry" in t for t in warnings), node.log.lines
         assert node.cal.result()["pairs_used"] >= 5
         # the IMU has been silent for over 2 s: /diagnostics says so
-        time.sleep(2.1 - min(2.1, time.monotonic() - node.arrived["/imu/data"]))
+        time.sleep(2.1 - min(2.1, time.monotonic() - node.inputs.arrived["/imu/data"]))
         published = []
         node.pub_diag.publish = published.append
         node.publish_diagnostics()
         status = published[-1].status[0]
-        assert "no message for over 2 s on /imu/data" in status.message and status.level == bytes([1])
+        stale = status.message.split("no message for over 2 s on ")[-1].split("; ")[0].split(", ")
+        assert "/imu/data" in stale and status.level == bytes([1]), status.message
     finally:
         node.close()
         node.destroy_node()
@@ -427,23 +428,25 @@ def test_a_registration_worker_that_cannot_start_is_not_made_again_for_every_pai
 
     made = []
 
-    def pool():
-        if node.pool is None:
-            node.pool, node.pool_started = Broken(), time.monotonic()
-            made.append(time.monotonic())
-        return node.pool
+    reg = node.reg
 
-    node._stop_pool()  # the real worker goes; from now on every one made dies at once
-    node._pool, node._stop_pool = pool, lambda failed=None: setattr(node, "pool", None)
+    def pool():
+        if reg.pool is None:
+            reg.pool, reg.pool_started = Broken(), time.monotonic()
+            made.append(time.monotonic())
+        return reg.pool
+
+    reg._stop_pool()  # the real worker goes; from now on every one made dies at once
+    reg._pool, reg._stop_pool = pool, lambda failed=None: setattr(reg, "pool", None)
     before = node.cal.result()
     image = np.zeros(node.grid.shape, np.float32)
     t0 = time.monotonic()
     for k in range(30):  # 3 s of pairs at 10 Hz
-        node._enqueue(SimpleNamespace(radar_bev=image, lidar_bev=image, stamp=STAMP + k, mode="imu+odometry",
+        reg.put(SimpleNamespace(radar_bev=image, lidar_bev=image, stamp=STAMP + k, mode="imu+odometry",
                                       lidar_twist=np.array([-10.0, 0.0, 0.0]), time_offset=0.0, radar_lag=0.0))
         time.sleep(0.1)
     assert 2 <= len(made) <= 4, [round(t - t0, 2) for t in made]  # 1 s, then 2 s between tries
-    assert node.bad.counts[f"registration {error}"] >= 2 and all(w.is_alive() for w in node.workers)
+    assert node.bad.counts[f"registration {error}"] >= 2 and all(w.is_alive() for w in reg.threads)
     assert node.cal.result()["pairs_used"] == before["pairs_used"] == 25
 
 
@@ -482,3 +485,35 @@ def test_a_node_that_dropped_bad_input_in_the_last_10_s_warns_on_diagnostics_the
         assert bev.bad.counts["/radar/polar encoding"] == 1
     finally:
         bev.destroy_node()
+
+
+def test_every_nodes_level_follows_one_rule_for_a_stopped_topic_and_no_ego_motion(node):
+    """docs/nodes.md's rule on the nodes themselves: a topic a node takes that stopped for 3 s is WARN,
+    named; one that never came (a rig without it) is not; no ego-motion at all is ERROR (trajectory_node
+    without IMU or odometry source; the calibration node whose pairs have no trajectory). Bad input:
+    test_a_node_that_dropped_bad_input_in_the_last_10_s_warns_on_diagnostics_then_returns_to_ok."""
+    from rclpy.parameter import Parameter
+
+    from radar_lidar_calib.nodes.radar_bev_node import RadarBevNode
+    from radar_lidar_calib.nodes.trajectory_node import TrajectoryNode
+
+    bev = RadarBevNode()
+    none = TrajectoryNode(parameter_overrides=[Parameter("odometry.source", value="none")])
+    try:
+        assert _published_status(bev, bev.publish_diagnostics) == (0, "ok")  # nothing came yet: not stale
+        bev.on_scan(_radar())
+        assert _published_status(bev, bev.publish_diagnostics) == (0, "ok")
+        bev.inputs.arrived["/radar/polar"] -= 3.0  # its radar stopped 3 s ago
+        assert _published_status(bev, bev.publish_diagnostics) == (1, "no message for over 2 s on /radar/polar")
+        none.started -= 3.0  # 3 s without an IMU message, and no odometry source
+        level, text = _published_status(none, none.publish_diagnostics)
+        assert level == 2 and text.startswith("no ego-motion"), text
+        none.on_imu(_imu(stamp=STAMP))  # an IMU: the gyro deskews, and the trajectory node has motion
+        assert _published_status(none, none.publish_diagnostics)[0] == 0
+        assert _published_status(node, node.publish_diagnostics)[0] == 1  # calibrating
+        node.cal.modes.update(none=6)  # six pairs without a trajectory
+        level, text = _published_status(node, node.publish_diagnostics)
+        assert level == 2 and "no ego-motion: none of 6 pairs had a trajectory" in text, text
+    finally:
+        bev.destroy_node()
+        none.destroy_node()

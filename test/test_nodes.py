@@ -133,9 +133,17 @@ def test_state_file_round_trip_restores_the_statistics(tmp_path):
     cal.stats.add(Measurement(60.0, float("nan"), 0.0, 0.0, 0.3))  # not finite: rejected, and kept as such
     path = write_state(tmp_path / "state.yaml", cal.result(), cal.state())
     r = cal.result()
-    line = next(t for t in path.read_text().splitlines() if t.startswith("static_transform_publisher:"))
-    assert line.endswith(f"--x {r['x']:.6f} --y {r['y']:.6f} --z 0 --yaw {r['yaw']:.8f} --pitch 0 --roll 0 "
-                         "--frame-id lidar --child-frame-id radar")
+    def flags(path):
+        line = next(t for t in path.read_text().splitlines() if t.startswith("static_transform_publisher:"))
+        words = line.split()
+        return {words[i][2:]: words[i + 1] for i in range(len(words) - 1) if words[i].startswith("--")}
+
+    f = flags(path)  # no accepted calibration: the running estimate, z, roll and pitch 0
+    assert [float(f[k]) for k in ("x", "y", "yaw", "z", "roll", "pitch")] == [r["x"], r["y"], r["yaw"], 0, 0, 0]
+    assert (f["frame-id"], f["child-frame-id"]) == ("lidar", "radar")
+    accepted = {"x": 0.2, "y": 0.02, "z": -0.6, "roll": 0.0, "pitch": 0.035, "yaw": -3.12}
+    f = flags(write_state(tmp_path / "accepted.yaml", r, {**cal.state(), "accepted": accepted}))
+    assert {k: float(f[k]) for k in accepted} == accepted  # the accepted one, whole
     saved = read_state(path)
     table = cal.stats.table()  # every float comes back exactly, the NaN as NaN
     assert saved["measurements"].shape == (61, 13) and np.array_equal(saved["measurements"], table, equal_nan=True)
@@ -214,6 +222,14 @@ def _listen(timeout=150.0):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _teardown(procs, listener, logs):
+    _stop(procs)
+    if listener.poll() is None:
+        listener.kill()
+    for f in logs.values():
+        f.close()
+
+
 def _stop(procs):
     for p in procs:
         if p.poll() is None:
@@ -253,18 +269,20 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
         done.touch()
         assert played.returncode == 0, played.stderr
         got = json.loads(listener.communicate(timeout=200)[0].strip().splitlines()[-1])
-        e, d = got["extrinsic"], got["diagnostics"]
-        assert e["frame_id"] == "lidar" and e["child_frame_id"] == "radar"
+        e, d = got["estimate"], got["diagnostics"]
+        assert e["frame_id"] == "lidar"
+        # 10 s do not converge: a fusion stack receives no extrinsic, only the running estimate moves
+        assert d["converged"] == "False" and got["extrinsics"] == [] and got["states"][-1]["state"] == "calibrating"
         assert abs(e["x"] - truth["x"]) < 0.15 and abs(e["y"] - truth["y"]) < 0.15, (e, truth, d)
         assert abs(math.degrees(e["yaw"]) - truth["yaw_deg"]) < 0.5, (e, truth)
         # the first pair's data is out 0.35 s into the bag (the first radar sweep and the LiDAR turn
         # after it); counted from the player's start, which includes its wait for the subscribers.
         # 30 s bounds a node that waits or hangs; the 10 s target is the machine's speed, which
         # bench/realtime.py measures
-        assert got["first_extrinsic_monotonic"] - (started + 0.35) < 30.0, (got["first_extrinsic_monotonic"] - started, d)
+        assert got["first_estimate_monotonic"] - (started + 0.35) < 30.0, (got["first_estimate_monotonic"] - started, d)
         radar_scans, formed = sim.radar_count, int(d["pairing_pairs"])
         registered = formed - int(d["pairs_dropped"])  # every pair formed but those the full queue dropped
-        print(f"first extrinsic {got['first_extrinsic_monotonic'] - started:.1f} s after the start; "
+        print(f"first estimate {got['first_estimate_monotonic'] - started:.1f} s after the start; "
               f"{registered} of {formed} pairs registered ({radar_scans} radar scans)")
         # how many of them keep up with the radar is the machine's speed: bench/realtime.py measures it
         assert formed >= 0.65 * radar_scans and registered >= 10 and int(d["pairs_used"]) >= 8, json.dumps(d)
@@ -296,7 +314,7 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
         assert len(saved["measurements"]) >= 10
         procs.append(_start("calibration_node", *calib_args, log=logs["calibration_node_2"]))
         again = _listen(60)  # published at start from the state, without any data
-        back = again["extrinsic"]
+        back = again["estimate"]
         # and the statistics go on from the saved ones: every pair used before the kill, gated alike
         from radar_lidar_calib.config import file_params
 
@@ -310,11 +328,116 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
         assert offline.stats.used >= int(d["pairs_used"]), (offline.stats.used, d)
         assert int(again["diagnostics"]["pairs_used"]) == offline.stats.used, (again["diagnostics"], offline.stats.used)
     finally:
+        _teardown(procs, listener, logs)
+
+
+def _listener(*args):
+    return subprocess.Popen([sys.executable, str(HERE / "helpers" / "extrinsic_listener.py"), *map(str, args)],
+                            stdout=subprocess.PIPE, text=True)
+
+
+def _heard(listener, timeout=200):
+    return json.loads(listener.communicate(timeout=timeout)[0].strip().splitlines()[-1])
+
+
+#: a drive the chain converges on well before its end, and stays converged (offline: after 19 s of its 50)
+CONVERGING = "sim:open_campus:23:50:sideways:radar_latency=0.08"
+
+
+def test_a_fusion_stack_receives_only_accepted_calibrations_whole_and_every_node_is_ok_once_converged(tmp_path):
+    """The four nodes at rate 1 on a drive that converges, as a fusion stack sees them: ~/extrinsic
+    (transient local) carries nothing before the first convergence (no initial guess), then only
+    converged calibrations, whole (z, roll and pitch the rig's from calibration.fixed), republished only
+    when they move; ~/estimate moves with every pair; ~/calibration_state goes from calibrating to
+    accepted; once converged every status of every node is OK for the rest of the drive (20 s at
+    least); the state file has the pasted forms beside it. Then five starts on the state file: each
+    publishes the accepted calibration before any pair, within 2 s of the subscriber's match (the
+    median), and a start with calibration.initial_guess publishes the guess."""
+    from radar_lidar_calib.exports import SUFFIXES
+    from radar_lidar_calib.transforms import matrix_from_xyzrpy, xyzrpy_from_matrix
+
+    sim = Simulation(SimConfig.from_spec(CONVERGING))
+    write_recording(sim, tmp_path / "rec", "mcap", progress=False)
+    truth = sim.ground_truth(rate=1.0)["T_lidar_radar"]
+    rig = xyzrpy_from_matrix(sim.rig.T_lidar_radar)  # the sideways rig: the radar 0.45 m below the LiDAR
+    fixed = [float(v) for v in rig[2:5]]
+    state = tmp_path / "calib_state.yaml"
+    ros_args = ["--ros-args", "--params-file", str(tmp_path / "rec" / "params.yaml")]
+    calib_args = ros_args + ["-p", f"node.state_file:={state}", "-p", f"calibration.fixed:={fixed}"]
+    logs = {n: open(tmp_path / f"{n}.log", "w") for n in ("trajectory_node", "radar_bev_node", "lidar_bev_node",
+                                                           "calibration_node", "restarts")}
+    procs = [_start(n, *ros_args, log=logs[n]) for n in ("trajectory_node", "radar_bev_node", "lidar_bev_node")]
+    procs.append(_start("calibration_node", *calib_args, log=logs["calibration_node"]))
+    done = tmp_path / "played"
+    listener = _listener(240, 30, done)
+    try:
+        time.sleep(3)
+        played = subprocess.run([str(BIN / "bag_player"), str(tmp_path / "rec" / "bag"), "--wait-for-subscribers",
+                                 "20", "--quiet"], capture_output=True, text=True, timeout=240)
+        ended = time.monotonic()
+        done.touch()
+        assert played.returncode == 0, played.stderr
+        got = _heard(listener, 300)
+        d, accepted_states = got["diagnostics"], [s for s in got["states"] if s["state"] == "accepted"]
+        assert d["converged"] == "True" and accepted_states, (d, got["states"])
+        seq = [s["state"] for s in got["states"]]  # latched: the listener may come in at "none"
+        assert seq[0] in ("none", "calibrating") and seq[seq.index("calibrating"):][:2] == ["calibrating", "accepted"], seq
+        assert all(s["source"] == "converged" for s in accepted_states)
+        first = accepted_states[0]["monotonic"]
+        extrinsics = got["extrinsics"]
+        # nothing before the first convergence (the two topics may arrive a moment apart), then only
+        # converged calibrations: each one the state announced, and few (not one per pair)
+        assert extrinsics and extrinsics[0]["monotonic"] > first - 0.5, (extrinsics[0], first)
+        announced = {round(float(s["x"]), 9) for s in accepted_states}
+        assert all(round(e["x"], 9) in announced for e in extrinsics), (extrinsics, announced)
+        assert len(extrinsics) <= len(accepted_states) <= 12 < got["estimate"]["count"], (len(extrinsics), got["estimate"])
+        last = extrinsics[-1]
+        assert (last["frame_id"], last["child_frame_id"]) == ("lidar", "radar")
+        assert abs(last["x"] - truth["x"]) < 0.05 and abs(last["y"] - truth["y"]) < 0.05, (last, truth)
+        assert abs(math.degrees(last["yaw"]) - truth["yaw_deg"]) < 0.2, (last, truth)
+        T = matrix_from_xyzrpy(np.r_[last["x"], last["y"], fixed, last["yaw"]])  # the whole transform, as sent
+        from radar_lidar_calib.transforms import quaternion
+
+        q = quaternion(T)
+        assert last["z"] == pytest.approx(fixed[0], abs=1e-9)
+        assert np.allclose([last["qx"], last["qy"], last["qz"], last["qw"]], q, atol=1e-9) or \
+            np.allclose([last["qx"], last["qy"], last["qz"], last["qw"]], -q, atol=1e-9)
+        # healthy and converged: every status of every node OK from convergence to the bag's end
+        healthy = {n: [lv for lv, t, _ in levels if t < ended] for n, levels in got["levels_after_converged"].items()}
+        assert set(healthy) >= {"trajectory_node", "radar_bev_node", "lidar_bev_node", "radar_lidar_calibration"}
+        assert ended - got["converged_monotonic"] > 20.0, ended - got["converged_monotonic"]
+        bad = {n: [(lv, m) for lv, t, m in got["levels_after_converged"][n] if t < ended and lv] for n in healthy}
+        assert all(len(v) >= 15 for v in healthy.values()) and not any(bad.values()), bad
         _stop(procs)
-        if listener.poll() is None:
-            listener.kill()
-        for f in logs.values():
-            f.close()
+        for key, suffix in SUFFIXES.items():  # the pasted forms, beside the state file
+            assert (tmp_path / f"calib_state{suffix}").is_file(), key
+        saved = read_state(state)["accepted"]
+        assert saved["source"] == "converged" and saved["z"] == fixed[0]
+        # restarts on the state file: the accepted calibration before any pair, soon after the match
+        delays = []
+        for k in range(5):
+            heard = _listener(60, 0, "-", 1)
+            time.sleep(1.0)
+            node = _start("calibration_node", *calib_args, log=logs["restarts"])
+            try:
+                back = _heard(heard, 90)
+            finally:
+                _stop([node])
+            assert back["extrinsics"] and back["extrinsics"][0]["x"] == pytest.approx(saved["x"], abs=1e-12), back
+            delays.append(back["extrinsics"][0]["monotonic"] - back["matched_monotonic"])
+        assert sorted(delays)[2] < 2.0, delays
+        guess = [0.8, 0.3, -0.05]
+        heard = _listener(60, 0, "-", 1)
+        node = _start("calibration_node", *ros_args, "-p", f"calibration.initial_guess:={guess}", log=logs["restarts"])
+        try:
+            back = _heard(heard, 90)
+        finally:
+            _stop([node])
+        e = back["extrinsics"][0]
+        assert [e["x"], e["y"]] == pytest.approx(guess[:2]) and e["yaw"] == pytest.approx(guess[2])
+        assert back["states"] and back["states"][0]["source"] == "initial_guess"
+    finally:
+        _teardown(procs, listener, logs)
 
 
 def _imu_bag(path, seconds=2.0, rate=100, ros1=False):
@@ -422,35 +545,6 @@ def test_bag_player_names_the_topics_of_the_bag_for_a_wrong_one(tmp_path):
     assert out.returncode == 2 and "nothing" in out.stderr and "readable" in out.stderr
 
 
-def test_registration_workers_start_ignoring_sigint_and_the_node_keeps_its_handler():
-    """While the node spawns its registration workers its own SIGINT handler stays (a Ctrl-C then is
-    its stop, not lost), and the workers start with SIGINT ignored (the disposition they are exec'd
-    with, so Python installs no KeyboardInterrupt while they import); afterwards multiprocessing
-    spawns this Python again."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import spawn
-
-    from radar_lidar_calib.nodes.calibration_node import _spawning_quietly
-
-    def handler(*_):
-        pass
-
-    before, python = signal.signal(signal.SIGINT, handler), spawn.get_executable()
-    try:
-        with _spawning_quietly():
-            assert signal.getsignal(signal.SIGINT) is handler
-            pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
-            pid = pool.submit(os.getpid).result(timeout=60)
-        status = Path(f"/proc/{pid}/status").read_text()
-        ignored = int(next(line for line in status.splitlines() if line.startswith("SigIgn:")).split()[1], 16)
-        assert ignored & (1 << (signal.SIGINT - 1))
-        assert spawn.get_executable() == python
-        pool.shutdown()
-    finally:
-        signal.signal(signal.SIGINT, before)
-
-
 def test_calibration_stack_runs_the_four_nodes_in_one_process(ros, tmp_path):
     stack = _start("calibration_stack", "--ros-args", "-p", "node.diagnostics_period:=0.2",
                    log=open(tmp_path / "stack.log", "w"))
@@ -498,7 +592,8 @@ def test_the_launch_file_starts_the_four_node_executables():
     assert set(names) == {"trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node"} <= scripts
 
 
-def test_when_registration_is_slower_the_oldest_waiting_pair_is_dropped_and_counted(ros):
+def test_the_nodes_diagnostics_carry_the_queue_the_translator_guard_and_the_range_bias(ros):
+    """(The queue's drop policy and the workers themselves: test_workers.py.)"""
     from radar_lidar_calib.frontend import BevPair
     from radar_lidar_calib.nodes.calibration_node import CalibrationNode
 
@@ -506,21 +601,14 @@ def test_when_registration_is_slower_the_oldest_waiting_pair_is_dropped_and_coun
     node = CalibrationNode()
     try:
         blank = np.zeros((300, 300), np.float32)
-        pairs = [BevPair(float(k), blank, blank, float(k), float(k), "none") for k in range(5)]
-        with node.wake:  # the worker cannot take one meanwhile: registration is "slower" than the input
-            for p in pairs:  # during the bootstrap the queue holds its 8 pairs: none is dropped
-                node._enqueue(p)
-            waiting = [p.stamp for _, p in node.queue]
-            node.queue.clear()
-            node.cal.bootstrap = None  # as once the bootstrap found the mounting
-            for p in pairs:
-                node._enqueue(p)
-            after = [p.stamp for _, p in node.queue]
-        assert waiting == [0.0, 1.0, 2.0, 3.0, 4.0] and node.cal.bootstrap_pairs == 8
-        assert after == [3.0, 4.0] and node.counts["pairs_dropped"] == 3
-        assert node.diagnostics_values()["pairs_dropped"] == 3
+        node.cal.bootstrap = None  # as once the bootstrap found the mounting
+        with node.reg.wake:  # the workers cannot take one meanwhile
+            for k in range(5):
+                node.reg.put(BevPair(float(k), blank, blank, float(k), float(k), "none"))
+            values = node.diagnostics_values()
+            node.reg.queue.clear()
+        assert values["pairs_dropped"] == 3 and values["pairs_pending"] == 2
         # the translator guard's counts and its misfit line go out on /diagnostics too
-        values = node.diagnostics_values()
         assert values["translator_fallbacks"] == values["translator_guarded"] == 0 and "does not fit" not in values["advice"]
         node.cal.fallbacks.update(guarded=20, fallbacks=18)
         values = node.diagnostics_values()
@@ -530,31 +618,8 @@ def test_when_registration_is_slower_the_oldest_waiting_pair_is_dropped_and_coun
             node.cal.stats.add(Measurement(float(k), 0.2, 0.0, 3.1, 1.0, bias_y=0.5))
         values = node.diagnostics_values()
         assert values["range_bias_sensitivity_y"] == pytest.approx(0.5) and values["range_bias_sensitivity_x"] == 0
-    finally:
-        node.close()
-        node.destroy_node()
-
-
-def test_two_registration_workers_register_every_queued_pair_once(ros):
-    """node.registration_workers 2: two threads and two worker processes share the queue; every
-    pair is taken in once, and the count of pairs in flight returns to zero."""
-    from radar_lidar_calib.frontend import BevPair
-    from radar_lidar_calib.nodes.calibration_node import CalibrationNode
-
-    ros("-p", "node.input:=scans", "-p", "node.registration_workers:=2", "-p", "node.max_pending_pairs:=20")
-    node = CalibrationNode()
-    try:
-        rng = np.random.default_rng(0)
-        lidar = np.zeros((300, 300), np.float32)
-        lidar[rng.integers(0, 300, 400), rng.integers(0, 300, 400)] = 1.0
-        for k in range(6):
-            node._enqueue(BevPair(float(k), np.roll(lidar, 2, axis=0), lidar, float(k), float(k), "none"))
-        end = time.monotonic() + 120
-        while time.monotonic() < end and node.counts["pairs_processed"] < 6:
-            time.sleep(0.1)
-        assert len(node.workers) == 2 and node.counts["pairs_processed"] == 6 and node.registering == 0
-        assert len(node.cal.skipped) + len(node.cal.stats.measurements) == 6  # each taken in once
-        assert not node.bad.snapshot() and len(node.pool._processes) == 2
+        # no pair went through the node's registration: nothing to publish, and the state says so
+        assert values["calibration_state"] == "none" and values["publish"] == "accepted"
     finally:
         node.close()
         node.destroy_node()
@@ -724,26 +789,30 @@ def test_in_bev_mode_the_bootstraps_pairs_are_registered_again_with_radar_bev_no
         radar_node.on_extrinsic(mount)  # the mounting: every held scan goes out deskewed, once
         assert [s for s, _ in published] == [s.stamp for s in scans] and not radar_node.held
         # the calibration node: the bootstrap's pairs, their scans kept, wait for those BEVs
-        calib.bev_front.keep_sources = True
+        front = calib.bev_in.front
+        front.keep_sources = True
         for t, T in zip(times, sim.drive.pose(times)):
-            calib.bev_front.add_pose(sim.start + t, T)
+            front.add_pose(sim.start + t, T)
         pairs = []
         for scan in scans:
-            pairs += calib.bev_front.add_radar_bev(scan.stamp, image, False)
-            pairs += calib.bev_front.add_lidar_bev(scan.stamp + 0.01, image)
-        pairs += calib.bev_front.flush()
-        assert len(pairs) == len(scans) and all(p.source is not None for p in pairs), calib.bev_front.pairer.counts
+            pairs += front.add_radar_bev(scan.stamp, image, False)
+            pairs += front.add_lidar_bev(scan.stamp + 0.01, image)
+        pairs += front.flush()
+        assert len(pairs) == len(scans) and all(p.source is not None for p in pairs), front.pairer.counts
         with calib.lock:
             for p in pairs:
                 calib.cal.take(p, 0.2, 0.0, 3.1, 0.5)
             assert calib.cal.bootstrap is None and len(calib.cal.redo) == len(scans)
-            calib._hold()
-        assert sorted(calib.held) == [s.stamp for s in scans] and not calib.cal.redo
-        with calib.wake:  # the worker cannot take one meanwhile
-            for stamp, bev in published:  # radar_bev_node's deskewed BEVs arrive
-                assert calib._front_add("radar_bev", (stamp, bev)) == []
-            assert not calib.held and [p.stamp for p in calib.redo] == [s.stamp for s in scans]
-            assert all(p.radar_deskewed and p.radar_lag == 0.0 and p.mode != "none" for p in calib.redo)
+            assert calib.bev_in.hold(calib.cal.redo, calib.cal.frontend.keep_sources) == []
+            calib.cal.redo = []
+        assert sorted(calib.bev_in.held) == [s.stamp for s in scans]
+        redo = []
+        for stamp, bev in published:  # radar_bev_node's deskewed BEVs arrive: each pair drawn again, none new
+            new, again = calib._front_add("radar_bev", (stamp, bev))
+            assert new == [] and len(again) == 1
+            redo += again
+        assert not calib.bev_in.held and [p.stamp for p in redo] == [s.stamp for s in scans]
+        assert all(p.radar_deskewed and p.radar_lag == 0.0 and p.mode != "none" for p in redo)
     finally:
         calib.close()
         for n in (calib, radar_node):
@@ -774,6 +843,14 @@ def test_trajectory_node_without_odometry_or_imu_publishes_the_lidars_own_odomet
         xy = np.array([[m.pose.position.x, m.pose.position.y] for m in sent])
         speed = np.linalg.norm(np.diff(xy, axis=0), axis=1) / np.diff(stamps)
         assert np.all(np.diff(stamps) > 0) and abs(np.median(speed) - np.median(sim.drive.speed(stamps - sim.start))) < 0.5
+        # a rig without IMU and odometry (RADIATE's) is healthy on the LiDAR's own: neither topic is ever stale
+        node.started -= 60.0
+        got = []
+        node.pub_diag.publish = got.append
+        node.publish_diagnostics()
+        (status,) = got[-1].status
+        assert (status.level[0], status.message) == (0, "ok") and node.inputs.stale(time.monotonic() + 60) == \
+            ["/lidar/points"]  # only what it takes, once that stops
     finally:
         node.destroy_node()
 

@@ -11,6 +11,7 @@ import numpy as np
 from rclpy.node import Node
 
 from ..bev import BevGrid
+from ..health import Inputs
 from ..datasets.sources import MessageDecoder, msgtype_of
 from ..messages import image_message, message_types
 from ..trajectory import PoseBuffer, Window
@@ -40,6 +41,7 @@ class BevNode(Node):
         self.grid = BevGrid.from_params(p)
         self.decode = MessageDecoder(p)
         self.bad = BadInput(self.get_logger())
+        self.inputs = Inputs()  # what /diagnostics judges stale: the scans, and the poses when deskewing
         self.poses = PoseBuffer()
         # scans waiting for the trajectory: COVER_TIMEOUT s of a 20 Hz LiDAR (a shorter queue dropped
         # clouds whenever the poses came late on a loaded machine, long before they timed out)
@@ -54,7 +56,9 @@ class BevNode(Node):
         # 5 (0.5 s of a 10 Hz LiDAR) overflowed on a loaded machine
         in_type = msgtype_of(self.sensor, self.resolve_topic_name(self.in_topic))  # CompressedImage on .../compressed
         self.create_subscription(self.types.msg(in_type), self.in_topic, self.on_scan, sensor_qos(p, SCAN_DEPTH))
+        self.inputs.take(self.resolve_topic_name(self.in_topic), float(p[f"{self.sensor}.scan_period"]))
         if self.deskew:
+            self.inputs.take(self.resolve_topic_name(trajectory_batch_topic(p)), 0.05)
             self.create_subscription(self.types.msg("nav_msgs/msg/Path"), trajectory_batch_topic(p),
                                      self.on_poses, sensor_qos(p, 100))
             steady_timer(self, 0.5, self.flush)
@@ -69,11 +73,13 @@ class BevNode(Node):
     def on_scan(self, msg) -> None:
         topic = self.resolve_topic_name(self.in_topic)
         self.counts["received"] += 1
+        self.inputs.count(topic)
         try:
             scan = self.decode(self.sensor, msg, topic)
         except Exception as exc:  # noqa: BLE001 -- a bad message costs itself, never the node
             self.bad.report(exc, topic)
             return
+        self.inputs.arrive(topic)
         if len(self.pending) == self.pending.maxlen:
             self.counts["dropped"] += 1
             self.get_logger().warning(f"{topic}: a scan dropped waiting for the trajectory "
@@ -84,18 +90,20 @@ class BevNode(Node):
     def on_poses(self, msg) -> None:
         topic = self.resolve_topic_name(trajectory_batch_topic(self.params))
         self.counts["poses_received"] += len(msg.poses)
+        self.inputs.count(topic)
         try:
             poses = self.decode("path", msg, topic)
         except Exception as exc:  # noqa: BLE001
             self.bad.report(exc, topic)
             return
+        self.inputs.arrive(topic)
         for o in poses:
             self.poses.add(o.stamp, o.T_frame_child)
         self.flush()
 
     def publish_diagnostics(self) -> None:
         publish_node_diagnostics(self, self.pub_diag, {**self.counts, "waiting": len(self.pending),
-                                                       "pose_resets": self.poses.resets}, self.bad)
+                                                       "pose_resets": self.poses.resets}, self.bad, self.inputs)
 
     def flush(self) -> None:
         """Publish every waiting scan the trajectory now covers (or that waited too long)."""

@@ -136,14 +136,20 @@ def bad_input_warning(bad: "BadInput") -> str:
     return f"bad input dropped in the last {RECENT_BAD_INPUT:g} s: {'; '.join(recent)}" if recent else ""
 
 
-def publish_node_diagnostics(node, publisher, values: dict, bad: "BadInput", warn: str = "") -> None:
-    """One DiagnosticStatus named after ``node`` with ``values`` and its bad-input counts: WARN with
-    ``warn`` or while bad input came in the last 10 s (:func:`bad_input_warning`), else OK."""
+def publish_node_diagnostics(node, publisher, values: dict, bad: "BadInput", inputs=None, no_ego_motion: str = "") -> None:
+    """One DiagnosticStatus named after ``node`` with ``values``, its inputs' ages and its bad-input
+    counts, at the level of :func:`~..health.level`: WARN while one of ``inputs`` (a
+    :class:`~..health.Inputs`) is stale or bad input came in the last 10 s (:func:`bad_input_warning`),
+    ERROR with ``no_ego_motion`` (why there is none), else OK."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-    values = {**values, **{f"bad_input {k}": v for k, v in bad.snapshot().items()}}
-    warn = "; ".join(w for w in (warn, bad_input_warning(bad)) if w)
-    status = DiagnosticStatus(level=bytes([1 if warn else 0]), name=node.get_name(), message=warn or "ok",
+    from ..health import level
+
+    stale = inputs.stale() if inputs is not None else []
+    values = {**values, **(inputs.values() if inputs is not None else {}),
+              **{f"bad_input {k}": v for k, v in bad.snapshot().items()}}
+    lvl, reasons = level(None, stale, bad_input_warning(bad), no_ego_motion=no_ego_motion)
+    status = DiagnosticStatus(level=bytes([lvl]), name=node.get_name(), message="; ".join(reasons) or "ok",
                               values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
     arr = DiagnosticArray(status=[status])
     arr.header.stamp = node.get_clock().now().to_msg()

@@ -14,6 +14,7 @@ import time
 import numpy as np
 from rclpy.node import Node
 
+from ..health import Inputs
 from ..lidar_odometry import EgoMotion
 from ..messages import message_types
 from ..odometry import OdometrySample, odometry_message, path_message
@@ -47,6 +48,10 @@ class TrajectoryNode(Node):
         self.pub_batch = self.create_publisher(self.types.msg("nav_msgs/msg/Path"), trajectory_batch_topic(p), 50)
         self.create_subscription(Imu, "/imu/data", self.on_imu, sensor_qos(p, 200))
         self.create_subscription(Odometry, "/odom", self.on_odom, sensor_qos(p, 50))
+        self.inputs = Inputs()  # what /diagnostics judges stale (a topic the rig does not have never is)
+        self.inputs.take(self.resolve_topic_name("/imu/data"), 0.01)
+        self.inputs.take(self.resolve_topic_name("/odom"), 0.1)
+        self.started = time.monotonic()
         self.last = -np.inf  # stamp of the last pose published
         self.resets = 0  # the fusion's resets (a bag loop, a clock jump) seen so far
         self.published = 0  # poses
@@ -63,11 +68,13 @@ class TrajectoryNode(Node):
         if self.ego.waiting:
             self.clouds = self.create_subscription(self.types.msg("sensor_msgs/msg/PointCloud2"), "/lidar/points",
                                                    self.on_cloud, sensor_qos(p, 5))
+            self.inputs.take(self.resolve_topic_name("/lidar/points"), float(p["lidar.scan_period"]))
         self.pub_diag = self.create_publisher(self.types.msg("diagnostic_msgs/msg/DiagnosticArray"), "/diagnostics", 10)
         steady_timer(self, float(p["node.diagnostics_period"]), self.publish_diagnostics)
 
     def on_odom(self, msg) -> None:
         self.received["odom"] += 1
+        self._arrived("/odom")
         try:
             sample = self.decode("odom", msg, self.resolve_topic_name("/odom"))
             self.frame = sample.frame_id or self.frame
@@ -77,10 +84,17 @@ class TrajectoryNode(Node):
         if self.clouds is not None and not self.ego.waiting:  # an odometry topic: the clouds are not needed
             self.destroy_subscription(self.clouds)
             self.clouds = None
+            self.inputs.drop(self.resolve_topic_name("/lidar/points"))
+
+    def _arrived(self, topic: str) -> None:
+        name = self.resolve_topic_name(topic)
+        self.inputs.count(name)
+        self.inputs.arrive(name)
 
     def on_cloud(self, msg) -> None:
         topic = self.resolve_topic_name("/lidar/points")
         self.received["clouds"] += 1
+        self._arrived("/lidar/points")
         if not self.ego.waiting:
             return
         try:
@@ -99,6 +113,7 @@ class TrajectoryNode(Node):
 
     def on_imu(self, msg) -> None:
         self.received["imu"] += 1
+        self._arrived("/imu/data")
         try:
             sample = self.decode("imu", msg, self.resolve_topic_name("/imu/data"))
             self.estimator.add_imu(sample)
@@ -147,7 +162,14 @@ class TrajectoryNode(Node):
                   "resets": e.resets, "odometry_source": self.ego.source,
                   **{f"received_{k}": v for k, v in self.received.items()},
                   **{f"dropped_{k}": v for k, v in e.dropped.items()}}
-        publish_node_diagnostics(self, self.pub_diag, values, self.bad)
+        publish_node_diagnostics(self, self.pub_diag, values, self.bad, self.inputs, self.no_ego_motion())
+
+    def no_ego_motion(self) -> str:
+        """Why there is no ego-motion at all ('' while there is, or before 2 s have passed to tell):
+        no IMU and no odometry source (odometry.source none, or KISS-ICP missing)."""
+        if self.ego.source != "none" or self.received["imu"] or time.monotonic() - self.started < 2.0:
+            return ""
+        return "no ego-motion: no IMU message and no odometry source (odometry.source none): nothing is deskewed"
 
 
 def main(argv=None) -> int:
