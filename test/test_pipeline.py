@@ -56,6 +56,11 @@ def test_the_bootstrap_finds_the_mounting_and_the_deskewed_pairs_the_extrinsic(t
     printed = capsys.readouterr().out
     assert "T_lidar_radar" in printed and "ground truth:  x = 0.2041 m" in printed  # found beside the bag
     assert f"T_lidar_radar: x = {out['x']:.4f} m, y = {out['y']:.4f} m" in printed  # it prints what it wrote
+    # beside it, the forms users paste (test_publication parses them): what it estimated, not converged here
+    joint = (tmp_path / "result.urdf.xacro").read_text()
+    assert f'xyz="{out["x"]!r} {out["y"]!r} 0.0"' in joint and "(not converged)" in joint
+    assert (tmp_path / "result_sensor_kit_calibration.yaml").is_file() and "export: " in printed
+    assert f"--x {out['x']!r}" in (tmp_path / "result_static_transform_publisher.sh").read_text()
     import cv2
 
     for name in ("pairs.png", "convergence.png", "overlay.png"):
