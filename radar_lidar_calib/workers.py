@@ -12,7 +12,8 @@ register them (:func:`~.pipeline.register_in_worker`), for the calibration node.
 - The workers are spawned with SIGINT ignored from their first instruction (a shell's
   ``trap '' INT``, kept through ``exec``), so a Ctrl-C to the process group is the node's stop, not
   theirs, and the caller's own SIGINT handler stays in place; they start (and register a synthetic
-  pair) at once, so the first real pair waits for no import.
+  pair) at once, from a thread of their own, so the first real pair waits for no import and no
+  signal to the caller's main thread interrupts a spawn.
 """
 from __future__ import annotations
 
@@ -98,10 +99,15 @@ class Registrations:
         self.pool_lock = threading.Lock()
         self.warm = None  # the workers' warm-ups (futures)
         self.pool_started, self.pool_backoff = 0.0, 0.0
-        self._pool()
+        # the workers are spawned from a thread of their own, never the caller's: a SIGINT to the
+        # caller's main thread raises there, and a spawn it interrupts between starting a worker and
+        # writing it its preparation data leaves a worker that reads an empty pipe ("EOFError: Ran
+        # out of input", a traceback in the log of a node stopped while it starts)
+        # not a daemon: an exit while it spawns waits for the spawn (then concurrent.futures stops the pool)
+        self.starter = threading.Thread(target=self._start, name="registration_start")
         self.threads = [threading.Thread(target=self._work, name=f"registration_{k}", daemon=True)
                         for k in range(int(params["node.registration_workers"]))]
-        for t in self.threads:
+        for t in (self.starter, *self.threads):
             t.start()
 
     # ------------------------------------------------------------------ input
@@ -152,6 +158,15 @@ class Registrations:
                                                     initargs=(self.params,))
                     self.warm = [self.pool.submit(warm_registration_worker) for _ in range(n)]
             return self.pool
+
+    def _start(self) -> None:
+        try:
+            self._pool()
+        except RuntimeError as exc:  # "cannot schedule new futures after interpreter shutdown": a stop while starting
+            if self.running and not sys.is_finalizing():
+                self.report(exc, "registration")
+        except Exception as exc:  # noqa: BLE001 -- the first pair tries again, and says so
+            self.report(exc, "registration")
 
     def _stop_pool(self, pool=None) -> None:
         """Stop the workers (all of them: a broken pool cannot be mended); ``pool``: only if it is
@@ -227,6 +242,7 @@ class Registrations:
         with self.wake:
             self.running = False
             self.wake.notify_all()
+        self.starter.join(timeout=30)  # a spawn under way ends before its workers are stopped
         self._stop_pool()
         for t in self.threads:
             t.join(timeout=30)

@@ -67,6 +67,29 @@ def test_two_registration_workers_register_every_queued_pair_once():
         reg.close()
 
 
+def test_the_workers_are_spawned_from_a_thread_of_their_own(monkeypatch):
+    """A SIGINT to the caller's main thread raises there: a spawn it interrupted between starting a worker
+    and writing it its preparation data left a worker reading an empty pipe, whose traceback ("EOFError:
+    Ran out of input") showed in the log of calibration_stack stopped while it started. No spawn runs
+    on the caller's thread."""
+    from radar_lidar_calib import workers
+
+    spawned = []
+
+    class Recording(workers.ProcessPoolExecutor):
+        def __init__(self, *args, **kwargs):
+            spawned.append(threading.current_thread().name)
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(workers, "ProcessPoolExecutor", Recording)
+    reg, _, _ = _registrations()
+    try:
+        reg.starter.join(timeout=60)
+        assert spawned == ["registration_start"] and reg.pool is not None
+    finally:
+        reg.close()
+
+
 def test_registration_workers_start_ignoring_sigint_and_the_caller_keeps_its_handler():
     """While the workers are spawned the caller's own SIGINT handler stays (a Ctrl-C then is its stop,
     not lost), and the workers start with SIGINT ignored (the disposition they are exec'd with, so
