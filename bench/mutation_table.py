@@ -145,6 +145,10 @@ MUTATIONS = [
     ("the base_link -> radar joint without the LiDAR's mount", "radar_lidar_calib/exports.py",
      "xyzrpy_from_matrix(T_base_lidar @ cal.matrix())", "xyzrpy_from_matrix(cal.matrix())",
      "test/test_publication.py::test_the_pasted_forms_parse_back_to_the_whole_transform_with_the_time_offset"),
+    ("the nodes' pair drawn at the stamp plus the lateness", "radar_lidar_calib/frontend.py",
+     "        t_true = t_r - self.time_offset  # the radar data's true time",
+     "        t_true = t_r + self.time_offset  # the radar data's true time",
+     "test/test_pairing.py::test_the_node_front_end_moves_the_lidar_image_to_a_late_radars_data_time"),
 ]
 
 

@@ -216,3 +216,37 @@ def test_a_late_radar_is_paired_at_its_data_time_once_its_lateness_is_compensate
     late_by = [shift(naive[round(t + 0.08, 3)].lidar_bev, reference[t].lidar_bev)
                for t in common if round(t + 0.08, 3) in naive]
     assert len(late_by) >= 8 and np.median(late_by) > 0.6, late_by
+
+
+def test_the_node_front_end_moves_the_lidar_image_to_a_late_radars_data_time():
+    """BevFrontEnd (the nodes' path): a radar stamped 80 ms late beside a LiDAR scan taken at the
+    radar data's true time, driving 10 m/s straight on. With the lateness compensated the LiDAR BEV
+    stays where it is; uncompensated it is moved 0.8 m (to the radar's stamp); compensated the wrong
+    way, 1.6 m."""
+    from radar_lidar_calib.bev import BevGrid
+    from radar_lidar_calib.config import defaults
+    from radar_lidar_calib.frontend import BevFrontEnd
+
+    params = {**defaults(), "lidar.mount": [0.0] * 6, "pairing.t_max": 0.1}
+    grid = BevGrid.from_params(params)
+    lidar = np.zeros((grid.rows, grid.cols), np.float32)
+    r0, c0 = grid.rows // 2, grid.cols // 2
+    lidar[r0 - 40:r0 - 30, c0 + 20:c0 + 26] = 1.0  # two blocks off the centre
+    lidar[r0 + 25:r0 + 33, c0 - 45:c0 - 35] = 1.0
+
+    def moved(time_offset):  # m: how far the paired LiDAR image's mass moved
+        front = BevFrontEnd({**params, "calibration.time_offset": time_offset})
+        poses = [(t, np.array([[1, 0, 0, 10.0 * t], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]))
+                 for t in np.arange(9.0, 11.0, 0.01)]
+        pairs = front.add_poses(poses) + front.add_lidar_bev(10.0, lidar)
+        pairs += front.add_radar_bev(10.08, np.zeros_like(lidar), True) + front.flush()
+        assert len(pairs) == 1 and pairs[0].mode != "none" and pairs[0].time_offset == time_offset
+        img = pairs[0].lidar_bev
+        rows, cols = np.indices(img.shape)
+        before = np.array([(rows * lidar).sum(), (cols * lidar).sum()]) / lidar.sum()
+        after = np.array([(rows * img).sum(), (cols * img).sum()]) / img.sum()
+        return float(np.hypot(*(after - before))) * grid.resolution
+
+    assert moved(0.08) < 0.02
+    assert moved(0.0) == pytest.approx(0.8, abs=0.03)
+    assert moved(-0.08) == pytest.approx(1.6, abs=0.05)
