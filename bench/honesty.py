@@ -3,6 +3,7 @@ turning, the rig and the place (down to a country road of sparse poles), calibra
 reported standard errors.
 
     .venv/bin/python bench/honesty.py [--drives SPEC ...] [--translator none|cyclegan] [--out table.md]
+                                      [--dump DIR | --dumped DIR]
 
 A row is honest when it is not converged, or when the truth lies within 5 cm and within 3
 standard errors on each axis (and the time offset within 3 of its standard errors); the exit
@@ -11,6 +12,7 @@ code is the number of dishonest rows. The default drives are seeds never used fo
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -52,29 +54,40 @@ LATENCY_DRIVES = [
 ]
 
 
-def row(spec: str, translator: str, dump: Path | None = None) -> dict:
+def calibrated(spec: str, translator: str, dump: Path | None = None) -> tuple[dict, float]:
+    """``spec``'s result (with ``truth`` and ``time_offset_truth``) and the seconds it took; written
+    to ``dump`` if given."""
     from radar_lidar_calib.bev import BevGrid
     from radar_lidar_calib.translate import make_translator
 
     samples, params, truth = drive_samples(spec, defaults())
     config = SimConfig.from_spec(spec)
-    tau_true = config.radar_time_offset - config.lidar_time_offset
     t0 = time.perf_counter()
     r, _ = run_configuration(samples, params, make_translator(translator, BevGrid.from_params(params)), "mi")
+    r = {**r, "truth": list(truth), "time_offset_truth": config.radar_time_offset - config.lidar_time_offset}
     if dump is not None:
-        import json
-
         dump.mkdir(parents=True, exist_ok=True)
-        (dump / (spec.replace(":", "_") + ".json")).write_text(json.dumps(
-            {**r, "truth": list(truth), "time_offset_truth": tau_true}, default=float).replace("NaN", "null"))
-    se = np.array([r["standard_error"][k] for k in ("x", "y", "yaw")])
+        (dump / dumped_name(spec)).write_text(json.dumps(r, default=float).replace("NaN", "null"))
+    return r, time.perf_counter() - t0
+
+
+def dumped_name(spec: str) -> str:
+    """The file name of ``spec``'s result in a ``--dump`` folder."""
+    return spec.replace(":", "_") + ".json"
+
+
+def row(spec: str, r: dict) -> dict:
+    """A table row's values of ``spec``'s result ``r`` (:func:`calibrated`)."""
+    truth, tau_true = r["truth"], r["time_offset_truth"]
+    se = np.array([r["standard_error"][k] for k in ("x", "y", "yaw")], float)
     err = np.array([r["x"] - truth[0], r["y"] - truth[1], float(wrap(r["yaw"] - truth[2]))])
+    tau_std = r["time_offset_std"] if r["time_offset_std"] is not None else np.nan
     tau_err = r["time_offset"] - tau_true
     honest = (not r["converged"]) or bool(np.all(np.abs(err[:2]) < 0.05) and np.all(np.abs(err) <= 3 * se)
-                                          and abs(tau_err) <= 3 * max(r["time_offset_std"], 1e-9))
+                                          and abs(tau_err) <= 3 * max(tau_std, 1e-9))
     return {"spec": spec, "pairs": f"{r['pairs_used']}/{r['pairs_total']}", "err": err, "se": se,
-            "tau": r["time_offset"], "tau_true": tau_true, "tau_std": r["time_offset_std"],
-            "converged": r["converged"], "honest": honest, "s": time.perf_counter() - t0}
+            "tau": r["time_offset"], "tau_true": tau_true, "tau_std": tau_std,
+            "converged": r["converged"], "honest": honest}
 
 
 def main(argv=None) -> int:
@@ -83,6 +96,8 @@ def main(argv=None) -> int:
     ap.add_argument("--translator", default="none")
     ap.add_argument("--out", type=Path)
     ap.add_argument("--dump", type=Path, help="write each drive's result JSON (with the truth) here")
+    ap.add_argument("--dumped", type=Path, help="the rows of results an earlier --dump wrote here, "
+                    "without calibrating")
     args = ap.parse_args(argv)
     head = ("| drive | pairs | error x, y (cm) | error yaw (deg) | se x, y (cm) | se yaw (deg) | z x, y, yaw "
             "| time offset (ms) | truth (ms) | converged | honest |\n" + "|---" * 11 + "|")
@@ -90,7 +105,11 @@ def main(argv=None) -> int:
     print(head, flush=True)
     bad = 0
     for spec in args.drives:
-        q = row(spec, args.translator, args.dump)
+        if args.dumped:
+            r = json.loads((args.dumped / dumped_name(spec)).read_text())
+        else:
+            r, _ = calibrated(spec, args.translator, args.dump)
+        q = row(spec, r)
         e, se = q["err"], q["se"]
         z = e / np.where(se > 0, se, np.nan)
         line = (f"| `{spec}` | {q['pairs']} | {100 * e[0]:+.1f}, {100 * e[1]:+.1f} | {math.degrees(e[2]):+.3f} "
