@@ -56,7 +56,9 @@ def cmd_simulate(args) -> int:
         options = "".join(f":{k}={v}" for k, v in (("radar_latency", args.radar_latency),
                                                    ("lidar_latency", args.lidar_latency), ("speed", args.speed),
                                                    ("stops", args.stops), ("radar_floor", args.radar_floor),
-                                                   ("radar_interference", args.radar_interference))
+                                                   ("radar_interference", args.radar_interference),
+                                                   ("mount_change", args.mount_change),
+                                                   ("latency_change", args.latency_change))
                           if v is not None)
         config = dataclasses.replace(SimConfig.from_spec(f"sim:{args.scene}:{args.seed}:{args.duration}:{args.rig}"
                                                          f"{options}"), radar_preset=args.radar_preset or "mulran")
@@ -333,6 +335,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "share of empty cells of Boreas-RT's RAS6)")
     p.add_argument("--radar-interference", type=float, metavar="F",
                    help="share of the radar's azimuths with an interference streak (default 0.006)")
+    p.add_argument("--mount-change", metavar="T,DX,DY,DYAW",
+                   help="at drive time T (s) the radar's mount on the base moves by DX, DY (m) and DYAW (deg), "
+                        "as after a knock or a re-mount (ground_truth.yaml lists it under changes)")
+    p.add_argument("--latency-change", metavar="T,STEP",
+                   help="at drive time T (s) the radar's stamps become STEP s later (a driver restart)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_simulate)
 

@@ -1,4 +1,6 @@
 """The drive simulator against its own ground truth: world, drive, sensors, rolling shutter."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -340,3 +342,44 @@ def test_late_sensor_clocks_and_drive_specs():
     for bad in ("sim:parking_lot:3", "sim:parking_lot:x:2", "sim:parking_lot:3:2:mulran:warp=9"):
         with pytest.raises(ValueError, match="sim:parking_lot"):
             SimConfig.from_spec(bad)
+
+
+def test_a_knock_and_a_driver_restart_change_the_radar_from_their_time_on():
+    """``mount_change`` and ``latency_change`` in a spec: sweeps before them are the unchanged
+    drive's to the bit; after them the radar's cells sit at the world's objects with the moved mount
+    (not the old one), its stamps are later by the step, and the truth lists both changes."""
+    spec = "sim:street_canyon:5:3:forward"
+    c = SimConfig.from_spec(spec + ":mount_change=1.5,0.30,-0.20,3:latency_change=2.0,0.03")
+    assert c.mount_change == (1.5, 0.30, -0.20, 3.0) and c.latency_change == (2.0, 0.03)
+    plain = Simulation(SimConfig.from_spec(spec))
+    quiet = RadarModel(artefacts=False)
+    knocked = Simulation(dataclasses.replace(c, radar=quiet))
+    unknocked = Simulation(dataclasses.replace(plain.config, radar=quiet))
+    before, same = knocked.radar_scan(4), unknocked.radar_scan(4)  # starts at 1.0 s
+    assert np.array_equal(before.intensity, same.intensity) and before.stamp == same.stamp
+    after, old = knocked.radar_scan(9, absolute=False), unknocked.radar_scan(9, absolute=False)  # starts at 2.25 s
+    assert not np.array_equal(after.intensity, old.intensity)
+    az, xy = _bright_cells(after, 60)
+    assert len(az) > 300
+
+    def off_objects(T_base_radar):  # m: the bright cells' mean distance from the objects they return from
+        world_xy = apply(knocked.drive.pose(after.times[az]) @ T_base_radar,
+                         np.column_stack([xy, np.zeros(len(xy))]))[:, :2]
+        return knocked.world.footprint_distance(world_xy, after.times[az]).mean()
+
+    assert off_objects(knocked.T_base_radar(2.25)) < 0.3 < 0.5 < off_objects(knocked.rig.T_base("radar"))
+    stamps = [knocked.radar_scan(k).stamp - unknocked.radar_scan(k).stamp for k in (7, 8)]  # start 1.75, 2.0 s
+    assert stamps[0] == pytest.approx(0.0, abs=1e-6) and stamps[1] == pytest.approx(0.03, abs=1e-6)
+    truth = knocked.ground_truth(1.0)
+    was = truth["T_lidar_radar"]
+    mount, latency = truth["changes"]
+    assert (mount["kind"], latency["kind"]) == ("mount", "latency")
+    assert mount["stamp"] == pytest.approx(knocked.start + 1.5)
+    assert mount["T_lidar_radar"]["x"] - was["x"] == pytest.approx(0.30)  # the forward rig's LiDAR faces ahead
+    assert mount["T_lidar_radar"]["y"] - was["y"] == pytest.approx(-0.20)
+    assert mount["T_lidar_radar"]["yaw_deg"] - was["yaw_deg"] == pytest.approx(3.0)
+    assert (mount["time_offset"], latency["time_offset"]) == (0.0, pytest.approx(0.03))
+    assert latency["T_lidar_radar"] == mount["T_lidar_radar"] and plain.ground_truth(1.0)["changes"] == []
+    for bad in ("mount_change=1,0.1", "latency_change=a,b", "mount_change=-1,0,0,0"):
+        with pytest.raises(ValueError, match="change"):
+            SimConfig.from_spec(f"{spec}:{bad}")

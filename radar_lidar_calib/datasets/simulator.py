@@ -11,6 +11,11 @@ messages arrive that much later; the IMU and the odometry keep the true clock.
 
 A drive can also be written as a spec, ``sim:SCENE:SEED:DURATION[:RIG][:KEY=VALUE...]``
 (:meth:`SimConfig.from_spec`), e.g. ``sim:street_canyon:7:30:mulran:radar_latency=0.04:speed=8``.
+
+The radar's mounting and latency can change during a drive, as after a knock, a re-mount or a
+driver restart: ``mount_change=T,DX,DY,DYAW`` moves the radar's mount on the base by DX, DY (m) and
+DYAW (deg) from drive time T (s) on, ``latency_change=T,STEP`` makes its stamps STEP s later from
+T on. A sweep takes the mounting and the lateness of its start.
 """
 from __future__ import annotations
 
@@ -85,18 +90,24 @@ class SimConfig:
     drive: DriveProfile = field(default_factory=DriveProfile)
     radar_time_offset: float = 0.0  # s, the radar's stamps minus the true times of its data
     lidar_time_offset: float = 0.0  # s, the LiDAR's
+    mount_change: tuple = ()  # (t s, dx m, dy m, dyaw deg): the radar's mount on the base moves at t
+    latency_change: tuple = ()  # (t s, step s): the radar's stamps step later at t
 
     #: the KEY=VALUE options of a spec: the SimConfig or DriveProfile field each sets
     SPEC_KEYS = {"radar_latency": "radar_time_offset", "lidar_latency": "lidar_time_offset",
                  "speed": "drive.cruise_speed", "start_speed": "drive.start_speed", "max_speed": "drive.max_speed",
                  "stops": "drive.stops_per_minute", "accel": "drive.max_accel", "start": "drive.start_s",
-                 "radar_floor": "radar.noise_floor", "radar_interference": "radar.interference"}
+                 "radar_floor": "radar.noise_floor", "radar_interference": "radar.interference",
+                 "mount_change": "mount_change", "latency_change": "latency_change"}
+    #: the options whose VALUE is a comma-separated list, and its length
+    SPEC_LISTS = {"mount_change": 4, "latency_change": 2}
 
     @classmethod
     def from_spec(cls, spec: str) -> "SimConfig":
         """``sim:SCENE:SEED:DURATION[:RIG][:KEY=VALUE...]``; KEYs are :data:`SPEC_KEYS` (s, m/s, stops
         per minute, m/s^2, m along the route; the radar's noise floor in dB at 10 m, the share of its
-        azimuths with an interference streak). ``speed`` alone drives at that constant speed
+        azimuths with an interference streak; ``mount_change=T,DX,DY,DYAW`` and
+        ``latency_change=T,STEP`` as the module says). ``speed`` alone drives at that constant speed
         (start and top speed the same)."""
         parts = spec.split(":")
         if parts[0] != "sim" or len(parts) < 4:
@@ -111,6 +122,16 @@ class SimConfig:
             if key not in cls.SPEC_KEYS:
                 raise ValueError(f"{spec!r}: option {key!r} is not one of {sorted(cls.SPEC_KEYS)}")
             group, _, name = cls.SPEC_KEYS[key].rpartition(".")
+            if key in cls.SPEC_LISTS:
+                try:
+                    values = tuple(float(v) for v in value.split(","))
+                except ValueError:
+                    values = ()
+                if len(values) != cls.SPEC_LISTS[key]:
+                    raise ValueError(f"{spec!r}: {key} takes {cls.SPEC_LISTS[key]} numbers separated by commas, "
+                                     f"got {value!r}")
+                top[name] = values
+                continue
             {"drive": drive, "radar": radar, "": top}[group][name] = float(value)
         if "interference" in radar and not 0.0 <= radar["interference"] <= 1.0:
             raise ValueError(f"{spec!r}: radar_interference {radar['interference']:g} is not a share in [0, 1]")
@@ -133,6 +154,11 @@ class SimConfig:
             raise ValueError(f"radar preset {self.radar_preset!r} is not one of {tuple(PRESETS)}")
         if not self.duration > 0:
             raise ValueError(f"duration {self.duration!r} is not > 0 s")
+        for name, n in self.SPEC_LISTS.items():
+            value = tuple(getattr(self, name))
+            if value and (len(value) != n or not all(np.isfinite(value)) or not value[0] >= 0):
+                raise ValueError(f"{name} {value!r} is not {n} finite numbers from a time >= 0 s")
+            object.__setattr__(self, name, tuple(float(v) for v in value))
 
 
 class Simulation:
@@ -178,9 +204,28 @@ class Simulation:
         T = self.config.radar.scan_period
         return (k + {"start": 0.0, "middle": 0.5, "end": 1.0}[self.layout.stamp]) * T
 
+    def radar_time_offset(self, t: float) -> float:
+        """s: the radar's lateness for a sweep that starts at drive time ``t`` (``latency_change``)."""
+        c = self.config
+        return c.radar_time_offset + (c.latency_change[1] if c.latency_change and t >= c.latency_change[0] else 0.0)
+
+    def T_base_radar(self, t: float) -> np.ndarray:
+        """The radar's mount on the base for a sweep that starts at drive time ``t`` (``mount_change``)."""
+        c = self.config
+        if not c.mount_change or t < c.mount_change[0]:
+            return self.rig.T_base("radar")
+        _, dx, dy, dyaw = c.mount_change
+        x, y, z, roll, pitch, yaw = self.rig.radar
+        return matrix_from_xyzrpy([x + dx, y + dy, z, roll, pitch, yaw + dyaw * DEG])
+
+    def T_lidar_radar(self, t: float) -> np.ndarray:
+        """The true T_lidar_radar of a radar sweep that starts at drive time ``t``."""
+        return matmul(inverse(self.rig.T_base("lidar")), self.T_base_radar(t))
+
     def radar_stamp_ns(self, k: int) -> int:
-        """The header stamp (ns) of radar sweep ``k``: on the radar's clock (``radar_time_offset``)."""
-        return self.stamp_ns(self.radar_stamp(k) + self.config.radar_time_offset)
+        """The header stamp (ns) of radar sweep ``k``: on the radar's clock (:meth:`radar_time_offset`)."""
+        T = self.config.radar.scan_period
+        return self.stamp_ns(self.radar_stamp(k) + self.radar_time_offset(k * T))
 
     def lidar_stamp_ns(self, k: int) -> int:
         """The header stamp (ns) of LiDAR turn ``k`` (its start): on the LiDAR's clock."""
@@ -204,7 +249,8 @@ class Simulation:
 
     def radar_scan(self, k: int, absolute: bool = True) -> RadarScan:
         """Sweep ``k``; ``absolute`` puts stamp and azimuth times on the absolute clock."""
-        scan = radar_sweep(self.world, self.drive, self.rig.T_base("radar"), self.config.radar, self.layout,
+        T = self.config.radar.scan_period
+        scan = radar_sweep(self.world, self.drive, self.T_base_radar(k * T), self.config.radar, self.layout,
                            self.radar_stamp(k), self._rng(2, k))
         if absolute:
             stamp = ns_seconds(self.radar_stamp_ns(k))
@@ -240,10 +286,12 @@ class Simulation:
         """Every measurement as (arrival ns, sensor, index), in arrival order: a scan arrives when
         its sweep is complete, plus a small latency (and a late sensor's lateness)."""
         c = self.config
-        late = {s: max(int(round(getattr(c, f"{s}_time_offset") * 1e9)), 0) for s in ("radar", "lidar")}
-        ev = [(self.stamp_ns(self.lidar_start(k) + c.lidar.scan_period) + LATENCY_NS["lidar"] + late["lidar"], "lidar", k)
+        lidar_late = max(int(round(c.lidar_time_offset * 1e9)), 0)
+        ev = [(self.stamp_ns(self.lidar_start(k) + c.lidar.scan_period) + LATENCY_NS["lidar"] + lidar_late, "lidar", k)
               for k in range(self.lidar_count)]
-        ev += [(self.stamp_ns((k + 1) * c.radar.scan_period) + LATENCY_NS["radar"] + late["radar"], "radar", k)
+        T = c.radar.scan_period
+        ev += [(self.stamp_ns((k + 1) * T) + LATENCY_NS["radar"]
+                + max(int(round(self.radar_time_offset(k * T) * 1e9)), 0), "radar", k)
                for k in range(self.radar_count)]
         ev += [(self.stamp_ns(t) + LATENCY_NS["imu"], "imu", i) for i, t in enumerate(self.imu().times)]
         ev += [(self.stamp_ns(t) + LATENCY_NS["odom"], "odom", i) for i, t in enumerate(self.odometry().times)]
@@ -272,12 +320,28 @@ class Simulation:
             # the radar's stamp minus the true time of its data, on the LiDAR's clock (ARCHITECTURE.md)
             "time_offset": float(self.config.radar_time_offset - self.config.lidar_time_offset),
             "mounts": {s: [float(v) for v in getattr(self.rig, s)] for s in ("lidar", "radar", "imu")},
+            "changes": self.changes(),
             "T_world_odom": np.round(self.odometry().T_world_odom, 12).tolist(),
             "radar_layout": self.layout.to_params(),
             "config": {k: v for k, v in cfg.items() if not isinstance(v, dict)},
             "models": {k: v for k, v in cfg.items() if isinstance(v, dict)},
             "trajectory": np.round(traj, 9).tolist(),
         }
+
+    def changes(self) -> list[dict]:
+        """The changes of the radar's mounting and lateness, in time order: ``stamp`` (absolute s: the first
+        radar sweep that has it starts then or later), ``kind`` (``mount`` or ``latency``), and the truth
+        from then on: ``T_lidar_radar`` (x, y m; yaw rad, yaw_deg) and ``time_offset`` (s, ARCHITECTURE.md)."""
+        c, out = self.config, []
+        for kind, change in (("mount", c.mount_change), ("latency", c.latency_change)):
+            if change:
+                t = float(change[0])
+                x, y, yaw = planar(self.T_lidar_radar(t))
+                out.append({"stamp": self.start + t, "kind": kind,
+                            "T_lidar_radar": {"x": float(x), "y": float(y), "yaw": float(yaw),
+                                              "yaw_deg": float(np.degrees(yaw))},
+                            "time_offset": float(self.radar_time_offset(t) - c.lidar_time_offset)})
+        return sorted(out, key=lambda d: d["stamp"])
 
     def parameters(self) -> dict:
         """The package parameters (flat names) that read this recording correctly."""
