@@ -11,7 +11,7 @@ from radar_lidar_calib import linalg
 PACKAGE = Path(__file__).resolve().parents[1] / "radar_lidar_calib"
 #: the modules whose numbers decide a registration, a gate, the bootstrap or the estimate, and those that
 #: make what they decide on: the trajectory, deskewing, the readers and the simulator's recordings
-DECIDING = ("register.py", "statistics.py", "bootstrap.py", "range_bias.py", "guard.py", "pipeline.py",
+DECIDING = ("register.py", "statistics.py", "change.py", "bootstrap.py", "range_bias.py", "guard.py", "pipeline.py",
             "trajectory.py", "deskew.py", "transforms.py", "frontend.py", "lidar_odometry.py", "lidar.py", "radar.py",
             "bev.py", "datasets/sources.py", "datasets/mulran.py", "datasets/radiate.py", "datasets/simulator.py",
             "datasets/sensor_models.py", "datasets/drive.py", "datasets/world.py", "datasets/raycast.py",
