@@ -1,20 +1,24 @@
 """Whether the radar's mounting or time offset changed: a sequential test on each new pair.
 
-Each pair's registration ``m_i`` is compared with what the current estimate predicts for the pair's
-own motion and compensated offset (:func:`.statistics.predict`): ``r_i = m_i - p_i`` (x, y m; yaw
-rad), in units of the per-pair scatter the regression knows (its robust residual scale ``s``, per
-axis) and clipped: ``z_i = clip(r_i / s, -clip, clip)``. A two-sided CUSUM (Page's test) per axis,
+Each pair's registration ``m_i`` is compared with what a reference fit predicts for the pair's own
+motion and compensated offset (:func:`.statistics.predict`): ``r_i = m_i - p_i`` (x, y m; yaw rad),
+in units of the per-pair scatter the regression knows (its robust residual scale ``s``, per axis),
+clipped, and divided by the square root of the residuals' long-run variance factor ``f`` (consecutive
+pairs see the same scene: :func:`long_run_factor`): ``z_i = clip(r_i / s, -clip, clip) / sqrt(f)``. A
+two-sided CUSUM (Page's test) per axis,
 
     S+_i = max(0, S+_(i-1) + z_i - drift),    S-_i = max(0, S-_(i-1) - z_i - drift),
 
 alarms when either passes ``threshold``. ``drift`` is about half the smallest step worth finding, in
-per-pair scatters; the clip bounds what one outlier pair adds (``clip - drift``), so a single bad
-pair never alarms. A stretch of difficult scenes moves the residuals for a few seconds and then
-gives them back, and the CUSUM falls again; a change of the mounting moves every later pair the
-same way. A change of the time offset moves each pair by its own motion (along the track, and
-across it in turns): it shows on the same CUSUMs, and the new segment's regression tells which it
-was. The estimated change point is the most likely one within the alarming CUSUM's excursion
-(:func:`change_point`); the step, the median residual since then.
+long-run scatters; the clip bounds what one outlier pair adds, so a single bad pair never alarms. A
+stretch of difficult scenes moves the residuals for a few seconds and then gives them back, and the
+CUSUM falls again; a change of the mounting moves every later pair the same way. The reference is
+the newest fit until a CUSUM passes ``hold`` of the threshold, then held: a fit refitted after
+every pair follows a step (on a straight road the time offset takes up an along-track one). A change
+of the time offset moves each pair by its own motion (along the track, and across it in turns): it
+shows on the same CUSUMs, and the new segment's regression tells which it was. The estimated change
+point is the most likely one within the alarming CUSUM's excursion (:func:`change_point`); the step,
+the median residual since then.
 
 A second CUSUM (Bernoulli) watches the share of pairs gated out or scored low, from the share seen
 so far ``p0`` (at least :data:`REJECTED_FLOOR`) to ``p1 = (1 + p0) / 2``: a change too large for
