@@ -87,7 +87,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path)
     args = ap.parse_args(argv)
     config = ChangeConfig()
-    lines = ["| drive | pairs | alarm without a change | largest CUSUM x, y, yaw / threshold | rejected CUSUM |",
+    lines = ["| drive | pairs | alarm without a change | largest CUSUM x, y, yaw / threshold (to the alarm) "
+             "| rejected CUSUM |",
              "|---|---|---|---|---|"]
     results = {f.name: json.loads(f.read_text()) for f in sorted(args.dumps.glob("*.json"))}
     alarms = 0
@@ -95,10 +96,11 @@ def main(argv=None) -> int:
         ms = measurements(r)
         change, det = replay(ms, config)
         alarms += change is not None
-        lines.append(f"| `{name[:-5]}` | {len(ms)} | {'no' if change is None else change.axis + ' at ' + format(change.stamp - ms[0].stamp, '.1f') + ' s'} "
-                     f"| {', '.join(f'{v:.1f}' for v in det.peak)} / {config.threshold:g} "
-                     f"| {det.peak_rejected:.1f} / {config.rejected_threshold:g} |")
-    lines += ["", "| step | places | knocks | detected | delay median (s) | worst (s) | axes |", "|---|---|---|---|---|---|---|"]
+        alarm = "no" if change is None else f"{change.axis} at {change.stamp - ms[0].stamp:.1f} s"
+        lines.append(f"| `{name[:-5]}` | {len(ms)} | {alarm} | {', '.join(f'{v:.1f}' for v in det.peak)} "
+                     f"/ {config.threshold:g} | {det.peak_rejected:.1f} / {config.rejected_threshold:g} |")
+    lines += ["", "| step | places | knocks | detected | delay median (s) | worst (s) | axes |",
+              "|---|---|---|---|---|---|---|"]
     for step in STEPS:
         for places in (("street_canyon", "open_campus"), ("parking_lot",)):
             delays, axes, n = [], [], 0

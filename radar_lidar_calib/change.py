@@ -112,6 +112,8 @@ class ChangeDetector:
     config: ChangeConfig = field(default_factory=ChangeConfig)
 
     def __post_init__(self):
+        self.peak = np.zeros(3)  # the largest of S+ and S- per axis, over every segment
+        self.peak_rejected = 0.0  # the largest of the Bernoulli CUSUM
         self.reset()
 
     def reset(self) -> None:
@@ -125,8 +127,6 @@ class ChangeDetector:
         self._since_up = [[] for _ in AXES]  # (stamp, residual) since S+ last stood at 0, per axis
         self._since_down = [[] for _ in AXES]
         self._since_rejected: list = []  # stamps since the Bernoulli CUSUM last stood at 0
-        self.peak = np.zeros(3)  # the largest of S+ and S- per axis since testing started
-        self.peak_rejected = 0.0
         self._z: list = []  # the accepted pairs' clipped standardised residuals, for the long-run variance
         self.factor = np.full(3, float(self.config.long_run))  # the long-run variance factor per axis
         self.reference = None  # the fit the residuals are against

@@ -399,7 +399,7 @@ def test_an_unobservable_offset_carries_its_window_into_the_along_track_axis():
     offset does not touch, keeps its own."""
     from radar_lidar_calib.statistics import covariance, fit, predict
 
-    rng = np.random.default_rng(9)
+    rng = np.random.default_rng(3)  # a seed whose data-only variance comes out negative: only the Schur test refuses it
     n, v, w = 100, 10.0, 0.1
     rows = _rows(np.full(n, v), np.zeros(n), np.zeros(n))
     rows[:, :3] = predict(np.array([0.6, -0.4, 0.5, 0.0]), rows) + rng.normal(size=(n, 3)) * [0.05, 0.05, 1e-3]
