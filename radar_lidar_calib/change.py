@@ -44,9 +44,9 @@ REJECTED_FLOOR = 0.05
 
 @dataclass(frozen=True)
 class ChangeConfig:
-    """The detector's settings: ``drift`` and ``threshold`` in per-pair scatters, ``clip`` the
-    largest |z| one pair counts with, ``rejected_threshold`` the Bernoulli CUSUM's (nats),
-    ``start_pairs`` the accepted pairs before any test."""
+    """The detector's settings (parameters ``change.NAME``): ``drift`` and ``threshold`` in long-run
+    scatters, ``clip`` the largest |r / s| one pair counts with, ``rejected_threshold`` the Bernoulli
+    CUSUM's (nats), ``start_pairs`` the accepted pairs before any test."""
 
     drift: float = 0.5
     threshold: float = 20.0
@@ -97,11 +97,6 @@ class Change:
     axis: str
     step: tuple
     pairs: int
-
-    def to_dict(self) -> dict:
-        return {"stamp": self.stamp, "start": self.start, "axis": self.axis,
-                "step": {a: (float(v) if np.isfinite(v) else None) for a, v in zip(AXES, self.step)},
-                "pairs": self.pairs}
 
 
 @dataclass
