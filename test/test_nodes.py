@@ -288,7 +288,7 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
         assert formed >= 0.65 * radar_scans and registered >= 10 and int(d["pairs_used"]) >= 8, json.dumps(d)
         # the sensor-data QoS lost no scan on the way (the bootstrap's raw radar BEVs, then the deskewed ones)
         assert int(d["received /radar/bev_raw"]) + int(d["received /radar/bev"]) >= radar_scans
-        assert int(d["received /lidar/bev"]) >= 0.9 * sim.lidar_count, json.dumps(d)
+        assert int(d["received /lidar/bev"]) >= 0.9 * sim.lidar_count, json.dumps({**d, "nodes": got["nodes"]})
         assert int(d["messages"]) > 150 and "imu+odometry" in d["deskew_modes"]
         assert not [k for k in d if k.startswith("bad_input")], d  # nothing failed on the way (publishing included)
         # the other nodes worked too: deskewed BEVs and the fused trajectory, each node by its /diagnostics
