@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from radar_lidar_calib.change import AXES, ChangeConfig, ChangeDetector  # noqa: E402
+from radar_lidar_calib.change import ChangeConfig, ChangeDetector  # noqa: E402
 from radar_lidar_calib.config import defaults  # noqa: E402
 from radar_lidar_calib.pipeline import statistics_config  # noqa: E402
 from radar_lidar_calib.statistics import Measurement, RunningStatistics, wrap  # noqa: E402
