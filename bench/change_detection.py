@@ -87,20 +87,25 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path)
     args = ap.parse_args(argv)
     config = ChangeConfig()
-    lines = ["| drive | pairs | alarm without a change | largest CUSUM x, y, yaw / threshold (to the alarm) "
-             "| rejected CUSUM |",
-             "|---|---|---|---|---|"]
+    lines = ["| drive | pairs | alarm without a change | largest GLR x, y, yaw / threshold (to the alarm) "
+             "| rejected CUSUM | largest statistic / threshold |",
+             "|---|---|---|---|---|---|"]
     results = {f.name: json.loads(f.read_text()) for f in sorted(args.dumps.glob("*.json"))}
-    alarms = 0
+    alarms, worst = 0, (0.0, "")
     for name, r in results.items():
         ms = measurements(r)
         change, det = replay(ms, config)
         alarms += change is not None
         alarm = "no" if change is None else f"{change.axis} at {change.stamp - ms[0].stamp:.1f} s"
+        ratio = max(float(det.peak.max()) / config.threshold, det.peak_rejected / config.rejected_threshold)
+        worst = max(worst, (ratio, name[:-5]))
         lines.append(f"| `{name[:-5]}` | {len(ms)} | {alarm} | {', '.join(f'{v:.1f}' for v in det.peak)} "
-                     f"/ {config.threshold:g} | {det.peak_rejected:.1f} / {config.rejected_threshold:g} |")
-    lines += ["", "| step | places | knocks | detected | delay median (s) | worst (s) | axes |",
-              "|---|---|---|---|---|---|---|"]
+                     f"/ {config.threshold:g} | {det.peak_rejected:.1f} / {config.rejected_threshold:g} | {ratio:.2f} |")
+    lines += ["", f"False alarms: {alarms} of {len(results)} drives; the largest statistic / threshold without a "
+              f"change: {worst[0]:.2f} (`{worst[1]}`)."]
+    lines += ["", "| step | places | knocks | detected | within 2 / 5 / 15 / 20 s | delay median (s) | worst (s) "
+              "| axes |",
+              "|---|---|---|---|---|---|---|---|"]
     for step in STEPS:
         for places in (("street_canyon", "open_campus"), ("parking_lot",)):
             delays, axes, n = [], [], 0
@@ -117,7 +122,8 @@ def main(argv=None) -> int:
                         delays.append(change.stamp - t_knock)
                         axes.append(change.axis)
             d = np.array(delays)
-            lines.append(f"| {step[0]} | {', '.join(places)} | {n} | {len(d)} "
+            within = " / ".join(str(int((d <= lim).sum())) for lim in (2, 5, 15, 20))
+            lines.append(f"| {step[0]} | {', '.join(places)} | {n} | {len(d)} | {within} "
                          f"| {np.median(d) if len(d) else float('nan'):.1f} | {d.max() if len(d) else float('nan'):.1f} "
                          f"| {', '.join(sorted(set(axes)))} |")
     print("\n".join(lines))

@@ -2,36 +2,42 @@
 
 Each pair's registration ``m_i`` is compared with what a reference fit predicts for the pair's own
 motion and compensated offset (:func:`.statistics.predict`): ``r_i = m_i - p_i`` (x, y m; yaw rad),
-in units of the per-pair scatter the regression knows (its robust residual scale ``s``, per axis),
-clipped, and divided by the square root of the residuals' long-run variance factor ``f`` (consecutive
-pairs see the same scene: :func:`long_run_factor`): ``z_i = clip(r_i / s, -clip, clip) / sqrt(f)``. A
-two-sided CUSUM (Page's test) per axis,
+in units of the reference's robust per-pair scatter ``s`` (per axis) and clipped:
+``z_i = clip(r_i / s, -clip, clip)``. Over the last ``window`` accepted pairs, a windowed GLR
+(generalised likelihood ratio of a mean step of unknown size starting at any of them) per axis,
 
-    S+_i = max(0, S+_(i-1) + z_i - drift),    S-_i = max(0, S-_(i-1) - z_i - drift),
+    T = max_k  (sum_{i>=k} z_i)^2 / (m_k  f  v_k),      m_k = n - k + 1 pairs since k,
 
-alarms when either passes ``threshold``. ``drift`` is about half the smallest step worth finding, in
-long-run scatters; the clip bounds what one outlier pair adds, so a single bad pair never alarms. A
-stretch of difficult scenes moves the residuals for a few seconds and then gives them back, and the
-CUSUM falls again; a change of the mounting moves every later pair the same way. The reference is
-the newest fit until a CUSUM passes ``hold`` of the threshold, then held: a fit refitted after
-every pair follows a step (on a straight road the time offset takes up an along-track one). A change
-of the time offset moves each pair by its own motion (along the track, and across it in turns): it
-shows on the same CUSUMs, and the new segment's regression tells which it was. The estimated change
-point is the most likely one within the alarming CUSUM's excursion (:func:`change_point`); the step,
-the median residual since then.
+alarms when it passes ``threshold`` (2 log-likelihood ratio, chi-square units). ``f`` is the
+residuals' long-run variance factor (consecutive pairs see the same scene), at least ``long_run``;
+``v_k`` the pairs' own variance since ``k`` in scatters squared, at least 1 (studentised): a step
+moves every later pair by the same amount, a turn or a difficult scene scatters them, and such a
+stretch counts for less. The clip bounds what one pair adds (``clip^2 / f``), so a single bad pair
+never alarms; a stretch that passes is then averaged with the pairs after it and ``T`` falls again.
 
-A second CUSUM (Bernoulli) watches the share of pairs gated out or scored low, from the share seen
-so far ``p0`` (at least :data:`REJECTED_FLOOR`) to ``p1 = (1 + p0) / 2``: a change too large for
-the search window and the gate makes every pair land outside it, and nothing would reach the first
-test. Its alarm sends the calibration back to the full bootstrap.
+The window's residuals are taken again against the reference after every pair (O(window)). The
+reference is the newest fit while ``T`` stays below ``hold`` of the threshold, then held: a fit
+refitted after every pair follows a step (the time offset takes up an along-track one). A change of
+the time offset moves each pair by its own motion (along the track, and across it in turns): it
+shows on the same statistics. The change point is the maximising ``k``; the step, the median
+residual (m, m, rad) since then.
+
+A second test, a Bernoulli CUSUM, watches the share of pairs left out (gated out or scored low)
+whose registration is also more than ``clip`` scatters off the reference on some axis (a pair
+scored low in a feature-poor stretch but where the reference puts it is no sign of a change), from
+the share seen so far ``p0`` (at least :data:`REJECTED_FLOOR`) to ``p1 = (1 + p0) / 2`` (nats against
+``rejected_threshold``): a change too large for the search window and the gate makes every pair
+land outside it, and nothing would reach the first test. Its alarm sends the calibration back to
+the full bootstrap.
 
 Nothing is tested before ``start_pairs`` accepted pairs, while the estimate and the scatter are
 still being found: the estimate simply converging is not a change. No BLAS kernel decides here
-(docs/design.md, "The same answer on every machine"): elementwise arithmetic only.
+(docs/design.md, "The same answer on every machine"): elementwise arithmetic and sums only.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections import deque
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -44,31 +50,33 @@ REJECTED_FLOOR = 0.05
 
 @dataclass(frozen=True)
 class ChangeConfig:
-    """The detector's settings (parameters ``change.NAME``): ``drift`` and ``threshold`` in long-run
-    scatters, ``clip`` the largest |r / s| one pair counts with, ``rejected_threshold`` the Bernoulli
-    CUSUM's (nats), ``start_pairs`` the accepted pairs before any test."""
+    """The detector's settings (parameters ``change.NAME``): ``threshold`` the windowed GLR's (chi-square
+    units), ``window`` the pairs it looks back over, ``clip`` the largest |r / s| one pair counts with,
+    ``rejected_threshold`` the Bernoulli CUSUM's (nats), ``start_pairs`` the accepted pairs before any
+    test."""
 
-    drift: float = 0.5
-    threshold: float = 20.0
+    threshold: float = 25.0
+    window: int = 60  # pairs (15 s at 4 pairs a second): the longest a change may build before it is found
     clip: float = 6.0
-    rejected_threshold: float = 12.0
+    rejected_threshold: float = 20.0
     start_pairs: int = 40
     lags: int = 20  # pairs: the serial correlation's reach in the long-run variance (Bartlett weights)
     lag_behind: int = 40  # pairs: the newest left out of that variance, so a change does not widen it
-    long_run: float = 9.0  # the long-run variance factor assumed until enough pairs give their own
-    hold: float = 0.25  # the reference fit is held once a CUSUM passes this share of the threshold
+    long_run: float = 9.0  # the long-run variance factor assumed, and the least believed from the pairs
+    hold: float = 0.25  # the reference fit is held once the statistic passes this share of the threshold
+    confirm_pairs: int = 40  # accepted pairs after an alarm that confirm it (or undo it: :class:`Confirmation`)
+    confirm: float = 4.0  # their statistic against the estimate before the alarm below which it is undone
 
     @classmethod
     def from_params(cls, params: dict) -> "ChangeConfig":
-        names = {f: type(getattr(cls, f)) for f in ("drift", "threshold", "clip", "rejected_threshold", "start_pairs",
-                                                      "lags", "lag_behind", "long_run", "hold")}
+        names = {f.name: type(f.default) for f in fields(cls)}
         return cls(**{f: kind(params[f"change.{f}"]) for f, kind in names.items() if f"change.{f}" in params})
 
 
 def long_run_factor(z: np.ndarray, lags: int, prior: float) -> np.ndarray:
     """Per axis: the long-run variance of the series ``z`` (n, 3) over its variance, with Bartlett
     weights over ``lags`` neighbours (Newey-West), at least 1; ``prior`` while fewer than ``4 lags``
-    pairs give it."""
+    pairs give it. (The batch form of what :class:`ChangeDetector` keeps running.)"""
     if len(z) < 4 * lags:
         return np.full(3, float(prior))
     x = z - z.mean(axis=0)
@@ -79,11 +87,19 @@ def long_run_factor(z: np.ndarray, lags: int, prior: float) -> np.ndarray:
     return np.maximum(np.where(var > 0, lr / np.where(var > 0, var, 1.0), prior), 1.0)
 
 
-def change_point(z: np.ndarray) -> int:
-    """The index in an alarming CUSUM's excursion ``z`` (its standardised residuals) from which a step
-    explains them best: the maximum likelihood change point of a mean step of unknown size."""
-    tails = np.cumsum(z[::-1])[::-1]  # sum of z[k:]
-    return int(np.argmax(tails * tails / np.arange(len(z), 0, -1)))
+def window_glr(z: np.ndarray, factor) -> tuple[np.ndarray, np.ndarray]:
+    """The studentised GLR of a mean step in ``z`` (m, 3), the window's clipped standardised residuals,
+    oldest first: per axis (its largest value, the index k of the change point it is at), with
+    ``factor`` the long-run variance factor per axis (module docstring)."""
+    m = len(z)
+    tails = np.cumsum(z[::-1], axis=0)[::-1]  # sum of z[k:]
+    squares = np.cumsum((z * z)[::-1], axis=0)[::-1]
+    count = np.arange(m, 0, -1, dtype=float)[:, None]  # m_k
+    spread = (squares - tails * tails / count) / np.maximum(count - 1.0, 1.0)  # the variance since k
+    spread = np.where(count > 1.0, np.maximum(spread, 1.0), 1.0)
+    T = tails * tails / (count * np.asarray(factor, float) * spread)
+    k = np.argmax(T, axis=0)
+    return T[k, np.arange(z.shape[1])], k
 
 
 @dataclass(frozen=True)
@@ -100,6 +116,45 @@ class Change:
 
 
 @dataclass
+class Confirmation:
+    """After an alarm: do the pairs that come after it still disagree with the estimate before it?
+    ``fit`` is the closed segment's regression; each accepted pair after ``after`` (s, the alarm's
+    stamp: not the stretch that raised it) adds its clipped standardised residual against it, and
+    after ``confirm_pairs`` of them ``T = (sum z)^2 / (n f)`` per axis (``f`` the long-run factor
+    assumed, :attr:`ChangeConfig.long_run`). Below ``confirm`` on every axis the pairs agree with the
+    old estimate again: the alarm was a stretch of scenes that biased the registrations (a row of
+    parked cars, a feature-poor road), not a change, and is undone. A real step of s scatters
+    gives ``T ~ n s^2 / f``: 7 for 5 cm on a street (1.25 scatters), hundreds for 0.5 deg."""
+
+    fit: object
+    after: float
+    config: ChangeConfig = field(default_factory=ChangeConfig)
+
+    def __post_init__(self):
+        self.sum, self.n = np.zeros(3), 0
+
+    def update(self, stamp: float, row: np.ndarray, accepted: bool) -> bool | None:
+        """One pair of the new segment: None while undecided, True when the change is confirmed,
+        False when the pairs agree with the old estimate (a false alarm)."""
+        c = self.config
+        row = np.asarray(row, float)
+        s = np.asarray(self.fit.scale, float)
+        if not accepted or stamp <= self.after or not (np.all(np.isfinite(row[:3])) and np.all(s > 0)):
+            return None
+        r = row[:3] - predict(self.fit.theta, row[None])[0]
+        r[2] = float(wrap(r[2]))
+        self.sum += np.clip(r / s, -c.clip, c.clip)
+        self.n += 1
+        if self.n < c.confirm_pairs:
+            return None
+        return bool(np.any(self.statistic() >= c.confirm))
+
+    def statistic(self) -> np.ndarray:
+        """``T`` per axis so far."""
+        return self.sum * self.sum / (max(self.n, 1) * float(self.config.long_run))
+
+
+@dataclass
 class ChangeDetector:
     """The sequential test of the module docstring. Feed every pair after the statistics decided it
     (:meth:`update`); an alarm is returned once, then the detector starts again (:meth:`reset`)."""
@@ -107,30 +162,48 @@ class ChangeDetector:
     config: ChangeConfig = field(default_factory=ChangeConfig)
 
     def __post_init__(self):
-        self.peak = np.zeros(3)  # the largest of S+ and S- per axis, over every segment
+        self.peak = np.zeros(3)  # the largest GLR statistic per axis, over every segment
         self.peak_rejected = 0.0  # the largest of the Bernoulli CUSUM
         self.reset()
 
     def reset(self) -> None:
         """Forget everything: a new segment starts."""
+        c = self.config
         self.accepted = 0  # accepted pairs seen
         self.rejected = 0  # gated out or scored low, once testing started
         self.tested = 0  # pairs fed while testing
-        self.up = np.zeros(3)  # S+ per axis
-        self.down = np.zeros(3)  # S- per axis
+        self.statistic = np.zeros(3)  # the GLR statistic per axis after the last pair
         self.bernoulli = 0.0
-        self._since_up = [[] for _ in AXES]  # (stamp, residual) since S+ last stood at 0, per axis
-        self._since_down = [[] for _ in AXES]
         self._since_rejected: list = []  # stamps since the Bernoulli CUSUM last stood at 0
-        self._z: list = []  # the accepted pairs' clipped standardised residuals, for the long-run variance
-        self.factor = np.full(3, float(self.config.long_run))  # the long-run variance factor per axis
+        self._rows: deque = deque(maxlen=max(int(c.window), 1))  # the window's accepted rows
+        self._stamps: deque = deque(maxlen=max(int(c.window), 1))
+        # the long-run variance, kept running (O(lags) a pair): the residuals against the reference
+        # each pair met, entering ``lag_behind`` pairs late
+        self._pending: deque = deque()
+        self._recent: deque = deque(maxlen=max(int(c.lags), 1))  # the last entered, newest last
+        self._n = 0
+        self._sum = np.zeros(3)
+        self._squares = np.zeros(3)
+        self._cross = np.zeros((max(int(c.lags), 1), 3))  # sum of z_t z_(t-j), j = 1..lags
+        self._pairs = np.zeros(max(int(c.lags), 1))  # how many products each holds
+        self.factor = np.full(3, float(c.long_run))  # the long-run variance factor per axis
         self.reference = None  # the fit the residuals are against
+
+    def arm(self) -> None:
+        """Test from the next pair on, without waiting for ``start_pairs`` (a restored estimate: the
+        first pairs after a restart test it)."""
+        self.accepted = max(self.accepted, int(self.config.start_pairs))
+
+    def level(self) -> float:
+        """The largest statistic now as a share of its threshold (an alarm above 1)."""
+        c = self.config
+        return max(float(self.statistic.max()) / c.threshold, self.bernoulli / c.rejected_threshold)
 
     def update(self, stamp: float, row: np.ndarray, fit, accepted: bool) -> Change | None:
         """One pair, after the statistics decided it: ``row`` its :data:`~.statistics.ACCEPTED_COLUMNS`
         values (:meth:`~.statistics.RunningStatistics.row`), ``fit`` the regression before it (a
         :class:`~.statistics.Fit`, or None), ``accepted`` whether the gate and the score let it in.
-        The residual is against a reference fit: the newest one while every CUSUM stays below
+        The residuals are against a reference fit: the newest one while the statistic stays below
         ``hold`` of the threshold, held from there on, so the pairs of a change do not pull what they
         are tested against. Returns a :class:`Change` when the test alarms, else None."""
         c = self.config
@@ -139,48 +212,68 @@ class ChangeDetector:
             self.accepted += 1
         if not testing:
             return None
-        if self.reference is None or max(float(self.up.max()), float(self.down.max())) < c.hold * c.threshold:
+        if self.reference is None or float(self.statistic.max()) < c.hold * c.threshold:
             self.reference = fit
-        change = self._rejections(stamp, accepted)  # against the share before this pair
+        row = np.asarray(row, float)
+        s = np.asarray(self.reference.scale, float)
+        usable = bool(np.all(np.isfinite(row[:3])) and np.all(np.isfinite(s)) and np.all(s > 0))
+        far = not accepted
+        if far and usable:  # a pair left out whose registration agrees with the reference (a low
+            r = row[:3] - predict(self.reference.theta, row[None])[0]  # score in a poor scene) is no
+            r[2] = float(wrap(r[2]))  # sign of a change
+            far = bool(np.any(np.abs(r / s) > c.clip))
+        change = self._rejections(stamp, not far)  # against the share before this pair
         if change is not None:
             return change
         self.tested += 1
-        self.rejected += not accepted
-        if not accepted:
+        self.rejected += far
+        if not (accepted and usable):
             return None
-        r = np.asarray(row[:3], float) - predict(self.reference.theta, np.asarray(row, float)[None])[0]
-        r[2] = float(wrap(r[2]))
-        s = np.asarray(self.reference.scale, float)
-        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(s)) and np.all(s > 0)):
-            return None
+        self._rows.append(row)
+        self._stamps.append(float(stamp))
+        rows = np.array(self._rows)
+        r = rows[:, :3] - predict(self.reference.theta, rows)
+        r[:, 2] = wrap(r[:, 2])
         z = np.clip(r / s, -c.clip, c.clip)
-        self._z.append(z)
-        if len(self._z) % c.lags == 0:
-            self.factor = long_run_factor(np.array(self._z[: max(len(self._z) - c.lag_behind, 0)]), c.lags,
-                                          c.long_run)
-        z = z / np.sqrt(self.factor)
-        self.up = np.maximum(0.0, self.up + z - c.drift)
-        self.down = np.maximum(0.0, self.down - z - c.drift)
-        self.peak = np.maximum(self.peak, np.maximum(self.up, self.down))
-        for k in range(3):
-            for cusum, since in ((self.up, self._since_up), (self.down, self._since_down)):
-                if cusum[k] == 0.0:
-                    since[k] = []
-                else:
-                    since[k].append((stamp, r, z[k]))
-        for k in range(3):
-            for cusum, since in ((self.up, self._since_up), (self.down, self._since_down)):
-                if cusum[k] > c.threshold:
-                    first = change_point(np.array([e[2] for e in since[k]]))
-                    residuals = np.array([e[1] for e in since[k][first:]])
-                    step = tuple(float(v) for v in np.median(residuals, axis=0))
-                    change = Change(float(stamp), float(since[k][first][0]), AXES[k], step, len(residuals))
-                    self.reset()
-                    return change
-        return None
+        self._enter(z[-1])
+        self.statistic, first = window_glr(z, self.factor)
+        self.peak = np.maximum(self.peak, self.statistic)
+        k = int(np.argmax(self.statistic))
+        if self.statistic[k] <= c.threshold:
+            return None
+        since = int(first[k])
+        step = tuple(float(v) for v in np.median(r[since:], axis=0))
+        change = Change(float(stamp), self._stamps[since], AXES[k], step, len(r) - since)
+        self.reset()
+        return change
+
+    def _enter(self, z: np.ndarray) -> None:
+        """The newest pair's residual into the running long-run variance, ``lag_behind`` pairs late."""
+        c = self.config
+        self._pending.append(z)
+        if len(self._pending) <= c.lag_behind:
+            return
+        z = self._pending.popleft()
+        if len(self._recent):
+            past = np.array(self._recent)[::-1]  # z_(t-1), z_(t-2), ...
+            self._cross[: len(past)] += z * past
+            self._pairs[: len(past)] += 1.0
+        self._recent.append(z)
+        self._n += 1
+        self._sum += z
+        self._squares += z * z
+        if self._n < 4 * c.lags or self._n % max(int(c.lags), 1):
+            return
+        mean = self._sum / self._n
+        var = self._squares / self._n - mean * mean
+        j = np.arange(1, len(self._pairs) + 1, dtype=float)[:, None]
+        cov = self._cross / np.maximum(self._pairs, 1.0)[:, None] - mean * mean
+        lr = var + (2.0 * (1.0 - j / (len(self._pairs) + 1.0)) * cov).sum(axis=0)
+        ratio = np.where(var > 0, lr / np.where(var > 0, var, 1.0), c.long_run)
+        self.factor = np.maximum(ratio, float(c.long_run))
 
     def _rejections(self, stamp: float, accepted: bool) -> Change | None:
-        """The Bernoulli CUSUM on the pairs gated out or scored low."""
+        """The Bernoulli CUSUM on the pairs left out and off the reference (``accepted`` False)."""
         p0 = max(self.rejected / self.tested, REJECTED_FLOOR) if self.tested else REJECTED_FLOOR
         p0 = min(p0, 0.9)
         p1 = 0.5 * (1.0 + p0)
