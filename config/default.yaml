@@ -69,6 +69,17 @@
       max_range: 0.0             # m, 0 = no limit
       bev_mode: density          # density | occupancy | intensity | height
       bev_saturation: 8.0        # points per cell for a full-scale density pixel
+    change:                      # the watch for a knocked or re-mounted radar (docs/design.md)
+      enabled: true              # a change closes the segment at its change point; the estimate starts again
+      threshold: 25.0            # windowed GLR statistic (chi-square units, per axis) that is a change
+      window: 60                 # accepted pairs looked back over for the change point
+      clip: 6.0                  # the largest residual (per-pair scatters) one pair counts with
+      rejected_threshold: 20.0   # nats of the CUSUM on pairs left out far off: back to the full bootstrap
+      start_pairs: 40            # accepted pairs of a segment before it is tested
+      lags: 20                   # pairs of serial correlation in the long-run variance
+      lag_behind: 40             # the newest pairs left out of that variance
+      long_run: 9.0              # long-run variance factor assumed, and the least believed
+      hold: 0.25                 # share of the threshold past which the reference is held (nothing accepted)
     node:
       max_pending_pairs: 2       # pairs waiting for registration; when full the oldest is dropped (counted)
       registration_workers: 2    # registration worker processes, each registering one pair at a time

@@ -116,6 +116,22 @@ PARAMETERS = {p.name: p for p in [
        "registered on the raw radar instead (counted: translator_fallbacks)"),
     _p("calibration.method", "mi", "registration: mi (phase correlation, then mutual information) or phase",
        ("mi", "phase")),
+    # the watch for a change of the mounting or time offset (change.py, segments.py; docs/design.md)
+    _p("change.enabled", True, "watch each pair for a change of the radar's mounting or time offset; a change "
+       "closes the segment at its change point and the estimate starts again from the pairs after it"),
+    _p("change.threshold", 25.0, "the windowed GLR statistic (chi-square units, per axis) that is a change",
+       range=(1.0, 1e6)),
+    _p("change.window", 60, "accepted pairs the test looks back over for the change point", range=(5, 10000)),
+    _p("change.clip", 6.0, "the largest residual, in per-pair scatters, one pair counts with", range=(1.0, 100.0)),
+    _p("change.rejected_threshold", 20.0, "nats of the CUSUM on pairs left out far from the estimate that "
+       "is a change too large for the search (back to the full bootstrap)", range=(1.0, 1e6)),
+    _p("change.start_pairs", 40, "accepted pairs of a segment before it is tested", range=(5, 10000)),
+    _p("change.lags", 20, "pairs of serial correlation in the residuals' long-run variance", range=(1, 1000)),
+    _p("change.lag_behind", 40, "the newest pairs left out of that variance", range=(0, 10000)),
+    _p("change.long_run", 9.0, "the residuals' long-run variance factor assumed, and the least believed",
+       range=(1.0, 1000.0)),
+    _p("change.hold", 0.25, "share of the threshold past which the estimate tested against is held (and no "
+       "converged estimate is published as accepted)", range=(0.0, 1.0)),
     # the nodes
     _p("node.max_pending_pairs", 2, "pairs waiting for registration; when full the oldest is dropped (counted)",
        range=(1, 100)),

@@ -30,10 +30,12 @@ import numpy as np
 
 from .bev import BevGrid
 from .bootstrap import Bootstrap
+from .change import ChangeConfig, ChangeDetector, Confirmation
 from .frontend import BevPair, MotionFrontEnd
 from .guard import MIN_LIT, lit_fraction, misfit_advice, translation_kept
 from .range_bias import range_bias_sensitivity
 from .register import Registration, mi_register, ncc, phase_register, warp
+from .segments import Segment, change_record, describe
 from .statistics import TABLE_COLUMNS, Measurement, RunningStatistics, StatisticsConfig, padded_table
 
 METHODS = ("mi", "phase")
@@ -213,12 +215,13 @@ class Calibrator:
                  bootstrap_pairs: int = 8):
         if method not in METHODS:
             raise ValueError(f"method {method!r} is not one of {METHODS}")
+        self.params = params
         guess = list(params.get("calibration.initial_guess", []) or [])
         self.initial = np.array(guess, float) if len(guess) == 3 else None
         self.frontend = MotionFrontEnd(params, tuple(self.initial) if self.initial is not None else None)
         self.bootstrap_pairs = 0 if self.initial is not None else int(bootstrap_pairs)
-        self.bootstrap = Bootstrap(statistics_config(params, time_offset=False), self.bootstrap_pairs,
-                                   float(params.get("calibration.max_lever_arm", 10.0))) if self.bootstrap_pairs else None
+        self.rebootstrap_pairs = int(bootstrap_pairs)  # a change too large for the search: bootstrapped again
+        self.bootstrap = self._new_bootstrap(self.bootstrap_pairs) if self.bootstrap_pairs else None
         self.frontend.keep_sources = self.bootstrap is not None  # the bootstrap's pairs are drawn again
         self.grid = self.frontend.grid
         self.translator = translator or (lambda bev: bev)
@@ -229,7 +232,6 @@ class Calibrator:
         settings = _settings(params)
         self.yaw_window, self.window, self.max_shift = settings["yaw_window"], settings["window"], settings["max_shift"]
         self.stats = RunningStatistics(statistics_config(params))
-        self.params = params
         self.modes: dict[str, int] = {}
         self.keep_pairs = keep_pairs
         self.last_pairs: list[tuple[BevPair, np.ndarray]] = []
@@ -240,6 +242,19 @@ class Calibrator:
         self.restored = {"outside": 0, "bootstrap": 0, "redrawn": 0}  # the counts of pairs before a restart
         self.last_translated = None
         self.best_pair = None  # (lidar BEV, registered radar BEV, score) of the best accepted pair: Fig. 8
+        # the watch for a change of the mounting or time offset (:mod:`.change`, :mod:`.segments`)
+        self.watch = bool(params.get("change.enabled", True))
+        self.detector = ChangeDetector(ChangeConfig.from_params(params))
+        self.segments: list[Segment] = []  # the closed ones, oldest first
+        self.changes: list[dict] = []  # the change that closed each (stamp, start, cause, axis, step)
+        self.checking_restored = 0  # accepted pairs after a restart still testing the restored estimate
+        self.confirming: Confirmation | None = None  # the last change, until the pairs after it confirm it
+        self.undone: list[dict] = []  # alarms the pairs after them did not confirm (merged back)
+        self.alarms = 0  # changes ever detected or started, the undone ones included
+
+    def _new_bootstrap(self, pairs: int) -> Bootstrap:
+        return Bootstrap(statistics_config(self.params, time_offset=False), pairs,
+                         float(self.params.get("calibration.max_lever_arm", 10.0)))
 
     # ------------------------------------------------------------------ input
 
@@ -325,7 +340,21 @@ class Calibrator:
             self._redo_sources()
             self.skipped.append(m)
         else:
+            fit = self.stats.fit
             self.stats.add(m)
+            change = self.detector.update(m.stamp, self.stats.row(m), fit, m.accepted) if self.watch else None
+            if self.checking_restored and m.accepted:
+                self.checking_restored -= 1
+            if change is not None:
+                self._split(change.stamp, change.start, "restored" if self.checking_restored else
+                            "rejected" if change.axis == "rejected" else "detected", change.axis, change.step)
+            elif self.confirming is not None:
+                confirmed = self.confirming.update(m.stamp, self.stats.row(m), m.accepted)
+                if confirmed is False:
+                    self._undo(m.stamp)
+                elif confirmed:
+                    self.changes[-1]["confirmed"] = float(m.stamp)
+                    self.confirming = None
             if self.stats.used >= 5:
                 self.frontend.estimate = tuple(float(v) for v in self.stats.estimate)  # the radar mount for deskew
                 self._compensate()
@@ -335,6 +364,102 @@ class Calibrator:
             self.last_pairs = (self.last_pairs + [(pair, radar)])[-self.keep_pairs:]
         return m
 
+    # ------------------------------------------------------------------ segments
+
+    def _split(self, stamp: float, start: float, cause: str, axis: str, step) -> None:
+        """Close the current segment at ``start`` (s, the change point): its pairs from there on go to
+        a new segment's statistics, gated again, and its own bootstrap starts around the old estimate
+        (``cause`` rejected or operator: the full bootstrap, the change may lie outside any search
+        around it)."""
+        ms = self.stats.measurements
+        before, after = [m for m in ms if m.stamp < start], [m for m in ms if m.stamp >= start]
+        old = RunningStatistics(self.stats.config)
+        old.load(before)
+        first = before[0].stamp if before else start
+        self.segments.append(Segment.of(old, first, before[-1].stamp if before else start, cause))
+        self.changes.append({"stamp": float(stamp), "start": float(start if after else stamp), "cause": cause,
+                             "axis": axis, "step": [float(v) for v in step]})
+        self.alarms += 1
+        estimate = old.estimate
+        self.stats = RunningStatistics(self.stats.config)
+        self.detector.reset()
+        self.checking_restored = 0
+        self.confirming = Confirmation(old.fit, float(stamp), self.detector.config) \
+            if cause != "operator" and old.fit is not None else None
+        if cause in ("rejected", "operator") and self.rebootstrap_pairs:
+            self.bootstrap = self._new_bootstrap(self.rebootstrap_pairs)
+            self.boot_estimate = None  # the full circle, the translation free
+            self.frontend.keep_sources = True
+            for m in after:  # registered around the old estimate: outside the new segment's statistics
+                m.accepted, m.reason = False, "before the bootstrap after a change"
+                self.skipped.append(m)
+            return
+        if np.all(np.isfinite(estimate)):
+            self.boot_estimate = estimate  # where the new segment's first pairs start
+        for m in after:
+            m.accepted, m.reason = False, ""
+            self.stats.add(m)
+
+    def _undo(self, stamp: float) -> None:
+        """The pairs after the last alarm agree with the estimate before it (:class:`.change.Confirmation`):
+        the two segments are one again (their pairs in one statistics, as decided), the alarm is kept
+        in :attr:`undone`."""
+        seg, change = self.segments.pop(), self.changes.pop()
+        merged = RunningStatistics(self.stats.config)
+        merged.load(self._measurements(seg.table) + self.stats.measurements)
+        self.stats = merged
+        self.undone.append({**change, "undone": float(stamp), "statistic": self.confirming.statistic().tolist()})
+        self.confirming = None
+        self.detector.reset()
+        self.detector.arm()  # the merged estimate is tested from the next pair on
+
+    def new_segment(self, stamp: float | None = None) -> dict:
+        """The operator's "I re-mounted the radar": every pair so far closes a segment, and the next
+        ones bootstrap a new one. Returns the change record."""
+        t = self.stats.last_stamp if stamp is None else float(stamp)
+        t = float(t if t is not None else self.last_segment_start() or 0.0)
+        self._split(t, np.inf, "operator", "operator", (np.nan, np.nan, np.nan))
+        self.changes[-1]["start"] = t
+        return self.changes[-1]
+
+    def last_segment_start(self) -> float | None:
+        """The current segment's first pair's stamp (s), None before any."""
+        table = self.stats.table()
+        return float(table[0, 0]) if len(table) else None
+
+    def change_building(self) -> bool:
+        """Whether the watch sees a change building (its statistic past the share of the threshold
+        where it holds its reference): a converged estimate is not published as accepted meanwhile."""
+        return self.watch and self.detector.level() >= self.detector.config.hold
+
+    def watch_record(self) -> dict:
+        """The watch's settings and the largest statistics it saw (as shares of their thresholds)."""
+        d, c = self.detector, self.detector.config
+        return {"enabled": self.watch, "threshold": c.threshold, "rejected_threshold": c.rejected_threshold,
+                "alarms": self.alarms, "undone": [dict(u) for u in self.undone],
+                "confirming": self.confirming is not None,
+                "peak": dict(zip(("x", "y", "yaw"), (float(v) / c.threshold for v in d.peak))),
+                "peak_rejected": float(d.peak_rejected) / c.rejected_threshold, "level": d.level()}
+
+    def change_records(self) -> list[dict]:
+        """Every change (:func:`.segments.change_record`), the segments' difference included."""
+        out = []
+        for i, c in enumerate(self.changes):
+            before = self.segments[i].summary
+            after = self.segments[i + 1].summary if i + 1 < len(self.segments) else (
+                self.stats.summary() if self.stats.used else None)
+            out.append(change_record(c["stamp"], c["start"], c["cause"], c["axis"], c["step"], before, after))
+        return out
+
+    def segment_records(self, summary: dict | None = None) -> list[dict]:
+        """The closed segments' records and the current one's (the last)."""
+        from .segments import segment_record
+
+        summary = self.stats.summary() if summary is None else summary
+        table = self.stats.table()
+        start, end = (float(table[0, 0]), float(table[-1, 0])) if len(table) else (None, None)
+        return [s.record() for s in self.segments] + [segment_record(summary, start, end, "")]
+
     def translator_advice(self) -> str:
         """'' while the translator fits; else the line that says it does not (:func:`.guard.misfit_advice`)."""
         return misfit_advice(self.fallbacks["fallbacks"], self.fallbacks["guarded"])
@@ -342,7 +467,8 @@ class Calibrator:
     def advice(self, summary: dict) -> str:
         """What the data could not tell (the statistics' ``summary``), after the translator's misfit."""
         boot = "" if self.bootstrap is None else self.bootstrap.advice()
-        return "; ".join(a for a in (self.translator_advice(), boot or summary["advice"]) if a)
+        change = describe(self.change_records()[-1]) if self.changes else ""
+        return "; ".join(a for a in (self.translator_advice(), change, boot or summary["advice"]) if a)
 
     def misfit_once(self) -> str:
         """:meth:`translator_advice` the first time it says something, else '' (the line is told once)."""
@@ -400,7 +526,17 @@ class Calibrator:
                 "bootstrap_pairs": self._outside() + self.restored["outside"],  # every pair outside the statistics
                 "counts": {"bootstrap": self._bootstrap_count(), "redrawn": self._redrawn_count(),
                            "deskew_modes": dict(self.modes), "translator": dict(self.fallbacks)},
-                "configuration": self.configuration()}
+                "configuration": self.configuration(),
+                # the closed segments (their rows one after another in segment_measurements) and their changes
+                "segments": [{**seg.record(), "rows": len(seg.table)} for seg in self.segments],
+                "changes": [dict(c) for c in self.changes],
+                "segment_measurements": self._segment_table(),
+                "watch": {"peak": [float(v) for v in self.detector.peak], "peak_rejected": float(self.detector.peak_rejected),
+                          "alarms": self.alarms, "undone": [dict(u) for u in self.undone]}}
+
+    def _segment_table(self) -> np.ndarray:
+        return np.concatenate([seg.table for seg in self.segments]) if self.segments else \
+            np.zeros((0, len(TABLE_COLUMNS)))
 
     def configuration(self) -> dict:
         """What a saved state belongs to: its frames, BEV grid and translator (a state file of
@@ -439,6 +575,20 @@ class Calibrator:
         for key, n in (counts.get("translator") or {}).items():
             if key in self.fallbacks:
                 self.fallbacks[key] += int(n)
+        rows, k = padded_table(state.get("segment_measurements", [])), 0
+        for record in state.get("segments") or []:
+            n = int(record.get("rows", 0))
+            self.segments.append(Segment.from_record(record, rows[k: k + n]))
+            k += n
+        self.changes = [dict(c) for c in state.get("changes") or []][: len(self.segments)]
+        watch = state.get("watch") or {}
+        self.detector.peak = np.maximum(self.detector.peak, np.asarray(watch.get("peak", [0.0] * 3), float))
+        self.detector.peak_rejected = max(self.detector.peak_rejected, float(watch.get("peak_rejected", 0.0)))
+        self.undone = [dict(u) for u in watch.get("undone") or []]
+        self.alarms = int(watch.get("alarms", len(state.get("changes") or [])))
+        if self.stats.used and self.watch:  # the first pairs after the start test the restored estimate
+            self.detector.arm()
+            self.checking_restored = self.detector.config.start_pairs
 
     @staticmethod
     def _measurements(rows) -> list[Measurement]:
@@ -470,7 +620,8 @@ class Calibrator:
             "time_offset_estimated": s["time_offset_estimated"], "time_offset_in_window": s["time_offset_in_window"],
             "time_offset_observable": s["time_offset_observable"],
             "pairs_used": s["pairs_used"],
-            "pairs_total": s["pairs_total"] + self._outside() + self.restored["outside"],
+            "pairs_total": s["pairs_total"] + self._outside() + self.restored["outside"]
+            + sum(len(seg.table) for seg in self.segments),
             "converged": s["converged"],
             "advice": self.advice(s),
             "translator_fallbacks": self.fallbacks["fallbacks"],
@@ -483,9 +634,22 @@ class Calibrator:
             "method": self.method, "deskew_modes": dict(self.modes),
             "bootstrap_pairs": self._bootstrap_count(),
             "pairs_redrawn": self._redrawn_count(),
-            **({"pairs": [m.to_dict() for m in sorted(self.skipped + self.stats.measurements, key=lambda m: m.stamp)]}
-               if with_pairs else {}),
+            # the segments, oldest first: the top level is the last one's estimate; the changes between them
+            "segment": len(self.segments), "segments": self.segment_records(s), "changes": self.change_records(),
+            "change_watch": self.watch_record(),
+            "changes_undone": [dict(u) for u in self.undone],
+            **({"pairs": self.pairs()} if with_pairs else {}),
         }
+
+    def pairs(self) -> list[dict]:
+        """Every pair as a dict (:meth:`~.statistics.Measurement.to_dict`) in stamp order, with the
+        index of the segment its statistics took it into (``segment``; absent: outside any)."""
+        out = [m.to_dict() for m in self.skipped]
+        for i, seg in enumerate(self.segments):
+            for m in self._measurements(seg.table):
+                out.append({**m.to_dict(), "segment": i, **({"reason": "rejected"} if not m.accepted else {})})
+        out += [{**m.to_dict(), "segment": len(self.segments)} for m in self.stats.measurements]
+        return sorted(out, key=lambda d: d["stamp"])
 
 
 def calibrate_recording(path, params: dict, translator: str | None = None, model: str | None = None,

@@ -39,9 +39,10 @@ def _columns(result: dict):
 
 
 def pairs_figure(result: dict, target: Path, truth=None) -> Path:
-    """Fig. 7: per-pair (x, y, yaw) against the pair's index, the mean and +- 1 std of the accepted."""
+    """Fig. 7: per-pair (x, y, yaw) against the pair's index, the mean and +- 1 std of the accepted
+    (of the last segment), each change before the first pair after it."""
     plt = _pyplot()
-    _, vals, ok = _columns(result)
+    stamp, vals, ok = _columns(result)
     mean = [result["mean"][k] for k in ("x", "y", "yaw")] if "mean" in result else [result[k] for k in ("x", "y", "yaw")]
     std = [result["std"][k] for k in ("x", "y", "yaw")]
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
@@ -62,7 +63,10 @@ def pairs_figure(result: dict, target: Path, truth=None) -> Path:
                 pad = max(hi - lo, 2 * s, 1e-3)
                 ax.set_ylim(min(lo, m - s) - 0.3 * pad, max(hi, m + s) + 0.3 * pad)
         if truth is not None:
-            ax.axhline(truth[i] * scale, color="k", ls="--", lw=1, label="ground truth")
+            ax.axhline(truth[i] * scale, color="k", ls="--", lw=1, label="ground truth (last segment)")
+        for j, change in enumerate(result.get("changes", [])):  # the first pair of each new segment
+            ax.axvline(float(np.searchsorted(stamp, change["start"])) - 0.5, color="tab:purple", lw=1.2,
+                       label=f"change ({change['cause']}, {change['axis']})" if j == 0 else None)
         ax.set_ylabel(f"{name} ({unit})")
         ax.legend(fontsize=7, loc="upper right", ncol=3)
     axes[-1].set_xlabel("pair")
@@ -101,15 +105,16 @@ def running_estimates(result: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     """(stamps (s), robust estimate (n, 3), standard error (n, 3)) after each accepted pair,
     as :class:`~.statistics.RunningStatistics` computes them (medians; circular for yaw)."""
     stamp, vals, ok = _columns(result)
+    segment = np.array([p.get("segment", 0) for p in result.get("pairs", [])], int)[ok]
     stamp, vals = stamp[ok], vals[ok]
     est = np.full((len(vals), 3), np.nan)
     se = np.full((len(vals), 3), np.nan)
-    for k in range(len(vals)):  # n is the number of pairs (hundreds), not points
-        a = vals[: k + 1]
+    for k in range(len(vals)):  # n is the number of pairs (hundreds), not points; each segment its own
+        a = vals[: k + 1][segment[: k + 1] == segment[k]]
         est[k] = [np.median(a[:, 0]), np.median(a[:, 1]), circular_median(a[:, 2])]
-        if k >= 1:
+        if len(a) >= 2:
             dev = np.column_stack([a[:, 0], a[:, 1], wrap(a[:, 2] - est[k, 2])])
-            se[k] = dev.std(axis=0, ddof=1) / np.sqrt(k + 1)
+            se[k] = dev.std(axis=0, ddof=1) / np.sqrt(len(a))
     return stamp, est, se
 
 
@@ -128,7 +133,10 @@ def convergence_figure(result: dict, target: Path, truth=None) -> Path:
         ax.fill_between(t, (v - se[:, i]) * scale, (v + se[:, i]) * scale, color="tab:blue", alpha=0.2,
                         label="+- standard error")
         if truth is not None:
-            ax.axhline(truth[i] * scale, color="k", ls="--", lw=1, label="ground truth")
+            ax.axhline(truth[i] * scale, color="k", ls="--", lw=1, label="ground truth (last segment)")
+        for j, change in enumerate(result.get("changes", [])):  # each change at its change point
+            ax.axvline(change["start"] - stamp[0], color="tab:purple", lw=1.2,
+                       label=f"change ({change['cause']}, {change['axis']})" if j == 0 else None)
         ax.set_ylabel(f"{name} ({unit})")
         ax.legend(fontsize=7, loc="upper right")
     axes[-1].set_xlabel("time since the first accepted pair (s)")

@@ -23,6 +23,11 @@ def result_lines(result: dict, truth=None) -> list[str]:
              f"standard error: x {_cm(se['x'])}, y {_cm(se['y'])}, yaw {math.degrees(se['yaw'] or math.nan):.3f} deg; "
              f"time offset {1e3 * result['time_offset']:+.1f} ms +- {1e3 * result['time_offset_std']:.1f}"
              + ("" if result["time_offset_estimated"] else " (held)")]
+    for seg in result.get("segments", [])[:-1]:  # the closed ones
+        yaw = math.degrees(seg["yaw"]) if seg["yaw"] is not None and seg["yaw"] == seg["yaw"] else float("nan")
+        lines.append(f"earlier segment {seg['start']:.2f}-{seg['end']:.2f} s: x = {_num(seg['x']):.4f} m, "
+                     f"y = {_num(seg['y']):.4f} m, yaw = {yaw:.4f} deg ({seg['pairs_used']} pairs, "
+                     f"converged: {seg['converged']}; ended: {seg['ended_by']})")
     if result["advice"]:
         lines.append(f"note: {result['advice']}")
     if truth is not None:
@@ -30,6 +35,10 @@ def result_lines(result: dict, truth=None) -> list[str]:
                      f"error {result['x'] - truth[0]:+.4f} m, {result['y'] - truth[1]:+.4f} m, "
                      f"{math.degrees(float(wrap(result['yaw'] - truth[2]))):+.4f} deg")
     return lines
+
+
+def _num(v) -> float:
+    return float("nan") if v is None else float(v)
 
 
 def write_result(result: dict, path: str | Path) -> Path:
@@ -41,15 +50,16 @@ def write_result(result: dict, path: str | Path) -> Path:
     return Path(path)
 
 
-def ground_truth_beside(recording: str | Path, given: str | Path | None = None):
+def ground_truth_beside(recording: str | Path, given: str | Path | None = None, stamp: float | None = None):
     """(x, y, yaw) of T_lidar_radar from ``given``, or from a ``ground_truth.yaml`` in or beside
-    ``recording`` (a simulated one); None when there is none."""
+    ``recording`` (a simulated one), at ``stamp`` (absolute s: after the mounting changes it lists up
+    to then; None: at the start); None when there is none."""
     from .datasets.recording import read_ground_truth
 
     if given:
-        return read_ground_truth(given).planar
+        return read_ground_truth(given).planar_at(stamp)
     inp = Path(recording)
     for cand in (inp / "ground_truth.yaml", inp.parent / "ground_truth.yaml"):
         if cand.is_file():
-            return read_ground_truth(cand).planar
+            return read_ground_truth(cand).planar_at(stamp)
     return None

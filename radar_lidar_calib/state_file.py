@@ -10,6 +10,7 @@ by ``measurement_columns``: written by one format operation per 4096 rows and re
 day of 4 Hz pairs saves in about a second, where YAML lists of Python numbers (version 1, still
 read) took seconds per 20 000 rows and a Python object per number. Version 3 added each pair's
 twist and compensated time offset; files of versions 1 and 2 read without them (0: no time-offset term).
+Version 5 added the closed segments (:mod:`.segments`); files of version 4 read as one segment.
 """
 from __future__ import annotations
 
@@ -24,12 +25,13 @@ from .config import write_text_atomic
 from .errors import ConfigError
 from .statistics import TABLE_COLUMNS, padded_table
 
-VERSION = 4
+VERSION = 5
 _ACCEPTED = TABLE_COLUMNS.index("accepted")
 _ROW = ",".join(["%d" if k == _ACCEPTED else "%r" for k in range(len(TABLE_COLUMNS))]) + "\n"  # repr: exact
 _ROWS_PER_FORMAT = 4096
-#: the blocks of rows a state file holds: the statistics' measurements, and the bootstrap's (while it runs)
-TABLES = ("measurements", "bootstrap_measurements")
+#: the blocks of rows a state file holds: the statistics' measurements, the bootstrap's (while it runs)
+#: and the closed segments' (one after another, ``state.segments[i].rows`` each)
+TABLES = ("measurements", "bootstrap_measurements", "segment_measurements")
 
 
 # libyaml when PyYAML has it (faster than the pure-Python one), same text; the measurements bypass it
@@ -95,7 +97,7 @@ def _measurement_table(doc: dict, key: str = "measurements") -> np.ndarray:
                 raise ValueError(f"measurement {row!r}")
         return padded_table(np.array([[np.nan if v is None else float(v) for v in row] for row in rows], float).reshape(
             -1, len(rows[0]) if rows else 6))
-    columns = {2: TABLE_COLUMNS[:6], 3: TABLE_COLUMNS[:10], VERSION: TABLE_COLUMNS}.get(doc.get("version"))
+    columns = {2: TABLE_COLUMNS[:6], 3: TABLE_COLUMNS[:10], 4: TABLE_COLUMNS, VERSION: TABLE_COLUMNS}.get(doc.get("version"))
     if columns is None:
         raise ValueError(f"version {doc.get('version')!r}")
     if tuple(doc.get("measurement_columns", ())) != columns:

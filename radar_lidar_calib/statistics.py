@@ -459,8 +459,11 @@ class RunningStatistics:
         self._used = n
 
     @staticmethod
-    def _row(m: Measurement) -> np.ndarray:
+    def row(m: Measurement) -> np.ndarray:
+        """``m`` as a row of the accepted pairs' columns (the regression's and :func:`predict`'s)."""
         return np.array([m.x, m.y, m.yaw, m.vx, m.vy, m.wz, m.offset, m.bias_x, m.bias_y, m.bias_yaw], float)
+
+    _row = row
 
     def _refit(self) -> None:
         # from the medians each time, not from the last fit: the estimate is a function of the
@@ -506,6 +509,11 @@ class RunningStatistics:
     @property
     def used(self) -> int:
         return self._used
+
+    @property
+    def fit(self) -> Fit | None:
+        """The last regression (None before any accepted pair)."""
+        return self._fit
 
     @property
     def fitted(self) -> int:

@@ -31,14 +31,18 @@ from radar_lidar_calib.pipeline import Calibrator
 from radar_lidar_calib.state_file import read_state
 cal = Calibrator(defaults())
 cal.restore(read_state(sys.argv[1]))
-print(json.dumps({**cal.result(with_pairs=False), "mount": cal.frontend.estimate,
+result = cal.result(with_pairs=False)
+result["change_watch"].pop("level")
+print(json.dumps({**result, "mount": cal.frontend.estimate,
                   "bootstrap": None if cal.bootstrap is None else cal.bootstrap.table().tolist(),
                   "compensated": cal.frontend.time_offset}, default=float).replace("NaN", "null"))
 """
 
 
 def _snapshot(cal):
-    return json.loads(json.dumps({**cal.result(with_pairs=False), "mount": cal.frontend.estimate,
+    result = cal.result(with_pairs=False)
+    result["change_watch"].pop("level")  # the watch's statistics start again (they test the restored estimate)
+    return json.loads(json.dumps({**result, "mount": cal.frontend.estimate,
                                   "bootstrap": None if cal.bootstrap is None else cal.bootstrap.table().tolist(),
                                   "compensated": cal.frontend.time_offset}, default=float).replace("NaN", "null"))
 

@@ -159,6 +159,16 @@ class GroundTruth:
         d = self.doc["T_lidar_radar"]
         return d["x"], d["y"], d["yaw"]
 
+    def planar_at(self, stamp: float | None) -> tuple[float, float, float]:
+        """(x, y, yaw) of T_lidar_radar at ``stamp`` (absolute s), after the mounting changes the
+        simulator listed (``changes``) up to then; None: at the start."""
+        out = self.planar
+        for change in self.doc.get("changes") or []:
+            if stamp is not None and change["stamp"] <= stamp:
+                d = change["T_lidar_radar"]
+                out = (d["x"], d["y"], d["yaw"])
+        return out
+
     def pose(self, t) -> np.ndarray:
         """T_world_base (N, 4, 4) at absolute times ``t`` (s): linear in position, slerp in rotation."""
         from scipy.spatial.transform import Rotation, Slerp
