@@ -244,7 +244,8 @@ def cmd_calibrate(args) -> int:
         print("no IMU or odometry (or --no-deskew): the scans were used without deskewing", file=sys.stderr)
     if args.output:
         write_result(result, args.output)
-    truth = ground_truth_beside(args.input, args.ground_truth)
+    segments = result["segments"]
+    truth = ground_truth_beside(args.input, args.ground_truth, segments[-1]["start"] if len(segments) > 1 else None)
     whole = from_result(result, FixedParts.from_params(params)) if args.output else None
     for line in result_lines(result, truth):
         print(line)
@@ -260,6 +261,50 @@ def cmd_calibrate(args) -> int:
         for path in write_plots(result, Path(args.plots), cal.grid, best, truth):
             print(f"plot: {path}")
     return 0
+
+
+def cmd_new_segment(args) -> int:
+    """ "I re-mounted the radar": a new segment, in a stopped node's state file (``--state-file``) or
+    in the running calibration node (its ``~/new_segment`` service)."""
+    if args.state_file:
+        from .pipeline import Calibrator
+        from .state_file import restore, write_state
+
+        params = _params(args)
+        cal = Calibrator(params)
+        state, _, why = restore(cal, args.state_file, strict=True)
+        if state is None:
+            raise ConfigError(f"{args.state_file}: no such state file")
+        change = cal.new_segment()
+        write_state(args.state_file, cal.result(with_pairs=False), {**cal.state(), "accepted": state.get("accepted")})
+        print(f"{args.state_file}: segment {len(cal.segments) - 1} closed at {change['stamp']:.2f} s "
+              f"({cal.segments[-1].summary['pairs_used']} pairs); the node bootstraps a new one at its next start")
+        return 0
+    return _call_new_segment(args.node, args.timeout)
+
+
+def _call_new_segment(node: str, timeout: float) -> int:
+    import rclpy
+    from std_srvs.srv import Trigger
+
+    rclpy.init()
+    try:
+        client_node = rclpy.create_node("radar_lidar_calib_new_segment")
+        client = client_node.create_client(Trigger, f"{node.rstrip('/')}/new_segment")
+        if not client.wait_for_service(timeout_sec=timeout):
+            print(f"radar-lidar-calib new-segment: no service {node}/new_segment within {timeout:g} s "
+                  "(is the calibration node running?)", file=sys.stderr)
+            return 1
+        future = client.call_async(Trigger.Request())
+        rclpy.spin_until_future_complete(client_node, future, timeout_sec=timeout)
+        if future.result() is None:
+            print(f"radar-lidar-calib new-segment: {node}/new_segment did not answer within {timeout:g} s",
+                  file=sys.stderr)
+            return 1
+        print(future.result().message)
+        return 0 if future.result().success else 1
+    finally:
+        rclpy.try_shutdown()
 
 
 def cmd_benchmark_calibration(args) -> int:
@@ -491,6 +536,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="print and plot the error against it (default: ground_truth.yaml beside a simulated bag)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser("new-segment", help="'I re-mounted the radar': start a new segment of the calibration",
+                       description="The estimate so far closes a segment (kept, with its pairs) and a new one "
+                                   "is bootstrapped: in the running calibration node (its ~/new_segment "
+                                   "service), or with --state-file in a stopped node's state file.")
+    p.add_argument("--state-file", metavar="STATE.yaml", help="a stopped node's node.state_file")
+    p.add_argument("--config", metavar="PARAMS.yaml", help="the node's parameter file (with --state-file)")
+    p.add_argument("--node", default="/radar_lidar_calibration", help="the running node (default %(default)s)")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S")
+    p.set_defaults(func=cmd_new_segment)
 
     p = sub.add_parser("benchmark-calibration", help="Table 4: every translator x method on drives with ground truth",
                        description="Calibrate drives with ground truth (sim:SCENE:SEED:DURATION[:RIG] specs, "

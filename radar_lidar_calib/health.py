@@ -116,7 +116,17 @@ def calibration_values(cal, bev_front, decode, publication) -> dict:
         "pairs_used": s["pairs_used"], "pairs_rejected": s["pairs_rejected"], "pairs_bootstrap": len(cal.skipped),
         "converged": s["converged"], "deskew_modes": dict(cal.modes), "calibration_state": publication.state,
         "publish": publication.policy,
+        # the watch for a change, and the segments so far (the current one is the last)
+        "segment": len(cal.segments), "change_level": cal.detector.level() if cal.watch else 0.0,
     }
+    for i, seg in enumerate(cal.segment_records(s)[:-1]):
+        values[f"segment {i}"] = (f"{seg['start']:.2f}-{seg['end']:.2f} s: x {seg['x']:.4f} m, y {seg['y']:.4f} m, "
+                                  f"yaw {deg(seg['yaw']):.3f} deg, {seg['pairs_used']} pairs, "
+                                  f"{'converged' if seg['converged'] else 'not converged'}")
+    if cal.changes:
+        from .segments import describe
+
+        values["last_change"] = describe(cal.change_records()[-1])
     for k, v in getattr((bev_front or cal.frontend).pairer, "counts", {}).items():
         values[f"pairing_{k}"] = v
     if bev_front is None:  # the node's own trajectory fusion

@@ -176,15 +176,17 @@ class Publication:
             return "accepted"
         return "calibrating" if self.calibrating else "none"
 
-    def update(self, summary: dict, stamp: float) -> Calibration | None:
-        """After a pair: the calibration to publish now on the accepted outputs, or None (unchanged)."""
+    def update(self, summary: dict, stamp: float, hold: bool = False) -> Calibration | None:
+        """After a pair: the calibration to publish now on the accepted outputs, or None (unchanged).
+        ``hold``: a change is building (:meth:`~.pipeline.Calibrator.change_building`), so no converged
+        estimate replaces the accepted one now (it may hold pairs of two mountings)."""
         self.calibrating = self.calibrating or summary.get("pairs_total", 0) > 0
         if self.policy == "running":
             running = from_summary(summary, self.fixed, "converged" if summary["converged"] else "running", stamp)
             if running is not None:
                 self.accepted = running
             return running
-        if not summary["converged"]:
+        if not summary["converged"] or hold:
             return None
         new = from_summary(summary, self.fixed, "converged", stamp)
         old = self.accepted

@@ -949,3 +949,72 @@ def test_trajectory_node_sends_each_batch_as_one_path_and_odometry_per_pose_only
     finally:
         listener.destroy_node()
         node.destroy_node()
+
+
+def test_the_node_flags_a_knock_until_the_new_segment_converges_and_takes_the_operators_new_segment(ros):
+    """The calibration node on a knock (the Why's +10 cm, -5 cm, +1.5 deg, as registrations): the
+    accepted calibration stays the old one, flagged change_pending (ERROR) until the new segment
+    converges, and is never a blend of the two; then ~/new_segment starts a bootstrap."""
+    import math
+
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
+
+    from radar_lidar_calib import health
+    from radar_lidar_calib.frontend import BevPair
+    from radar_lidar_calib.nodes.calibration_node import CalibrationNode
+    from radar_lidar_calib.pipeline import PairRegistration
+
+    ros("-p", "node.input:=scans", "-p", "node.debug_images:=false")
+    node = CalibrationNode()
+    rng, blank = np.random.default_rng(0), np.zeros((300, 300), np.float32)
+    old, new = (0.20, 0.02, -3.12), (0.30, -0.03, -3.12 + math.radians(1.5))
+    seen = []
+
+    def pairs(n, mount, start):
+        for k in range(start, start + n):
+            speed = 10 + 2 * np.sin(k / 5)
+            deskewed = node.cal.frontend.estimate is not None
+            pair = BevPair(100.0 + 0.25 * k, blank, blank, 100.0 + 0.25 * k, 100.0 + 0.25 * k, "imu+odometry",
+                           radar_deskewed=deskewed, lidar_twist=np.array([-speed, 0.0, 0.1 * np.sin(k)]))
+            x = mount[0] + (0.0 if deskewed else 1.4)
+            node._take(pair, PairRegistration(x + 0.01 * rng.normal(), mount[1] + 0.01 * rng.normal(),
+                                              mount[2] + math.radians(0.03) * rng.normal(), 0.5, blank), 0.0)
+            values = node.diagnostics_values()
+            level, _ = health.level(values["converged"], (), "", node.publication.change_pending)
+            seen.append((pair.stamp, node.publication.state, level, node.publication.accepted))
+
+    try:
+        pairs(120, old, 0)
+        first = node.publication.accepted
+        assert node.publication.state == "accepted" and abs(first.x - old[0]) < 0.01
+        pairs(160, new, 120)
+        knock = 100.0 + 0.25 * 120
+        pending = [t for t, state, _, _ in seen if state == "change_pending"]
+        assert pending and pending[0] - knock <= 10.0  # ERROR within 10 s of the knock
+        assert all(level == health.ERROR for t, state, level, _ in seen if state == "change_pending")
+        # every accepted calibration after the knock is of one mounting: the one accepted before it,
+        # until the new segment converged at the new one
+        for t, state, _, acc in seen:
+            if t >= knock:
+                assert acc is first or (abs(acc.x - new[0]) < 0.03 and abs(acc.y - new[1]) < 0.03  # its se: 1-2 cm
+                                        and abs(acc.yaw - new[2]) < math.radians(0.1)), (t, acc)
+        assert seen[-1][1] == "accepted" and abs(seen[-1][3].x - new[0]) < 0.01 and first.x != seen[-1][3].x
+        values = node.diagnostics_values()
+        assert values["segment"] == 1 and "segment 0" in values and "changed" in values["last_change"]
+        # the operator: "I re-mounted the radar"
+        client_node = rclpy.create_node("operator")
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.add_node(client_node)
+        client = client_node.create_client(Trigger, "/radar_lidar_calibration/new_segment")
+        assert client.wait_for_service(timeout_sec=10)
+        future = client.call_async(Trigger.Request())
+        executor.spin_until_future_complete(future, timeout_sec=10)
+        assert future.result().success and "operator" in future.result().message
+        assert node.cal.bootstrap is not None and len(node.cal.segments) == 2
+        assert node.publication.state == "change_pending"
+        client_node.destroy_node()
+    finally:
+        node.close()
+        node.destroy_node()

@@ -17,6 +17,9 @@ processes behind a bounded queue (:class:`~..workers.Registrations`), what is pu
   once converged (:mod:`..exports`); restored at start (its accepted calibration published at once).
 - ``~/time_offset`` and ``~/radar_mount`` (latched): the offset and mounting radar_bev_node deskews
   with. ``/radar/bev_raw`` is taken only while the mounting is unknown.
+- A detected change of the mounting or time offset (:mod:`..segments`) is logged as an error and
+  flags the accepted calibration ``change_pending`` (/diagnostics at ERROR) until the new segment
+  converges; ``~/new_segment`` (std_srvs/Trigger): "I re-mounted the radar", a new segment now.
 """
 from __future__ import annotations
 
@@ -37,6 +40,7 @@ from ..messages import image_message, message_types, pose_message, status_messag
 from ..pipeline import KEEP_SOURCES, Calibrator
 from ..plots import overlay_image
 from ..publication import Calibration, FixedParts, Publication, from_record, from_summary
+from ..segments import describe
 from ..state_file import restore, write_state
 from ..transforms import matrix_from_planar
 from ..workers import FrontThread, Registrations
@@ -133,6 +137,10 @@ class CalibrationNode(Node):
             self.publish_running(self.cal.stats.summary())
         self.publish_mount()  # an initial guess or a restored estimate: radar_bev_node deskews at once
         self.publish_time_offset()
+        self.alarms_told, self.undone_told = self.cal.alarms, len(self.cal.undone)
+        from std_srvs.srv import Trigger
+
+        self.create_service(Trigger, "~/new_segment", self._new_segment)
 
     def _subscribe(self, sensor: str, topic: str, msg_type, depth: int):
         self.callbacks[sensor] = self._callback(sensor, topic)
@@ -221,7 +229,10 @@ class CalibrationNode(Node):
                 self.cal.redo = []
             self.last_stamp = max(self.last_stamp, pair.stamp)
             summary = self.cal.stats.summary()
-            accepted = self.publication.update(summary, self.last_stamp)
+            changes = self._changes_since()
+            accepted = self.publication.update(summary, self.last_stamp, hold=self.cal.change_building())
+        for line in changes:
+            self.log.error(line)
         if misfit:
             self.log.warning(misfit)
         if pair.mode != self.last_mode:
@@ -247,6 +258,25 @@ class CalibrationNode(Node):
             self.save_state()
             self.log.info(f"converged after {summary['pairs_used']} pairs; state saved to {self.state_path}")
         return redrawn
+
+    def _changes_since(self) -> list[str]:
+        """(under the lock) The lines of the changes not told yet; each flags the accepted calibration."""
+        records = self.cal.change_records()[self.changes_told:]
+        self.alarms_told, self.undone_told = self.cal.alarms, len(self.cal.undone)
+        for _ in records:
+            self.publication.change()
+        return [describe(r) for r in records]
+
+    def _new_segment(self, request, response):
+        """(service ~/new_segment) The operator re-mounted the radar: a new segment from now."""
+        with self.lock:
+            self.cal.new_segment(self.last_stamp or None)
+            lines = self._changes_since()
+        for line in lines:
+            self.log.error(line)
+        self.publish_state()
+        response.success, response.message = True, lines[-1] if lines else "a new segment"
+        return response
 
     # ------------------------------------------------------------------ output
 
