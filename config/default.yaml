@@ -80,6 +80,8 @@
       lag_behind: 40             # the newest pairs left out of that variance
       long_run: 9.0              # long-run variance factor assumed, and the least believed
       hold: 0.25                 # share of the threshold past which the reference is held (nothing accepted)
+      confirm_pairs: 40          # accepted pairs after an alarm that confirm it or undo it
+      confirm: 4.0               # their statistic against the old estimate below which the alarm is undone
     node:
       max_pending_pairs: 2       # pairs waiting for registration; when full the oldest is dropped (counted)
       registration_workers: 2    # registration worker processes, each registering one pair at a time

@@ -132,6 +132,9 @@ PARAMETERS = {p.name: p for p in [
        range=(1.0, 1000.0)),
     _p("change.hold", 0.25, "share of the threshold past which the estimate tested against is held (and no "
        "converged estimate is published as accepted)", range=(0.0, 1.0)),
+    _p("change.confirm_pairs", 40, "accepted pairs after an alarm that confirm it or undo it", range=(1, 10000)),
+    _p("change.confirm", 4.0, "their statistic (chi-square units, per axis) against the estimate before the "
+       "alarm below which the alarm is undone and the segments merged again", range=(0.0, 1e6)),
     # the nodes
     _p("node.max_pending_pairs", 2, "pairs waiting for registration; when full the oldest is dropped (counted)",
        range=(1, 100)),

@@ -261,11 +261,15 @@ class CalibrationNode(Node):
 
     def _changes_since(self) -> list[str]:
         """(under the lock) The lines of the changes not told yet; each flags the accepted calibration."""
-        records = self.cal.change_records()[self.changes_told:]
+        fresh = self.cal.alarms - self.alarms_told
+        records = self.cal.change_records()[-fresh:] if fresh > 0 else []
+        undone = self.cal.undone[self.undone_told:]
         self.alarms_told, self.undone_told = self.cal.alarms, len(self.cal.undone)
         for _ in records:
             self.publication.change()
-        return [describe(r) for r in records]
+        return [describe(r) for r in records] + [
+            f"the change at {u['stamp']:.3f} s was not confirmed by the pairs after it: undone, the segments "
+            "are one again" for u in undone]
 
     def _new_segment(self, request, response):
         """(service ~/new_segment) The operator re-mounted the radar: a new segment from now."""
