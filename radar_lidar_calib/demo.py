@@ -3,7 +3,9 @@
 First a held-out drive (``street_canyon``, seed 7, 15 s, the paper's MulRan rig) is simulated into
 a ROS 2 bag with its ground truth and calibrated with the shipped CycleGAN generator, exactly as a
 user runs ``radar-lidar-calib simulate`` and ``calibrate``; the estimate is printed beside the
-ground truth (and, for comparison, the raw radar's) and the plots are written.
+ground truth (and, for comparison, the raw radar's) and the plots are written. Then the online
+story: a drive whose radar mount is knocked mid-drive, the change detected, and the new segment
+(:func:`run_online_demo`).
 
 Writes the embedded synthetic scene as a MulRan radar PNG and an OS1-64-like ``.bin``, decodes
 them through the same readers users' files go through, draws their BEV images and translates the
@@ -43,6 +45,7 @@ def run_demo(out: Path):
     from .bev_files import bev_images, write_bev_pngs
 
     yield from run_calibration_demo(out)
+    yield from run_online_demo(out)
     params = defaults()
     inputs = write_synthetic_inputs(out / "input")
     yield f"synthetic scene written: {', '.join(str(p) for p in inputs)}"
@@ -94,6 +97,52 @@ def run_calibration_demo(out: Path, scene: str = "street_canyon", seed: int = 7,
         best = cal.best_pair[:2] if cal.best_pair is not None else None
         for path in write_plots(result, out / f"plots_{translator}", cal.grid, best, truth):
             yield f"plot: {path}"
+
+
+def run_online_demo(out: Path, seed: int = 7, duration: float = 34.0, knock: float = 17.0,
+                    change=(0.10, -0.05, 1.5)):
+    """The online story: a drive whose radar mount is knocked mid-drive (``change``: dx, dy m and
+    dyaw deg on base_link, at ``knock`` s) simulated into ``out/knock``, calibrated with the raw radar:
+    the first segment, the change detected, the new segment, each beside its truth, and the
+    convergence plot with the change marked."""
+    import math
+    import shutil
+
+    from .config import file_params
+    from .datasets.recording import read_ground_truth, write_recording
+    from .datasets.simulator import SimConfig, Simulation
+    from .pipeline import calibrate_recording
+    from .plots import write_plots
+    from .report import write_result
+    from .segments import describe
+
+    drive = out / "knock"
+    if drive.exists():
+        shutil.rmtree(drive)
+    yield (f"simulating {duration:g} s of street_canyon (seed {seed}) whose radar mount is knocked at {knock:g} s "
+           f"by {100 * change[0]:+.0f} cm, {100 * change[1]:+.0f} cm, {change[2]:+.1f} deg into {drive} ...")
+    write_recording(Simulation(SimConfig(scene="street_canyon", seed=seed, duration=duration,
+                                         mount_change=(knock, *change))), drive, "mcap")
+    params = {**defaults(), **file_params(drive / "params.yaml")}
+    truth = read_ground_truth(drive / "ground_truth.yaml")
+    t_knock = truth.doc["changes"][0]["stamp"]
+    yield "calibrating it with --translator none ..."
+    cal = calibrate_recording(drive / "bag", params, "none", progress=True)
+    result = cal.result()
+    yield f"result: {write_result(result, out / 'result_knock.json')}"
+    for i, seg in enumerate(result["segments"]):
+        want = truth.planar_at(seg["start"])
+        yield (f"segment {i} ({seg['start'] - truth.doc['start_time']:.2f}-{seg['end'] - truth.doc['start_time']:.2f} s"
+               f", {seg['pairs_used']} pairs, converged: {seg['converged']}): x = {seg['x']:.4f} m, y = {seg['y']:.4f} m, "
+               f"yaw = {math.degrees(seg['yaw']):.4f} deg; truth {want[0]:.4f} m, {want[1]:.4f} m, "
+               f"{math.degrees(want[2]):.4f} deg")
+    for c in result["changes"]:
+        yield f"change, {c['stamp'] - t_knock:.2f} s of driving after the knock: {describe(c)}"
+    if not result["changes"]:
+        yield "no change was detected"
+    best = cal.best_pair[:2] if cal.best_pair is not None else None
+    for path in write_plots(result, out / "plots_knock", cal.grid, best, truth.planar_at(result["segments"][-1]["start"])):
+        yield f"plot: {path}"
 
 
 def write_overview(images, target: Path) -> Path:

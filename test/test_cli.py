@@ -1,3 +1,4 @@
+import json
 import subprocess
 import sys
 
@@ -68,6 +69,10 @@ def test_bev_on_the_real_samples(samples, tmp_path):
 def test_demo_runs_as_a_console_script(tmp_path):
     exe = __import__("shutil").which("radar-lidar-calib") or str(
         __import__("pathlib").Path(sys.executable).parent / "radar-lidar-calib")
-    out = subprocess.run([exe, "demo", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    out = subprocess.run([exe, "demo", "--out", str(tmp_path)], capture_output=True, text=True, timeout=480)
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "overview.png").is_file() and len(list((tmp_path / "bev").glob("*.png"))) >= 3
+    # the online story: the knock detected, and a new segment
+    knock = json.loads((tmp_path / "result_knock.json").read_text())
+    assert len(knock["segments"]) == 2 and knock["changes"][0]["cause"] == "detected", knock["changes"]
+    assert "after the knock" in out.stdout and (tmp_path / "plots_knock" / "convergence.png").is_file()
