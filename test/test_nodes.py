@@ -395,6 +395,12 @@ def test_a_fusion_stack_receives_only_accepted_calibrations_whole_and_every_node
         assert (last["frame_id"], last["child_frame_id"]) == ("lidar", "radar")
         assert abs(last["x"] - truth["x"]) < 0.05 and abs(last["y"] - truth["y"]) < 0.05, (last, truth)
         assert abs(math.degrees(last["yaw"]) - truth["yaw_deg"]) < 0.2, (last, truth)
+        # the radar is 80 ms late: the node path estimates that, and compensates the pairs by it (a sign
+        # flipped in the BEV pairs' compensation doubles the lateness the pairs see)
+        tau, tau_std = float(d["time_offset_ms"]), float(d["time_offset_std_ms"])
+        want = 1e3 * sim.ground_truth(rate=1.0)["time_offset"]
+        assert abs(tau - want) < max(15.0, 3 * tau_std) and tau_std < 15.0, (d, want)
+        assert abs(float(d["time_offset_compensated_ms"]) - want) < 25.0, (d, want)
         T = matrix_from_xyzrpy(np.r_[last["x"], last["y"], fixed, last["yaw"]])  # the whole transform, as sent
         from radar_lidar_calib.transforms import quaternion
 

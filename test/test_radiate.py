@@ -67,6 +67,8 @@ def test_calibrating_the_folder_and_its_bag_without_odometry(radiate, tmp_path, 
         assert abs(lever - PUBLISHED_LEVER_ARM) < 0.3 or abs(lever - PUBLISHED_LEVER_ARM) < 3 * se
         assert r["standard_error"]["y"] > 1.0 and r["standard_error"]["x"] < 0.2  # across the track it is known
         assert abs(-r["x"] - PUBLISHED_LATERAL) < 0.1  # and it is the published one: the radar left of the LiDAR
+        # no change (its 17 pairs are fewer than a segment's 40 before the watch tests it)
+        assert r["changes"] == [] and r["change_watch"]["alarms"] == 0 and len(r["segments"]) == 1
     assert abs(folder["x"] - bag["x"]) < 0.05 and abs(folder["yaw"] - bag["yaw"]) < math.radians(0.2)
 
 
