@@ -248,6 +248,7 @@ class Calibrator:
         self.segments: list[Segment] = []  # the closed ones, oldest first
         self.changes: list[dict] = []  # the change that closed each (stamp, start, cause, axis, step)
         self.checking_restored = 0  # accepted pairs after a restart still testing the restored estimate
+        self.restored_pairs = 0  # the current segment's pairs that came from the state file
         self.confirming: Confirmation | None = None  # the last change, until the pairs after it confirm it
         self.undone: list[dict] = []  # alarms the pairs after them did not confirm (merged back)
         self.alarms = 0  # changes ever detected or started, the undone ones included
@@ -345,9 +346,11 @@ class Calibrator:
             change = self.detector.update(m.stamp, self.stats.row(m), fit, m.accepted) if self.watch else None
             if self.checking_restored and m.accepted:
                 self.checking_restored -= 1
-            if change is not None:
-                self._split(change.stamp, change.start, "restored" if self.checking_restored else
-                            "rejected" if change.axis == "rejected" else "detected", change.axis, change.step)
+            if change is not None and self.checking_restored:  # the change point is the restart
+                self._split(change.stamp, change.start, "restored", change.axis, change.step, self.restored_pairs)
+            elif change is not None:
+                self._split(change.stamp, change.start, "rejected" if change.axis == "rejected" else "detected",
+                            change.axis, change.step)
             elif self.confirming is not None:
                 confirmed = self.confirming.update(m.stamp, self.stats.row(m), m.accepted)
                 if confirmed is False:
@@ -366,13 +369,18 @@ class Calibrator:
 
     # ------------------------------------------------------------------ segments
 
-    def _split(self, stamp: float, start: float, cause: str, axis: str, step) -> None:
+    def _split(self, stamp: float, start: float, cause: str, axis: str, step, at: int | None = None) -> None:
         """Close the current segment at ``start`` (s, the change point): its pairs from there on go to
         a new segment's statistics, gated again, and its own bootstrap starts around the old estimate
         (``cause`` rejected or operator: the full bootstrap, the change may lie outside any search
-        around it)."""
+        around it). ``at``: the new segment's first pair by its place in the segment's pairs instead
+        (a restart's: a recording played again may bring stamps the restored pairs already had)."""
         ms = self.stats.measurements
-        before, after = [m for m in ms if m.stamp < start], [m for m in ms if m.stamp >= start]
+        if at is not None:
+            before, after = list(ms[:at]), list(ms[at:])
+            start = after[0].stamp if after else stamp
+        else:
+            before, after = [m for m in ms if m.stamp < start], [m for m in ms if m.stamp >= start]
         old = RunningStatistics(self.stats.config)
         old.load(before)
         first = before[0].stamp if before else start
@@ -589,6 +597,7 @@ class Calibrator:
         if self.stats.used and self.watch:  # the first pairs after the start test the restored estimate
             self.detector.arm()
             self.checking_restored = self.detector.config.start_pairs
+            self.restored_pairs = self.stats.total
 
     @staticmethod
     def _measurements(rows) -> list[Measurement]:

@@ -120,6 +120,7 @@ def test_a_restart_on_a_stale_state_file_detects_the_re_mount():
     drive = Drive(cal, seed=4)
     drive.pairs(160)
     stale = cal.state()
+    stale_pairs = cal.stats.total
     again = Calibrator(defaults())
     again.restore(stale)
     drive.cal = again
@@ -137,6 +138,15 @@ def test_a_restart_on_a_stale_state_file_detects_the_re_mount():
     drive.cal = same
     drive.pairs(120)
     assert same.changes == []
+    # a recording played again after the re-mount brings the stamps the restored pairs had: the
+    # restored pairs stay in the old segment all the same, the new one holds only the new pairs
+    replay = Calibrator(defaults())
+    replay.restore(stale)
+    drive.cal, drive.k = replay, 0
+    drive.pairs(120, NEW)
+    assert [c["cause"] for c in replay.changes] == ["restored"], replay.change_records()
+    assert replay.segments[0].summary["pairs_total"] == stale_pairs and replay.stats.total == 120
+    assert _near(replay.stats.estimate, NEW) and replay.changes[0]["start"] == 100.0
 
 
 def test_the_operator_starts_a_new_segment_in_a_stopped_nodes_state_file(tmp_path, capsys):
