@@ -36,6 +36,7 @@ still being found: the estimate simply converging is not a change. No BLAS kerne
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field, fields
 
@@ -66,6 +67,8 @@ class ChangeConfig:
     hold: float = 0.25  # the reference fit is held once the statistic passes this share of the threshold
     confirm_pairs: int = 40  # accepted pairs after an alarm that confirm it (or undo it: :class:`Confirmation`)
     confirm: float = 4.0  # their statistic against the estimate before the alarm below which it is undone
+    moving: float = 0.5  # m/s: a pair slower (and turning under STILL_YAW_RATE) is not tested: standing still,
+    # the radar sees one scene again and again, and its registrations are one measurement, not many
 
     @classmethod
     def from_params(cls, params: dict) -> "ChangeConfig":
@@ -115,6 +118,17 @@ class Change:
     pairs: int
 
 
+#: rad/s: a pair turning slower than this, and slower than :attr:`ChangeConfig.moving`, stands still
+STILL_YAW_RATE = 0.05
+
+
+def standing(row: np.ndarray, config: ChangeConfig) -> bool:
+    """Whether a pair's ego-motion (``row``'s vx, vy m/s and wz rad/s; unknown: moving) is standing
+    still: its scene is the last pair's again, and it is no new evidence for or against a change."""
+    v = np.asarray(row[3:6], float)
+    return bool(np.all(np.isfinite(v)) and math.hypot(v[0], v[1]) < config.moving and abs(v[2]) < STILL_YAW_RATE)
+
+
 @dataclass
 class Confirmation:
     """After an alarm: do the pairs that come after it still disagree with the estimate before it?
@@ -139,7 +153,8 @@ class Confirmation:
         c = self.config
         row = np.asarray(row, float)
         s = np.asarray(self.fit.scale, float)
-        if not accepted or stamp <= self.after or not (np.all(np.isfinite(row[:3])) and np.all(s > 0)):
+        if not accepted or stamp <= self.after or not (np.all(np.isfinite(row[:3])) and np.all(s > 0)) \
+                or standing(row, c):
             return None
         r = row[:3] - predict(self.fit.theta, row[None])[0]
         r[2] = float(wrap(r[2]))
@@ -164,6 +179,9 @@ class ChangeDetector:
     def __post_init__(self):
         self.peak = np.zeros(3)  # the largest GLR statistic per axis, over every segment
         self.peak_rejected = 0.0  # the largest of the Bernoulli CUSUM
+        # whether the reference is known well enough to test (the calibration sets it when a segment's
+        # estimate first converges, :meth:`arm` too); the statistics stay at 0 until then
+        self.ready = True
         self.reset()
 
     def reset(self) -> None:
@@ -190,9 +208,15 @@ class ChangeDetector:
         self.reference = None  # the fit the residuals are against
 
     def arm(self) -> None:
-        """Test from the next pair on, without waiting for ``start_pairs`` (a restored estimate: the
-        first pairs after a restart test it)."""
+        """Test from the next pair on, without waiting for ``start_pairs`` or :attr:`ready` (a restored
+        estimate: the first pairs after a restart test it)."""
         self.accepted = max(self.accepted, int(self.config.start_pairs))
+        self.ready = True
+
+    @property
+    def testing(self) -> bool:
+        """Whether the next pair is tested (:attr:`ready`, and ``start_pairs`` accepted pairs seen)."""
+        return self.ready and self.accepted >= self.config.start_pairs
 
     def level(self) -> float:
         """The largest statistic now as a share of its threshold (an alarm above 1)."""
@@ -207,10 +231,10 @@ class ChangeDetector:
         ``hold`` of the threshold, held from there on, so the pairs of a change do not pull what they
         are tested against. Returns a :class:`Change` when the test alarms, else None."""
         c = self.config
-        testing = self.accepted >= c.start_pairs and fit is not None
+        testing = self.testing and fit is not None
         if accepted:
             self.accepted += 1
-        if not testing:
+        if not testing or standing(row, c):
             return None
         if self.reference is None or float(self.statistic.max()) < c.hold * c.threshold:
             self.reference = fit

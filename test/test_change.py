@@ -13,10 +13,11 @@ WHITE = ChangeConfig(long_run=1.0)  # residuals believed independent
 NEVER = ChangeConfig(long_run=1.0, threshold=1e9)  # to see the long-run variance the pairs give
 
 
-def _row(xyz):
-    """A pair at rest (no twist, compensated with 0 s): its registration is the prediction plus ``xyz``."""
+def _row(xyz, speed=10.0):
+    """A pair driving straight at ``speed`` m/s (compensated with the fit's 0 s, so the motion moves
+    no prediction): its registration is the prediction plus ``xyz``."""
     x, y, yaw = FIT.theta[:3] + xyz
-    return np.array([x, y, yaw, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    return np.array([x, y, yaw, speed, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 
 
 def _run(residuals, accepted=None, config=ChangeConfig()):
@@ -166,3 +167,17 @@ def test_parameters_name_the_settings():
     c = ChangeConfig.from_params({"change.threshold": 30, "change.start_pairs": 10, "change.window": 80})
     assert (c.threshold, c.start_pairs, c.window, c.clip) == (30.0, 10, 80, ChangeConfig().clip)
     assert isinstance(c.window, int) and isinstance(c.threshold, float)
+
+
+def test_pairs_standing_still_are_not_tested():
+    """A vehicle standing still registers one scene again and again: one measurement, however many
+    pairs. Its pairs are not tested; the same step while driving is an alarm."""
+    rng = np.random.default_rng(9)
+    det = ChangeDetector(ChangeConfig())
+    for i in range(60):
+        assert det.update(i * 0.25, _row(rng.standard_normal(3) * SCALE), FIT, True) is None
+    for i in range(60, 160):  # 25 s at a red light, its scene 2 scatters off along the track
+        assert det.update(i * 0.25, _row(np.array([2.0, 0.0, 0.0]) * SCALE, speed=0.1), FIT, True) is None
+    assert det.statistic.max() < 5.0
+    alarms = [det.update(i * 0.25, _row(np.array([2.0, 0.0, 0.0]) * SCALE), FIT, True) for i in range(160, 260)]
+    assert any(a is not None and a.axis == "x" for a in alarms)

@@ -22,8 +22,8 @@ class Drive:
     """Registrations as a calibration takes them: 4 pairs a second, noise of 1 cm and 0.03 deg, the
     speed varying (so the time offset is told apart) and the radar's mounting given per pair."""
 
-    def __init__(self, cal: Calibrator, seed: int = 0):
-        self.cal, self.rng, self.k = cal, np.random.default_rng(seed), 0
+    def __init__(self, cal: Calibrator, seed: int = 0, noise: float = 0.01):
+        self.cal, self.rng, self.k, self.noise = cal, np.random.default_rng(seed), 0, noise
 
     def stamp(self) -> float:
         return 100.0 + 0.25 * self.k
@@ -36,7 +36,7 @@ class Drive:
             pair = BevPair(self.stamp(), BLANK, BLANK, self.stamp(), self.stamp(), "imu+odometry",
                            radar_deskewed=deskewed, lidar_twist=np.array([-speed, 0.0, 0.1 * np.sin(k)]))
             x = mount[0] + (0.0 if deskewed else 1.4)  # a raw sweep lags behind until the mounting is known
-            cal.take(pair, x + 0.01 * self.rng.normal(), mount[1] + 0.01 * self.rng.normal(),
+            cal.take(pair, x + self.noise * self.rng.normal(), mount[1] + 0.01 * self.rng.normal(),
                      mount[2] + math.radians(0.03) * self.rng.normal(), score)
             self.k += 1
 
@@ -83,6 +83,24 @@ def test_no_change_no_segment_an_outlier_pair_and_a_stretch_of_bad_scenes_includ
     drive.pairs(120)
     assert cal.changes == [] and cal.result()["segments"][0]["ended_by"] == ""
     assert _near(cal.stats.estimate, OLD)
+
+
+def test_a_segment_is_tested_once_its_estimate_has_converged():
+    """Before, a step is not told from the estimate still being found: the watch waits for it."""
+    cal = Calibrator(defaults())
+    drive = Drive(cal, seed=6, noise=0.04)  # 4 cm a pair along the track: converging takes 50 pairs
+    drive.pairs(52)
+    assert cal.stats.used > cal.detector.config.start_pairs and not cal.stats.summary()["converged"]
+    w = cal.watch_record()
+    assert not w["testing"] and w["converged_at"] is None and cal.detector.statistic.max() == 0.0
+    for _ in range(100):
+        drive.pairs(1)
+        if cal.stats.summary()["converged"]:
+            break
+    w = cal.watch_record()
+    assert w["testing"] and w["converged_at"] == drive.stamp() - 0.25
+    drive.pairs(40)
+    assert cal.detector.statistic.max() > 0.0 and not cal.changes
 
 
 def test_a_re_mount_beyond_the_search_bootstraps_again():
