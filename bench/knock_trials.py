@@ -2,7 +2,7 @@
 ``calibrate`` does; is the change detected, how late, and does the new segment find the new truth?
 
     .venv/bin/python bench/knock_trials.py [--kinds NAME ...] [--seeds 61 62 ...] [--knocks 16 22]
-        [--after 16] [--drives SPEC ...] [--jobs 2] [--results trials.jsonl] [--out table.md] [--cut]
+        [--after 16] [--drives SPEC ...] [--dump DIR] [--jobs 2] [--results trials.jsonl] [--out table.md] [--cut]
 
 Each trial is ``sim:SCENE:SEED:KNOCK+AFTER:mulran:speed=V[:radar_latency=0.04]`` with the kind's
 ``mount_change=KNOCK,DX,DY,DYAW`` (the radar's mount on base_link, m and deg) or
@@ -68,17 +68,18 @@ def trial(job: tuple) -> dict:
     from radar_lidar_calib.statistics import wrap
     from radar_lidar_calib.translate import make_translator
 
-    kind, seed, knock, after, cut = job
+    kind, seed, knock, after, cut, dump = job
     if kind == "none":
-        return null_drive(seed, after)
+        return null_drive(seed, after, dump=dump)
     if kind == "spec":
-        return null_drive(seed, after, spec=knock)
+        return null_drive(seed, after, spec=knock, dump=dump)
     spec = spec_of(kind, seed, knock, after)
     sim = Simulation(SimConfig.from_spec(spec))
     params = {**defaults(), **sim.parameters()}
     t_max = float(params["pairing.t_max"])
     translator = make_translator("none", BevGrid.from_params(params))
     r, _ = run_configuration(list(_samples(sim, t_max)), params, translator, "mi")
+    _dump(dump, spec, r)
     truth_change = sim.changes()[0]
     t_knock = truth_change["stamp"]
     after_changes = [c for c in r["changes"] if c["stamp"] >= t_knock]
@@ -96,6 +97,8 @@ def trial(job: tuple) -> dict:
            "change_point_error": None if first is None else first["start"] - t_knock,
            "axis": None if first is None else first["axis"], "cause": None if first is None else first["cause"],
            "segments": len(r["segments"]), "converged": bool(r["converged"]),
+           # a segment is tested once it has converged: was the first one tested at the knock?
+           "tested_at_knock": bool(r["changes"]) or (r["change_watch"].get("converged_at") or math.inf) <= t_knock,
            "error": err.tolist(), "se": se.tolist(), "time_offset_error": tau_err,
            "time_offset_std": r["time_offset_std"],
            "honest": (not r["converged"]) or bool(np.all(np.abs(err[:2]) < 0.05) and np.all(np.abs(err) <= 3 * se))}
@@ -108,7 +111,15 @@ def trial(job: tuple) -> dict:
     return out
 
 
-def null_drive(seed: int, duration: float, spec: str | None = None) -> dict:
+def _dump(dump, spec: str, result: dict) -> None:
+    """The result (its pairs too) as DIR/SPEC.json, for bench/change_detection.py to replay."""
+    if dump:
+        Path(dump).mkdir(parents=True, exist_ok=True)
+        (Path(dump) / (spec.replace(":", "_").replace("=", "-").replace(",", "_") + ".json")).write_text(
+            json.dumps(result, default=float))
+
+
+def null_drive(seed: int, duration: float, spec: str | None = None, dump=None) -> dict:
     """An unchanged drive (the scene, speed and latency by ``seed``, or ``spec``): its alarms, largest
     statistics and the estimate's error (honest as bench/honesty.py has it)."""
     from radar_lidar_calib.calibration_benchmark import run_configuration
@@ -119,6 +130,7 @@ def null_drive(seed: int, duration: float, spec: str | None = None) -> dict:
 
     from radar_lidar_calib.statistics import wrap
 
+    key = 0.0 if spec is None else spec  # how --results tells the drive
     if spec is None:
         scene = NULL_SCENES[seed % len(NULL_SCENES)]
         spec = f"sim:{scene}:{seed}:{duration:g}:{NULL_RIGS[seed % len(NULL_RIGS)]}:speed={SPEEDS[seed % 3]:g}"
@@ -128,6 +140,7 @@ def null_drive(seed: int, duration: float, spec: str | None = None) -> dict:
     params = {**defaults(), **sim.parameters()}
     r, _ = run_configuration(list(_samples(sim, float(params["pairing.t_max"]))), params,
                              make_translator("none", BevGrid.from_params(params)), "mi")
+    _dump(dump, spec, r)
     first = r["pairs"][0]["stamp"] if r["pairs"] else 0.0
     truth = sim.ground_truth(rate=1.0)
     err = np.array([r["x"], r["y"], r["yaw"]], float) - [truth["T_lidar_radar"][k] for k in ("x", "y", "yaw")]
@@ -135,7 +148,7 @@ def null_drive(seed: int, duration: float, spec: str | None = None) -> dict:
     se = np.array([r["standard_error"][k] for k in ("x", "y", "yaw")], float)
     honest = (not r["converged"]) or bool(np.all(np.abs(err[:2]) < 0.05) and np.all(np.abs(err) <= 3 * se)
                                           and abs(r["time_offset"] - truth["time_offset"]) <= 3 * r["time_offset_std"])
-    return {"kind": "none", "seed": seed, "knock": 0.0 if spec is None else spec, "after": duration, "spec": spec,
+    return {"kind": "none", "seed": seed, "knock": key, "after": duration, "spec": spec,
             "error": err.tolist(), "se": se.tolist(), "honest": honest,
             "time_offset_error": r["time_offset"] - truth["time_offset"],
             "alarms": [(c["stamp"] - first, c["axis"]) for c in r["changes"]], "watch": r["change_watch"],
@@ -163,9 +176,9 @@ def table(rows: list[dict]) -> str:
     rows = [r for r in rows if r["kind"] != "none"]
     if nulls:
         return null_table(nulls) + ("\n\n" + table(rows) if rows else "")
-    lines = ["| knock | trials | detected | delay median (s) | worst (s) | false alarms before it | axes "
-             "| new segment converged | honest | error median x, y (cm), yaw (deg) |",
-             "|---" * 10 + "|"]
+    lines = ["| knock | trials | tested at the knock | detected | delay median (s) | worst (s) | false alarms "
+             "before it | axes | new segment converged | honest | error median x, y (cm), yaw (deg) |",
+             "|---" * 11 + "|"]
     for kind in KINDS:
         rs = [r for r in rows if r["kind"] == kind]
         if not rs:
@@ -173,7 +186,8 @@ def table(rows: list[dict]) -> str:
         d = np.array([r["delay"] for r in rs if r["detected"]], float)
         err = np.array([r["error"] for r in rs], float)
         med = np.median(np.abs(err), axis=0)
-        lines.append(f"| {kind} | {len(rs)} | {len(d)} | {np.median(d) if len(d) else math.nan:.1f} "
+        lines.append(f"| {kind} | {len(rs)} | {sum(r.get('tested_at_knock', True) for r in rs)} | {len(d)} "
+                     f"| {np.median(d) if len(d) else math.nan:.1f} "
                      f"| {d.max() if len(d) else math.nan:.1f} | {sum(r['false_alarms'] for r in rs)} "
                      f"| {', '.join(sorted({r['axis'] for r in rs if r['axis']}))} "
                      f"| {sum(r['converged'] for r in rs)} | {sum(r['honest'] for r in rs)} "
@@ -197,6 +211,7 @@ def main(argv=None) -> int:
     ap.add_argument("--after", type=float, default=16.0, help="s of driving after the knock")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--cut", action="store_true")
+    ap.add_argument("--dump", type=Path, help="write each trial's result (with its pairs) into this folder")
     ap.add_argument("--drives", nargs="+", default=[], metavar="SPEC",
                     help="unchanged drives of these specs too (as kind none: e.g. the honesty drives)")
     ap.add_argument("--results", type=Path, default=Path("knock_trials.jsonl"))
@@ -204,9 +219,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     done = [json.loads(line) for line in args.results.read_text().splitlines()] if args.results.exists() else []
     have = {(r["kind"], r["seed"], r["knock"], r["after"]) for r in done}
-    jobs = [(k, s, 0.0 if k == "none" else t, args.after, args.cut) for k in args.kinds for s in args.seeds
+    jobs = [(k, s, 0.0 if k == "none" else t, args.after, args.cut, args.dump) for k in args.kinds for s in args.seeds
             for t in (args.knocks if k != "none" else [0.0]) if (k, s, 0.0 if k == "none" else t, args.after) not in have]
-    jobs += [("spec", 0, d, args.after, False) for d in args.drives if ("none", 0, d, args.after) not in have]
+    jobs += [("spec", 0, d, args.after, False, args.dump) for d in args.drives if ("none", 0, d, args.after) not in have]
     with Pool(args.jobs) as pool, args.results.open("a") as f:
         for r in pool.imap_unordered(trial, jobs):
             f.write(json.dumps(r) + "\n")

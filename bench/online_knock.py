@@ -15,7 +15,9 @@ parameters, a state file):
    again on that file. It prints when the disagreement was detected (s of driving from the first
    radar sweep) and what ~/extrinsic carried meanwhile.
 
-Times are wall-clock seconds from the playback's start, which at rate 1 is the bag's data time.
+Times are seconds of data time from the drive's start: wall-clock time, placed on the bag's clock by
+the first IMU sample heard (at rate 1 the two run alike). ``~/estimate`` and ``~/extrinsic`` are
+placed between the two mountings (0 the old one, 1 the new one): between 0.2 and 0.8 is a blend.
 """
 from __future__ import annotations
 
@@ -29,6 +31,8 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from memory_common import stop_processes  # noqa: E402 (bench/, the script's folder)
@@ -53,6 +57,13 @@ class Watcher:
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.node.create_subscription(DiagnosticStatus, f"/{CALIBRATION}/calibration_state", self.on_state, latched)
         self.node.create_subscription(TransformStamped, f"/{CALIBRATION}/extrinsic", self.on_extrinsic, latched)
+        from geometry_msgs.msg import PoseWithCovarianceStamped
+
+        self.node.create_subscription(PoseWithCovarianceStamped, f"/{CALIBRATION}/estimate", self.on_estimate, latched)
+        from rclpy.qos import qos_profile_sensor_data
+        from sensor_msgs.msg import Imu
+
+        self.node.create_subscription(Imu, "/imu/data", self.on_imu, qos_profile_sensor_data)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, 50)
         self.reset()
         self.running = True
@@ -60,7 +71,22 @@ class Watcher:
         self.thread.start()
 
     def reset(self):
-        self.states, self.extrinsics, self.levels, self.last = [], [], [], {}
+        self.states, self.extrinsics, self.levels, self.last, self.estimates = [], [], [], {}, []
+        self.first_imu = None  # (wall time, header stamp s) of the first IMU sample the bag played
+
+    def on_imu(self, msg):
+        if self.first_imu is None:
+            self.first_imu = (time.monotonic(), msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+
+    def t0(self, start_time: float) -> float:
+        """The wall time at which the bag's data time was ``start_time`` (s, the drive's start)."""
+        wall, stamp = self.first_imu
+        return wall - (stamp - start_time)
+
+    def on_estimate(self, msg):
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        self.estimates.append((time.monotonic(), p.x, p.y, math.atan2(2 * (q.w * q.z + q.x * q.y),
+                                                                       1 - 2 * (q.y * q.y + q.z * q.z))))
 
     def spin(self):
         while self.running and self.rclpy.ok():
@@ -98,8 +124,9 @@ def simulate(out: Path, seed: int, duration: float, change: tuple | None):
     return read_ground_truth(out / "ground_truth.yaml")
 
 
-def play(rec: Path, state: Path, watcher: Watcher, logs: Path, name: str) -> float:
-    """The chain on ``rec`` at rate 1 with ``state`` as its state file; the wall time the playback began."""
+def play(rec: Path, state: Path, watcher: Watcher, logs: Path, name: str, start_time: float) -> float:
+    """The chain on ``rec`` at rate 1 with ``state`` as its state file; the wall time at which the data
+    time was ``start_time`` (the drive's start, by the first IMU sample heard)."""
     args = ["--ros-args", "--params-file", str(rec / "params.yaml"), "-p", f"node.state_file:={state}"]
     files = {n: open(logs / f"{name}_{n}.log", "w") for n in CHAIN}
     procs = {n: subprocess.Popen([str(BIN / n), *args], stdout=files[n], stderr=subprocess.STDOUT,
@@ -110,7 +137,6 @@ def play(rec: Path, state: Path, watcher: Watcher, logs: Path, name: str) -> flo
             time.sleep(0.2)
         time.sleep(2.0)  # the registration workers start
         watcher.reset()
-        t0 = time.monotonic()
         subprocess.run([str(BIN / "bag_player"), str(rec / "bag"), "--wait-for-subscribers", "10", "--quiet"],
                        check=True, timeout=600, capture_output=True)
         time.sleep(3.0)
@@ -118,7 +144,16 @@ def play(rec: Path, state: Path, watcher: Watcher, logs: Path, name: str) -> flo
         stop_processes(procs.values())  # SIGINT: the state is saved
         for f in files.values():
             f.close()
-    return t0
+    return watcher.t0(start_time)
+
+
+def along(e, before, after) -> float:
+    """Where a published (x, y, yaw) lies from the mounting before (0) to the one after (1): its
+    projection on the step, x and y in cm and yaw in units of 0.1 deg alike."""
+    scale = np.array([100.0, 100.0, math.degrees(1.0) * 10])
+    step = np.array([after[0] - before[0], after[1] - before[1], math.remainder(after[2] - before[2], 2 * math.pi)])
+    off = np.array([e[0] - before[0], e[1] - before[1], math.remainder(e[2] - before[2], 2 * math.pi)])
+    return float(np.dot(off * scale, step * scale) / np.dot(step * scale, step * scale))
 
 
 def planar_distance(e, mount) -> str:
@@ -133,19 +168,24 @@ def report(title: str, watcher: Watcher, t0: float, before, after, t_change: flo
         print(f"- {t - t0:7.2f} s  ~/calibration_state: {state}")
     for t, level, segment, message in watcher.levels:
         print(f"- {t - t0:7.2f} s  /diagnostics level {level}, segment {segment}: {message}")
-    blends = 0
     for t, *e in watcher.extrinsics:
         d_old, d_new = planar_distance((t, *e), before), planar_distance((t, *e), after)
-        near_old = abs(e[0] - before[0]) < 0.03 and abs(math.remainder(e[2] - before[2], 2 * math.pi)) < math.radians(0.15)
-        near_new = abs(e[0] - after[0]) < 0.03 and abs(math.remainder(e[2] - after[2], 2 * math.pi)) < math.radians(0.15)
-        blends += not (near_old or near_new)
-        print(f"- {t - t0:7.2f} s  ~/extrinsic: from the old mounting {d_old}; from the new {d_new}")
+        print(f"- {t - t0:7.2f} s  ~/extrinsic: from the old mounting {d_old}; from the new {d_new}; "
+              f"{along(e, before, after):.2f} of the way")
     error = [t - t0 for t, level, _, _ in watcher.levels if level == 2]
     pending = [t - t0 for t, s in watcher.states if s == "change_pending"]
+    # a blend: between 0.2 and 0.8 of the way from the old mounting to the new one
+    blend = lambda items: sum(0.2 < along(e, before, after) < 0.8 for _, *e in items)  # noqa: E731
+    detected = error[0] + t0 if error else math.inf
+    estimates_after = [e for e in watcher.estimates if e[0] > detected]
     out = {"error_after_change_s": (error[0] - t_change) if error else None,
            "pending_after_change_s": (pending[0] - t_change) if pending else None,
-           "extrinsics": len(watcher.extrinsics), "neither_mounting": blends,
-           "final_state": watcher.states[-1][1] if watcher.states else None}
+           "extrinsics": len(watcher.extrinsics), "extrinsics_blended": blend(watcher.extrinsics),
+           "estimates_after_detection": len(estimates_after), "estimates_blended": blend(estimates_after),
+           "estimates_blended_from_the_change_to_its_detection": blend(
+               [e for e in watcher.estimates if t0 + t_change < e[0] <= detected]),
+           "final_state": watcher.states[-1][1] if watcher.states else None,
+           "final_extrinsic_from_new": planar_distance(watcher.extrinsics[-1], after) if watcher.extrinsics else None}
     print(f"\n{json.dumps(out)}")
     return out
 
@@ -169,7 +209,7 @@ def main() -> int:
         truth = simulate(out / "knock", args.seed, args.duration, (args.knock, *KNOCK))
         state = out / "knock_state.yaml"
         state.unlink(missing_ok=True)
-        t0 = play(out / "knock", state, watcher, out, "knock")
+        t0 = play(out / "knock", state, watcher, out, "knock", truth.doc["start_time"])
         c = truth.doc["changes"][0]
         results["knock"] = report("A knock while driving", watcher, t0, truth.planar,
                                   truth.planar_at(c["stamp"]), c["stamp"] - truth.doc["start_time"])
@@ -177,9 +217,9 @@ def main() -> int:
         state = out / "stale_state.yaml"
         state.unlink(missing_ok=True)
         first = simulate(out / "before", args.seed + 1, 40.0, None)
-        play(out / "before", state, watcher, out, "before")
+        play(out / "before", state, watcher, out, "before", first.doc["start_time"])
         moved = simulate(out / "moved", args.seed + 2, 40.0, (0.1, *KNOCK))
-        t0 = play(out / "moved", state, watcher, out, "moved")
+        t0 = play(out / "moved", state, watcher, out, "moved", moved.doc["start_time"])
         c = moved.doc["changes"][0]
         results["stale"] = report("A restart on a stale state file", watcher, t0, first.planar,
                                   moved.planar_at(c["stamp"]), c["stamp"] - moved.doc["start_time"])
