@@ -68,9 +68,12 @@ def replay(ms: list[Measurement], config: ChangeConfig):
     """(the first alarm or None, the detector) after feeding ``ms`` through fresh statistics."""
     stats = RunningStatistics(statistics_config(defaults()))
     det = ChangeDetector(config)
+    limits = config.known * np.asarray(stats.config.converge_se, float)
     for m in ms:
         fit = stats._fit
         m = stats.add(m)
+        se = np.asarray(stats.summary()["standard_error"], float)  # as the calibration sets it
+        det.ready = bool(np.all(np.isfinite(se)) and np.all(se <= limits))
         change = det.update(m.stamp, stats._row(m), fit, m.accepted)
         if change is not None:
             return change, det

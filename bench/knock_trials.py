@@ -97,8 +97,8 @@ def trial(job: tuple) -> dict:
            "change_point_error": None if first is None else first["start"] - t_knock,
            "axis": None if first is None else first["axis"], "cause": None if first is None else first["cause"],
            "segments": len(r["segments"]), "converged": bool(r["converged"]),
-           # a segment is tested once it has converged: was the first one tested at the knock?
-           "tested_at_knock": bool(r["changes"]) or (r["change_watch"].get("converged_at") or math.inf) <= t_knock,
+           # a pair is tested once the estimate is known (change.known): was the first segment tested by the knock?
+           "tested_at_knock": bool(r["changes"]) or (r["change_watch"].get("tested_since") or math.inf) <= t_knock,
            "error": err.tolist(), "se": se.tolist(), "time_offset_error": tau_err,
            "time_offset_std": r["time_offset_std"],
            "honest": (not r["converged"]) or bool(np.all(np.abs(err[:2]) < 0.05) and np.all(np.abs(err) <= 3 * se))}

@@ -80,6 +80,7 @@
       lag_behind: 40             # the newest pairs left out of that variance
       long_run: 9.0              # long-run variance factor assumed, and the least believed
       hold: 0.25                 # share of the threshold past which the reference is held (nothing accepted)
+      known: 1.5                 # tested while the standard errors are within 1.5 times the convergence limits
       moving: 0.5                # m/s: slower pairs (standing still: one scene again and again) are not tested
       confirm_pairs: 40          # accepted pairs after an alarm that confirm it or undo it
       confirm: 4.0               # their statistic against the old estimate below which the alarm is undone

@@ -67,6 +67,8 @@ class ChangeConfig:
     hold: float = 0.25  # the reference fit is held once the statistic passes this share of the threshold
     confirm_pairs: int = 40  # accepted pairs after an alarm that confirm it (or undo it: :class:`Confirmation`)
     confirm: float = 4.0  # their statistic against the estimate before the alarm below which it is undone
+    known: float = 1.5  # a pair is tested while the estimate's standard errors are within this many times the
+    # convergence limits (``ready``; or the reference is held): before, the estimate is still being found
     moving: float = 0.5  # m/s: a pair slower (and turning under STILL_YAW_RATE) is not tested: standing still,
     # the radar sees one scene again and again, and its registrations are one measurement, not many
 
@@ -179,8 +181,8 @@ class ChangeDetector:
     def __post_init__(self):
         self.peak = np.zeros(3)  # the largest GLR statistic per axis, over every segment
         self.peak_rejected = 0.0  # the largest of the Bernoulli CUSUM
-        # whether the reference is known well enough to test (the calibration sets it when a segment's
-        # estimate first converges, :meth:`arm` too); the statistics stay at 0 until then
+        # whether the reference is known well enough to test the next pair against (the calibration
+        # sets it before each pair, by :attr:`ChangeConfig.known`); a held reference is tested regardless
         self.ready = True
         self.reset()
 
@@ -206,17 +208,22 @@ class ChangeDetector:
         self._pairs = np.zeros(max(int(c.lags), 1))  # how many products each holds
         self.factor = np.full(3, float(c.long_run))  # the long-run variance factor per axis
         self.reference = None  # the fit the residuals are against
+        self.armed = False  # tested whatever ``ready`` says (:meth:`arm`)
+        self.first_tested = None  # s: the stamp of the first pair tested since the reset
 
     def arm(self) -> None:
         """Test from the next pair on, without waiting for ``start_pairs`` or :attr:`ready` (a restored
         estimate: the first pairs after a restart test it)."""
         self.accepted = max(self.accepted, int(self.config.start_pairs))
-        self.ready = True
+        self.armed = True
 
     @property
     def testing(self) -> bool:
-        """Whether the next pair is tested (:attr:`ready`, and ``start_pairs`` accepted pairs seen)."""
-        return self.ready and self.accepted >= self.config.start_pairs
+        """Whether the next pair is tested: ``start_pairs`` accepted pairs seen, and the reference known
+        (:attr:`ready`), held (a change building) or :meth:`arm` ed."""
+        c = self.config
+        held = self.reference is not None and float(self.statistic.max()) >= c.hold * c.threshold
+        return (self.ready or self.armed or held) and self.accepted >= c.start_pairs
 
     def level(self) -> float:
         """The largest statistic now as a share of its threshold (an alarm above 1)."""
@@ -236,6 +243,8 @@ class ChangeDetector:
             self.accepted += 1
         if not testing or standing(row, c):
             return None
+        if self.first_tested is None:
+            self.first_tested = float(stamp)
         if self.reference is None or float(self.statistic.max()) < c.hold * c.threshold:
             self.reference = fit
         row = np.asarray(row, float)

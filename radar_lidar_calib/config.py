@@ -133,6 +133,8 @@ PARAMETERS = {p.name: p for p in [
     _p("change.hold", 0.25, "share of the threshold past which the estimate tested against is held (and no "
        "converged estimate is published as accepted)", range=(0.0, 1.0)),
     _p("change.confirm_pairs", 40, "accepted pairs after an alarm that confirm it or undo it", range=(1, 10000)),
+    _p("change.known", 1.5, "a pair is tested while the estimate's standard errors are within this many times "
+       "the convergence limits (before, a step is not told from the estimate still being found)", range=(0.1, 1e6)),
     _p("change.moving", 0.5, "m/s: pairs slower than this and turning under 0.05 rad/s (standing still: one scene "
        "seen again and again) are not tested", range=(0.0, 100.0)),
     _p("change.confirm", 4.0, "their statistic (chi-square units, per axis) against the estimate before the "

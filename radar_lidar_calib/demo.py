@@ -99,7 +99,7 @@ def run_calibration_demo(out: Path, scene: str = "street_canyon", seed: int = 7,
             yield f"plot: {path}"
 
 
-def run_online_demo(out: Path, seed: int = 7, duration: float = 34.0, knock: float = 17.0,
+def run_online_demo(out: Path, seed: int = 7, duration: float = 50.0, knock: float = 32.0,
                     change=(0.10, -0.05, 1.5)):
     """The online story: a drive whose radar mount is knocked mid-drive (``change``: dx, dy m and
     dyaw deg on base_link, at ``knock`` s) simulated into ``out/knock``, calibrated with the raw radar:

@@ -245,8 +245,6 @@ class Calibrator:
         # the watch for a change of the mounting or time offset (:mod:`.change`, :mod:`.segments`)
         self.watch = bool(params.get("change.enabled", True))
         self.detector = ChangeDetector(ChangeConfig.from_params(params))
-        self.detector.ready = False  # a segment is tested once its estimate has converged
-        self.converged_at = None  # s: the stamp the current segment first converged at (tested from then)
         self.segments: list[Segment] = []  # the closed ones, oldest first
         self.changes: list[dict] = []  # the change that closed each (stamp, start, cause, axis, step)
         self.checking_restored = 0  # accepted pairs after a restart still testing the restored estimate
@@ -345,9 +343,8 @@ class Calibrator:
         else:
             fit = self.stats.fit
             self.stats.add(m)
-            if self.watch and not self.detector.ready and m.accepted and self.stats.summary()["converged"]:
-                self.detector.ready = True  # before, a change is not told from the estimate still being found
-                self.converged_at = float(m.stamp)
+            if self.watch:  # before the estimate is known, a step is not told from it still being found
+                self.detector.ready = self._known()
             change = self.detector.update(m.stamp, self.stats.row(m), fit, m.accepted) if self.watch else None
             if self.checking_restored and m.accepted:
                 self.checking_restored -= 1
@@ -396,7 +393,6 @@ class Calibrator:
         estimate = old.estimate
         self.stats = RunningStatistics(self.stats.config)
         self.detector.reset()
-        self.detector.ready, self.converged_at = False, None  # the new segment: once it has converged
         self.checking_restored = 0
         self.confirming = Confirmation(old.fit, float(stamp), self.detector.config) \
             if cause != "operator" and old.fit is not None else None
@@ -426,7 +422,6 @@ class Calibrator:
         self.confirming = None
         self.detector.reset()
         self.detector.arm()  # the merged estimate is tested from the next pair on
-        self.converged_at = float(stamp)
 
     def new_segment(self, stamp: float | None = None) -> dict:
         """The operator's "I re-mounted the radar": every pair so far closes a segment, and the next
@@ -442,6 +437,13 @@ class Calibrator:
         table = self.stats.table()
         return float(table[0, 0]) if len(table) else None
 
+    def _known(self) -> bool:
+        """Whether the segment's estimate is known well enough to test a pair against: its standard
+        errors within :attr:`~.change.ChangeConfig.known` times the convergence limits."""
+        se = np.asarray(self.stats.summary()["standard_error"], float)
+        limits = self.detector.config.known * np.asarray(self.stats.config.converge_se, float)
+        return bool(np.all(np.isfinite(se)) and np.all(se <= limits))
+
     def change_building(self) -> bool:
         """Whether the watch sees a change building (its statistic past the share of the threshold
         where it holds its reference): a converged estimate is not published as accepted meanwhile."""
@@ -453,7 +455,7 @@ class Calibrator:
         return {"enabled": self.watch, "threshold": c.threshold, "rejected_threshold": c.rejected_threshold,
                 "alarms": self.alarms, "undone": [dict(u) for u in self.undone],
                 "confirming": self.confirming is not None, "testing": bool(self.watch and self.detector.testing),
-                "converged_at": self.converged_at,
+                "tested_since": self.detector.first_tested,
                 "peak": dict(zip(("x", "y", "yaw"), (float(v) / c.threshold for v in d.peak))),
                 "peak_rejected": float(d.peak_rejected) / c.rejected_threshold, "level": d.level()}
 
@@ -604,7 +606,6 @@ class Calibrator:
         self.alarms = int(watch.get("alarms", len(state.get("changes") or [])))
         if self.stats.used and self.watch:  # the first pairs after the start test the restored estimate
             self.detector.arm()
-            self.converged_at = self.stats.last_stamp
             self.checking_restored = self.detector.config.start_pairs
             self.restored_pairs = self.stats.total
 

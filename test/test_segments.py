@@ -85,22 +85,21 @@ def test_no_change_no_segment_an_outlier_pair_and_a_stretch_of_bad_scenes_includ
     assert _near(cal.stats.estimate, OLD)
 
 
-def test_a_segment_is_tested_once_its_estimate_has_converged():
-    """Before, a step is not told from the estimate still being found: the watch waits for it."""
+def test_a_pair_is_tested_only_while_the_estimate_is_known():
+    """Registrations 20 cm apart along the track (a feature-poor road) leave the estimate 8 cm
+    uncertain for good: nothing is tested against it, so no stretch of them is a change. A street's
+    1 cm are tested after the start pairs."""
     cal = Calibrator(defaults())
-    drive = Drive(cal, seed=6, noise=0.04)  # 4 cm a pair along the track: converging takes 50 pairs
-    drive.pairs(52)
-    assert cal.stats.used > cal.detector.config.start_pairs and not cal.stats.summary()["converged"]
+    drive = Drive(cal, seed=6, noise=0.2)
+    drive.pairs(150)
+    drive.pairs(40, (OLD[0] + 0.3, OLD[1], OLD[2]))  # 1.5 scatters along the track
     w = cal.watch_record()
-    assert not w["testing"] and w["converged_at"] is None and cal.detector.statistic.max() == 0.0
-    for _ in range(100):
-        drive.pairs(1)
-        if cal.stats.summary()["converged"]:
-            break
-    w = cal.watch_record()
-    assert w["testing"] and w["converged_at"] == drive.stamp() - 0.25
-    drive.pairs(40)
-    assert cal.detector.statistic.max() > 0.0 and not cal.changes
+    assert cal.stats.used > 150 and not w["testing"] and w["tested_since"] is None
+    assert cal.detector.statistic.max() == 0.0 and not cal.changes
+    known = Calibrator(defaults())
+    drive = Drive(known, seed=6)
+    drive.pairs(60)
+    assert known.watch_record()["testing"] and known.watch_record()["tested_since"] is not None
 
 
 def test_a_re_mount_beyond_the_search_bootstraps_again():
