@@ -118,6 +118,10 @@ def calibration_values(cal, bev_front, decode, publication) -> dict:
         "publish": publication.policy,
         # the watch for a change, and the segments so far (the current one is the last)
         "segment": len(cal.segments), "change_level": cal.detector.level() if cal.watch else 0.0,
+        "change_watch": ("off" if not cal.watch else "testing" if cal.detector.testing else
+                         f"waiting for {cal.detector.config.start_pairs} accepted pairs"
+                         if cal.detector.accepted < cal.detector.config.start_pairs else
+                         "waiting: the estimate is not known well enough to test a pair against"),
     }
     for i, seg in enumerate(cal.segment_records(s)[:-1]):
         values[f"segment {i}"] = (f"{seg['start']:.2f}-{seg['end']:.2f} s: x {seg['x']:.4f} m, y {seg['y']:.4f} m, "
