@@ -482,6 +482,18 @@ class Calibrator:
         """'' while the translator fits; else the line that says it does not (:func:`.guard.misfit_advice`)."""
         return misfit_advice(self.fallbacks["fallbacks"], self.fallbacks["guarded"])
 
+    def summary(self) -> dict:
+        """The current segment's :meth:`~.statistics.RunningStatistics.summary`, not converged while
+        the watch sees a change building (:meth:`change_building`: its newest pairs disagree with the
+        estimate, and more pairs tell whether the mounting moved)."""
+        s = self.stats.summary()
+        if s["converged"] and self.change_building():
+            level = self.detector.level()
+            s = {**s, "converged": False, "advice": f"the newest pairs disagree with the estimate (the watch for a "
+                 f"change at {level:.0%} of its threshold): more pairs tell whether the radar's mounting or time "
+                 "offset changed"}
+        return s
+
     def advice(self, summary: dict) -> str:
         """What the data could not tell (the statistics' ``summary``), after the translator's misfit."""
         boot = "" if self.bootstrap is None else self.bootstrap.advice()
@@ -623,7 +635,7 @@ class Calibrator:
         keeps them in :meth:`state` instead)."""
         from .publication import FixedParts
 
-        s = self.stats.summary()
+        s = self.summary()
         est = s["estimate"]
         fixed = FixedParts.from_params(self.params)
         return {
