@@ -483,16 +483,9 @@ class Calibrator:
         return misfit_advice(self.fallbacks["fallbacks"], self.fallbacks["guarded"])
 
     def summary(self) -> dict:
-        """The current segment's :meth:`~.statistics.RunningStatistics.summary`, not converged while
-        the watch sees a change building (:meth:`change_building`: its newest pairs disagree with the
-        estimate, and more pairs tell whether the mounting moved)."""
-        s = self.stats.summary()
-        if s["converged"] and self.change_building():
-            level = self.detector.level()
-            s = {**s, "converged": False, "advice": f"the newest pairs disagree with the estimate (the watch for a "
-                 f"change at {level:.0%} of its threshold): more pairs tell whether the radar's mounting or time "
-                 "offset changed"}
-        return s
+        """The current segment's :meth:`~.statistics.RunningStatistics.summary` (the result, /diagnostics
+        and the node's publication read it here)."""
+        return self.stats.summary()
 
     def advice(self, summary: dict) -> str:
         """What the data could not tell (the statistics' ``summary``), after the translator's misfit."""

@@ -32,7 +32,8 @@ from radar_lidar_calib.state_file import read_state
 cal = Calibrator(defaults())
 cal.restore(read_state(sys.argv[1]))
 result = cal.result(with_pairs=False)
-result["change_watch"].pop("level")
+for key in ("level", "testing", "tested_since"):
+    result["change_watch"].pop(key)
 print(json.dumps({**result, "mount": cal.frontend.estimate,
                   "bootstrap": None if cal.bootstrap is None else cal.bootstrap.table().tolist(),
                   "compensated": cal.frontend.time_offset}, default=float).replace("NaN", "null"))
@@ -41,7 +42,8 @@ print(json.dumps({**result, "mount": cal.frontend.estimate,
 
 def _snapshot(cal):
     result = cal.result(with_pairs=False)
-    result["change_watch"].pop("level")  # the watch's statistics start again (they test the restored estimate)
+    for key in ("level", "testing", "tested_since"):  # the watch starts again: it tests the restored estimate
+        result["change_watch"].pop(key)
     return json.loads(json.dumps({**result, "mount": cal.frontend.estimate,
                                   "bootstrap": None if cal.bootstrap is None else cal.bootstrap.table().tolist(),
                                   "compensated": cal.frontend.time_offset}, default=float).replace("NaN", "null"))

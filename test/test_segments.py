@@ -232,19 +232,3 @@ def test_an_alarm_the_pairs_after_it_do_not_confirm_is_undone_and_a_real_one_sta
     drive.pairs(80, NEW)
     assert len(cal.changes) == 1 and "confirmed" in cal.changes[0] and _near(cal.stats.estimate, NEW)
 
-
-def test_a_change_building_withholds_convergence():
-    """While the newest pairs disagree with the estimate (the watch past its hold, no alarm yet),
-    the calibration does not say converged: more pairs tell whether the mounting moved."""
-    cal = Calibrator(defaults())
-    drive = Drive(cal, seed=8)
-    drive.pairs(120)
-    assert cal.result()["converged"]
-    for _ in range(40):  # a small step: 3 scatters across the track
-        drive.pairs(1, (OLD[0], OLD[1] + 0.03, OLD[2]))
-        if cal.detector.level() >= 0.3 or cal.changes:
-            break
-    assert not cal.changes and cal.change_building()
-    r = cal.result()
-    assert not r["converged"] and "disagree with the estimate" in r["advice"], r["advice"]
-    assert cal.stats.summary()["converged"]  # the statistics alone would have said so
