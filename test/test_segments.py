@@ -112,6 +112,7 @@ def test_a_re_mount_beyond_the_search_bootstraps_again():
     r = cal.result()
     assert r["changes"] and r["changes"][0]["cause"] == "rejected", r["changes"]
     assert r["changes"][0]["stamp"] - knock <= 10.0
+    assert r["bootstrap_pairs"] == 2 * cal.rebootstrap_pairs  # the full bootstrap ran again
     assert _near((r["x"], r["y"], r["yaw"]), far) and r["converged"]
     assert _near((r["segments"][0]["x"], r["segments"][0]["y"], r["segments"][0]["yaw"]), OLD)
 
