@@ -98,7 +98,7 @@ def calibration_values(cal, bev_front, decode, publication) -> dict:
     deskew modes, pairing, trajectory and decoding counters, and the published calibration's state."""
     import math
 
-    s = cal.summary()
+    s = cal.stats.summary()
     est, std, mean = s["estimate"], s["std"], s["mean"]
     deg = lambda v: math.degrees(v) if math.isfinite(v) else float("nan")  # noqa: E731
     values = {

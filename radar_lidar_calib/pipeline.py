@@ -482,11 +482,6 @@ class Calibrator:
         """'' while the translator fits; else the line that says it does not (:func:`.guard.misfit_advice`)."""
         return misfit_advice(self.fallbacks["fallbacks"], self.fallbacks["guarded"])
 
-    def summary(self) -> dict:
-        """The current segment's :meth:`~.statistics.RunningStatistics.summary` (the result, /diagnostics
-        and the node's publication read it here)."""
-        return self.stats.summary()
-
     def advice(self, summary: dict) -> str:
         """What the data could not tell (the statistics' ``summary``), after the translator's misfit."""
         boot = "" if self.bootstrap is None else self.bootstrap.advice()
@@ -628,7 +623,7 @@ class Calibrator:
         keeps them in :meth:`state` instead)."""
         from .publication import FixedParts
 
-        s = self.summary()
+        s = self.stats.summary()
         est = s["estimate"]
         fixed = FixedParts.from_params(self.params)
         return {

@@ -228,7 +228,7 @@ class CalibrationNode(Node):
                 redrawn = self.bev_in.hold(self.cal.redo, self.cal.frontend.keep_sources)
                 self.cal.redo = []
             self.last_stamp = max(self.last_stamp, pair.stamp)
-            summary = self.cal.summary()
+            summary = self.cal.stats.summary()
             changes = self._changes_since()
             accepted = self.publication.update(summary, self.last_stamp, hold=self.cal.change_building())
         for line in changes:
