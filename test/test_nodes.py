@@ -586,6 +586,33 @@ def test_a_stop_while_the_nodes_are_made_is_a_clean_stop():
     assert out.returncode == 0 and "Traceback" not in out.stderr, out.stderr
 
 
+def test_a_calibration_node_whose_making_fails_leaves_no_workers(ros, monkeypatch):
+    """A SIGINT while the node is made shuts the context down, so its next step raises, and main_for
+    closes only the nodes it made: the registration workers (threads and processes) start last, and
+    a failed start leaves none (a pool left to the interpreter's exit spawned while it ended)."""
+    import multiprocessing
+    import threading
+
+    from radar_lidar_calib.nodes.calibration_node import CalibrationNode
+
+    ros("-p", "node.input:=scans")
+
+    made = CalibrationNode.create_service
+
+    def shut_down(node, srv_type, name, *args, **kwargs):  # the node's own service: its last step
+        if name == "~/new_segment":
+            raise RuntimeError("the context is shut down")
+        return made(node, srv_type, name, *args, **kwargs)
+
+    monkeypatch.setattr(CalibrationNode, "create_service", shut_down)
+    with pytest.raises(RuntimeError):
+        CalibrationNode()
+    time.sleep(0.5)
+    names = [t.name for t in threading.enumerate() if t.is_alive()]
+    assert not [n for n in names if n.startswith(("registration", "front_end"))], names
+    assert not multiprocessing.active_children()
+
+
 def test_the_launch_file_starts_the_four_node_executables():
     import ast
     import re

@@ -130,9 +130,6 @@ class CalibrationNode(Node):
         if self.state_path:  # its own thread: a YAML dump and an fsync never hold up the executor
             self.saver = threading.Thread(target=self._save_periodically, name="state_saver", daemon=True)
             self.saver.start()
-        hold = lambda: self.cal.bootstrap_pairs if self.cal.bootstrap is not None else 0  # noqa: E731
-        self.reg = Registrations(p, self._start_of, self._take, self.bad.report, hold)
-        self.front = FrontThread(self._front_add, self.reg, self.bad.report, SCANS, SCANS_WAITING)
         if self.cal.stats.used:
             self.publish_running(self.cal.stats.summary())
         self.publish_mount()  # an initial guess or a restored estimate: radar_bev_node deskews at once
@@ -141,6 +138,11 @@ class CalibrationNode(Node):
         from std_srvs.srv import Trigger
 
         self.create_service(Trigger, "~/new_segment", self._new_segment)
+        # last: a SIGINT while the node is made fails the steps above (rclpy's handler shut the context
+        # down), and main_for closes only the nodes it made, so nothing may run yet that needs close()
+        hold = lambda: self.cal.bootstrap_pairs if self.cal.bootstrap is not None else 0  # noqa: E731
+        self.reg = Registrations(p, self._start_of, self._take, self.bad.report, hold)
+        self.front = FrontThread(self._front_add, self.reg, self.bad.report, SCANS, SCANS_WAITING)
 
     def _subscribe(self, sensor: str, topic: str, msg_type, depth: int):
         self.callbacks[sensor] = self._callback(sensor, topic)
