@@ -18,8 +18,12 @@ $(STAMP): setup.py setup.cfg package.xml
 	$(PY) -m pip install -q --disable-pip-version-check colcon-common-extensions
 	touch $(STAMP)
 
+# The tests on every core (pytest-xdist), then those marked serial (node processes at rate 1) alone.
+JOBS ?= auto
 test: venv
-	$(PY) -m pytest -q test
+	$(PY) -m pytest -q -n $(JOBS) --dist worksteal -m "not serial" test; a=$$?; \
+	$(PY) -m pytest -q -m serial test; b=$$?; \
+	test $$a -eq 0 && test $$b -eq 0
 
 demo: venv
 	$(VENV)/bin/radar-lidar-calib demo --out demo_out

@@ -47,7 +47,7 @@ setup(
     ],
     extras_require={
         "ros": ROS_WHEELS,
-        "test": ["pytest>=7", "hypothesis>=6"],
+        "test": ["pytest>=7", "pytest-xdist>=3", "hypothesis>=6"],
         "bench": ["SimpleITK>=2.2"],  # bench/bench_calibrate.py's Mattes-MI comparison
         "mutate": ["mutmut==3.10.0"],  # make mutate
     },

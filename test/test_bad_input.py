@@ -304,6 +304,7 @@ class _Log:
         return lambda text, **kw: self.lines.append((level, text))
 
 
+@pytest.mark.serial  # wall-clock staleness
 def test_imu_stopping_mid_run_falls_back_says_so_and_a_silent_sensor_shows(tmp_path):
     from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
     from radar_lidar_calib.datasets.sources import simulation_samples

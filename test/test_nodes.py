@@ -22,6 +22,9 @@ from radar_lidar_calib.pipeline import RANGE_BIAS, Calibrator  # noqa: E402
 from radar_lidar_calib.state_file import VERSION, read_state, write_state  # noqa: E402
 from radar_lidar_calib.statistics import TABLE_COLUMNS, Measurement  # noqa: E402
 
+#: node processes at rate 1: run alone (conftest)
+pytestmark = pytest.mark.serial
+
 HERE = Path(__file__).resolve().parent
 BIN = Path(sys.executable).parent
 

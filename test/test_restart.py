@@ -20,6 +20,9 @@ from radar_lidar_calib.frontend import BevPair
 from radar_lidar_calib.pipeline import Calibrator
 from radar_lidar_calib.state_file import read_state, write_state
 
+#: node processes at rate 1: run alone (conftest)
+pytestmark = pytest.mark.serial
+
 BIN = Path(sys.executable).parent
 
 #: a new process restores a state file and prints what it restored
