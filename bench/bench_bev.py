@@ -17,8 +17,8 @@ import numpy as np
 from radar_lidar_calib import radar
 from radar_lidar_calib.bev import BevGrid
 from radar_lidar_calib.datasets import samples, synthetic
-from radar_lidar_calib.lidar import LidarBevStyle, LidarScan, lidar_bev, pointcloud2_message, \
-    scan_from_pointcloud2, read_lidar_file
+from radar_lidar_calib.lidar import (lidar_bev, LidarBevStyle, LidarScan, pointcloud2_message, read_lidar_file,
+                                     scan_from_pointcloud2)
 from radar_lidar_calib.messages import message_types
 
 

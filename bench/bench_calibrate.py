@@ -23,17 +23,17 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import platform
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import cv2  # noqa: E402
+import cv2  # noqa: E402, I100
 
 from radar_lidar_calib.config import defaults  # noqa: E402
 from radar_lidar_calib.datasets.simulator import SimConfig, Simulation  # noqa: E402

@@ -9,10 +9,10 @@ window itself (gtsam fusion already fed).
 """
 from __future__ import annotations
 
+from pathlib import Path
 import platform
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 

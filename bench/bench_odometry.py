@@ -13,10 +13,10 @@ The warm-up's second pass is timed apart (once per run).
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import platform
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 

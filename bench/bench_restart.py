@@ -1,6 +1,6 @@
 """What a restart costs: the time from starting ``calibration_node`` on a state file to its first
-published ``~/extrinsic`` (the state file's accepted calibration), for state files of several sizes (and a node started on a file that is
-not a state file, which is moved aside: the time until the node runs).
+published ``~/extrinsic`` (the state file's accepted calibration), for state files of several sizes
+(and a node started on a file that is not a state file, which is moved aside: the time until the node runs).
 
     .venv/bin/python bench/bench_restart.py [--sizes 0 1000 20000] [--repeat 3]
 
@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -47,8 +47,8 @@ def state_file(path: Path, n: int) -> Path:
 
 def first_extrinsic(state: Path, timeout: float = 120.0) -> float:
     """Seconds from the node's start to its first latched extrinsic (nan if none came)."""
-    import rclpy
     from geometry_msgs.msg import TransformStamped
+    import rclpy
 
     from radar_lidar_calib.nodes.common import latched_qos
 

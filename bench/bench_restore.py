@@ -8,11 +8,11 @@ gated again, with a fresh estimate after each; timed on ``--n-gated`` of them, a
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import sys
 import tempfile
 import time
 import tracemalloc
-from pathlib import Path
 
 import numpy as np
 
@@ -24,7 +24,7 @@ def write_version1(path, result: dict, state: dict) -> None:
     (``read_state`` still reads it; this writer is here only to measure it)."""
     import yaml
 
-    from radar_lidar_calib.state_file import _DUMPER, _clean
+    from radar_lidar_calib.state_file import _clean, _DUMPER
 
     doc = {"version": 1, "T_lidar_radar": _clean({k: v for k, v in result.items() if k != "pairs"}),
            "state": _clean({**state, "measurements": [[*row[:5], int(row[5])] for row in state["measurements"].tolist()]})}

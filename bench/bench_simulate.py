@@ -7,12 +7,12 @@ Goal (issue 3): 60 s of driving in under 2 minutes on the project's 2-core machi
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import platform
 import shutil
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 

@@ -13,9 +13,9 @@ temporaries sweep through the sizes, to about 4 MB (``--sweep`` shows it on its 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 

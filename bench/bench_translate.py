@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import platform
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -21,8 +21,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from radar_lidar_calib.gan.data import BevDataset  # noqa: E402
-from radar_lidar_calib.gan.networks import PRESETS, Generator, Translator, parameter_count  # noqa: E402
-from radar_lidar_calib.gan.train import TrainConfig, train  # noqa: E402
+from radar_lidar_calib.gan.networks import Generator, parameter_count, PRESETS, Translator  # noqa: E402
+from radar_lidar_calib.gan.train import train, TrainConfig  # noqa: E402
 
 
 def infer_ms(model, device, n=10) -> float:

@@ -17,13 +17,13 @@ import time
 import cv2
 import numpy as np
 
-import radar_lidar_calib.register as register
 from radar_lidar_calib.bev import BevGrid
 from radar_lidar_calib.config import defaults
 from radar_lidar_calib.datasets.samples import sample_files
 from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
 from radar_lidar_calib.datasets.sources import recording_samples, simulation_samples
 from radar_lidar_calib.pipeline import Calibrator
+import radar_lidar_calib.register as register
 from radar_lidar_calib.transforms import planar
 
 DRIVES = (("street_canyon", "mulran"), ("open_campus", "forward"), ("parking_lot", "large_offset"),

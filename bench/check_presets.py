@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 from pathlib import Path
+import sys
 
 import numpy as np
 
@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from radar_lidar_calib.bev import BevGrid  # noqa: E402
 from radar_lidar_calib.datasets.samples import shared_data_dir  # noqa: E402
-from radar_lidar_calib.radar import PRESETS, polar_to_bev, read_radar_png  # noqa: E402
+from radar_lidar_calib.radar import polar_to_bev, PRESETS, read_radar_png  # noqa: E402
 from radar_lidar_calib.register import mi_register, phase_register  # noqa: E402
 from radar_lidar_calib.transforms import inverse, matrix_from_planar, planar  # noqa: E402
 

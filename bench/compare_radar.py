@@ -9,8 +9,8 @@ simulated moment and the intensity histograms. Needs ../shared/data for the real
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+import sys
 
 import numpy as np
 

@@ -9,14 +9,14 @@ seam), before -> after deskewing.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+import sys
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from radar_lidar_calib.datasets.deskew_check import MODE_INPUTS, deskew_errors  # noqa: E402
+from radar_lidar_calib.datasets.deskew_check import deskew_errors, MODE_INPUTS  # noqa: E402
 from radar_lidar_calib.datasets.simulator import SimConfig, Simulation  # noqa: E402
 from radar_lidar_calib.datasets.world import SCENES  # noqa: E402
 

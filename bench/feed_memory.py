@@ -16,18 +16,18 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import subprocess
 import sys
 import tempfile
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from memory_common import (cpu_seconds, pose_batch, stall, stall_times, status_mb,  # noqa: E402 (bench/)
-                           stop_processes, synthetic_bevs, warm_up_s)
+from memory_common import (cpu_seconds, pose_batch, stall, stall_times, status_mb, stop_processes,  # noqa: E402, I100 (bench/)
+                           synthetic_bevs, warm_up_s)
 
 TOPICS = ("/lidar/bev", "/radar/bev", "/radar/bev_raw")
 
@@ -104,8 +104,8 @@ def main() -> int:
         "-p", "calibration.initial_guess:=[0.2, 0.0, -3.12]", "-p", "node.sensor_qos:=reliable",
         "-p", f"node.state_file:={state}", "-p", "node.state_period:=10.0"]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
-    import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
+    import rclpy
 
     rclpy.init()
     diag: dict = {}

@@ -1,6 +1,6 @@
 """Is ``converged`` ever wrong? Simulated drives with ground truth that vary radar latency, speed,
-turning, the rig and the place (down to a country road of sparse poles), calibrated with the default parameters; a table of the errors against the
-reported standard errors.
+turning, the rig and the place (down to a country road of sparse poles), calibrated with the default
+parameters; a table of the errors against the reported standard errors.
 
     .venv/bin/python bench/honesty.py [--drives SPEC ...] [--translator none|cyclegan] [--out table.md]
                                       [--dump DIR | --dumped DIR]
@@ -14,9 +14,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 

@@ -19,9 +19,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from multiprocessing import Pool
 from pathlib import Path
+import sys
 
 import numpy as np
 
@@ -61,8 +61,8 @@ def _samples(sim, t_max: float, start: float | None = None):
 
 def trial(job: tuple) -> dict:
     """One trial's outcome (module docstring)."""
-    from radar_lidar_calib.calibration_benchmark import run_configuration
     from radar_lidar_calib.bev import BevGrid
+    from radar_lidar_calib.calibration_benchmark import run_configuration
     from radar_lidar_calib.config import defaults
     from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
     from radar_lidar_calib.statistics import wrap
@@ -122,13 +122,12 @@ def _dump(dump, spec: str, result: dict) -> None:
 def null_drive(seed: int, duration: float, spec: str | None = None, dump=None) -> dict:
     """An unchanged drive (the scene, speed and latency by ``seed``, or ``spec``): its alarms, largest
     statistics and the estimate's error (honest as bench/honesty.py has it)."""
-    from radar_lidar_calib.calibration_benchmark import run_configuration
     from radar_lidar_calib.bev import BevGrid
+    from radar_lidar_calib.calibration_benchmark import run_configuration
     from radar_lidar_calib.config import defaults
     from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
-    from radar_lidar_calib.translate import make_translator
-
     from radar_lidar_calib.statistics import wrap
+    from radar_lidar_calib.translate import make_translator
 
     key = 0.0 if spec is None else spec  # how --results tells the drive
     if spec is None:

@@ -4,10 +4,10 @@ node processes."""
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import signal
 import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 

@@ -9,10 +9,10 @@ by function, to read with ``mutmut show NAME``.
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from collections import Counter, defaultdict
+import json
 from pathlib import Path
+import sys
 
 ROOT = Path(__file__).resolve().parents[1]
 STATUS = {1: "killed", 3: "killed", 0: "survived", 5: "no tests", 33: "no tests", 34: "skipped", 36: "timeout",

@@ -10,10 +10,10 @@ counted), so a pair is cheap and many pairs pass in a few minutes.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import sys
 import time
 import tracemalloc
-from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from memory_common import pose_batch, status_mb, synthetic_bevs  # noqa: E402 (bench/, the script's folder)

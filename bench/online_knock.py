@@ -25,17 +25,17 @@ import argparse
 import json
 import math
 import os
+from pathlib import Path
 import subprocess
 import sys
 import tempfile
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from memory_common import stop_processes  # noqa: E402 (bench/, the script's folder)
+from memory_common import stop_processes  # noqa: E402, I100 (bench/, the script's folder)
 
 BIN = Path(sys.executable).parent
 CHAIN = ("trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node")
@@ -47,9 +47,9 @@ class Watcher:
     """~/calibration_state, ~/extrinsic and the calibration node's /diagnostics, with wall times."""
 
     def __init__(self):
-        import rclpy
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from geometry_msgs.msg import TransformStamped
+        import rclpy
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         self.rclpy = rclpy
@@ -85,8 +85,8 @@ class Watcher:
 
     def on_estimate(self, msg):
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
-        self.estimates.append((time.monotonic(), p.x, p.y, math.atan2(2 * (q.w * q.z + q.x * q.y),
-                                                                       1 - 2 * (q.y * q.y + q.z * q.z))))
+        yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+        self.estimates.append((time.monotonic(), p.x, p.y, yaw))
 
     def spin(self):
         while self.running and self.rclpy.ok():

@@ -18,17 +18,17 @@ import argparse
 import json
 import math
 import os
+from pathlib import Path
 import subprocess
 import sys
 import tempfile
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from memory_common import children, cpu_seconds, stop_processes  # noqa: E402 (bench/, the script's folder)
+from memory_common import children, cpu_seconds, stop_processes  # noqa: E402, I100 (bench/, the script's folder)
 
 BIN = Path(sys.executable).parent
 CHAIN = ("trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node")
@@ -48,9 +48,9 @@ class Listener:
     pairs_processed over time."""
 
     def __init__(self):
-        import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseWithCovarianceStamped
+        import rclpy
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         self.rclpy = rclpy
@@ -177,7 +177,8 @@ def run_deployment(kind: str, rec: Path, extra: list[str], listener: Listener, l
     start_play = t0 + max(0.0, wall - duration)
     series = [(t, n) for t, n in listener.processed if t <= t_end]
     after = [(t, n) for t, n in series if first is not None and t >= first]
-    rate = (after[-1][1] - after[0][1]) / (after[-1][0] - after[0][0]) if len(after) >= 2 and after[-1][0] > after[0][0] else float("nan")
+    spans = len(after) >= 2 and after[-1][0] > after[0][0]
+    rate = (after[-1][1] - after[0][1]) / (after[-1][0] - after[0][0]) if spans else float("nan")
     return {
         "deployment": kind, "wall_s": wall, "bag_s": duration,
         "first_estimate_s": (first - start_play) if first else float("nan"),
@@ -189,8 +190,8 @@ def run_deployment(kind: str, rec: Path, extra: list[str], listener: Listener, l
         "cpu_percent": {n: 100 * (cpu1[n] - cpu0.get(n, 0.0)) / wall for n in cpu1},
         "sent": counts, "status": status, "estimate": listener.estimate,
         "pairs_processed_over_time": [(round(t - start_play, 2), n) for t, n in series],
-        "machine_percent": {k: 100 * v / (busy + idle + steal) for k, v in (("busy", busy), ("idle", idle),
-                                                                             ("steal", steal))},
+        "machine_percent": {k: 100 * v / (busy + idle + steal)
+                            for k, v in (("busy", busy), ("idle", idle), ("steal", steal))},
     }
 
 
@@ -205,8 +206,8 @@ def stages(r: dict) -> list[tuple[str, str, str]]:
              f"{g(rbev, 'dropped')} waiting for poses"),
             ("lidar_bev_node /lidar/points", f"{g(lbev, 'received')} of {sent.get('/lidar/points', 0)}",
              f"{g(lbev, 'dropped')} waiting for poses")]
-    for topic, node, key in (("/radar/bev_raw", rbev, "published_raw"), ("/radar/bev", rbev, "published"), ("/lidar/bev", lbev, "published"),
-                             ("/trajectory/batch", traj, "batches_published")):
+    for topic, node, key in (("/radar/bev_raw", rbev, "published_raw"), ("/radar/bev", rbev, "published"),
+                             ("/lidar/bev", lbev, "published"), ("/trajectory/batch", traj, "batches_published")):
         published = g(node, key)
         rows.append((f"calibration node {topic}", f"{g(cal, f'received {topic}')} of {published}", ""))
     rows.append(("calibration node front end", "", f"{g(cal, 'inbox_dropped')} scans (inbox full)"))

@@ -17,16 +17,17 @@ from __future__ import annotations
 
 import argparse
 import csv
+from pathlib import Path
 import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from memory_common import children, stall, stall_times, status_mb, stop_processes, warm_up_s  # noqa: E402 (bench/, the script's folder)
+from memory_common import (children, stall, stall_times, status_mb,  # noqa: E402, I100 (bench/, the script's folder)
+                           stop_processes, warm_up_s)
 
 NODES = ("trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node")
 
@@ -63,11 +64,11 @@ def stream(stop: threading.Event, params: dict):
     import rclpy
 
     from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
-    from radar_lidar_calib.imu import ImuSample, imu_message
+    from radar_lidar_calib.imu import imu_message, ImuSample
     from radar_lidar_calib.lidar import LidarScan, pointcloud2_message
     from radar_lidar_calib.messages import image_message, message_types
-    from radar_lidar_calib.odometry import OdometrySample, odometry_message
-    from radar_lidar_calib.radar import RadarLayout, polar_image
+    from radar_lidar_calib.odometry import odometry_message, OdometrySample
+    from radar_lidar_calib.radar import polar_image, RadarLayout
 
     sim = Simulation(SimConfig(scene="street_canyon", duration=1.0, seed=3))
     layout = RadarLayout.from_params(params)

@@ -9,7 +9,7 @@ import numpy as np
 
 from .bev import BevGrid, to_uint8
 from .errors import DecodeError
-from .lidar import LidarBevStyle, SpinModel, read_lidar_file, scan_bev
+from .lidar import LidarBevStyle, read_lidar_file, scan_bev, SpinModel
 from .radar import polar_to_bev, read_radar_png
 
 RADAR_SUFFIXES = {".png"}

@@ -16,7 +16,7 @@ import dataclasses
 
 import numpy as np
 
-from .statistics import Measurement, RunningStatistics, StatisticsConfig, predict, wrap
+from .statistics import Measurement, predict, RunningStatistics, StatisticsConfig, wrap
 
 #: agreeing registrations after which the next pairs search +- 10 deg around them, not the full
 #: circle, when they are also this share of the registrations so far

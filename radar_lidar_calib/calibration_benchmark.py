@@ -12,10 +12,10 @@ pairs (``table.csv`` only).
 from __future__ import annotations
 
 import csv
-import math
-import time
 from dataclasses import asdict, dataclass
+import math
 from pathlib import Path
+import time
 
 import numpy as np
 

@@ -36,9 +36,9 @@ still being found: the estimate simply converging is not a change. No BLAS kerne
 """
 from __future__ import annotations
 
-import math
 from collections import deque
 from dataclasses import dataclass, field, fields
+import math
 
 import numpy as np
 

@@ -7,17 +7,17 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
 from pathlib import Path
+import sys
 
-import cv2
 import numpy as np
 
 from . import __version__
 from .bev_files import bev_images, write_bev_pngs
-from .config import PARAMETERS, defaults, file_params
+from .config import defaults, file_params, PARAMETERS
 from .errors import ConfigError, DecodeError
 from .radar import PRESETS, RadarLayout
+
 
 def _radar_layout(args, params, explicit: set) -> RadarLayout | str | None:
     """The radar layout for ``bev``: --radar-preset, else the radar.* of --config, else detect."""
@@ -99,7 +99,7 @@ def cmd_to_bag(args) -> int:
 
 def _params(args) -> dict:
     """Defaults, then a recording's own (a RADIATE folder's layout), then --config."""
-    from .datasets.radiate import PARAMETERS, is_radiate
+    from .datasets.radiate import is_radiate, PARAMETERS
 
     inputs = [getattr(args, "input", None)] + list(getattr(args, "inputs", None) or getattr(args, "recordings", None) or [])
     own = PARAMETERS if any(i and is_radiate(i) for i in inputs) else {}
@@ -107,8 +107,7 @@ def _params(args) -> dict:
 
 
 def cmd_train(args) -> int:
-    from .gan.data import load_inputs
-    from .gan.train import TrainConfig, train
+    from .gan.train import train, TrainConfig
 
     params = _params(args)
     dataset = _load_dataset(args.inputs, params, not args.quiet)
@@ -123,7 +122,8 @@ def cmd_train(args) -> int:
                          lidar_blur=args.lidar_blur, balance_sources=args.balance_sources,
                          radar_only_share=args.radar_only_share, radar_randomise=args.radar_randomise,
                          ema=args.ema, teacher=args.teacher or "", teacher_weight=args.teacher_weight,
-                         teacher_init=args.teacher_init, network={**({"d_norm": args.d_norm} if args.d_norm != "instance" else {}),
+                         teacher_init=args.teacher_init,
+                         network={**({"d_norm": args.d_norm} if args.d_norm != "instance" else {}),
                                   **({"range_channel": True} if args.range_channel else {})})
     try:
         result = train(dataset, args.out, config, resume=args.resume, progress=not args.quiet,
@@ -185,7 +185,6 @@ def cmd_export(args) -> int:
 
 
 def cmd_evaluate_translation(args) -> int:
-    from .gan.data import load_inputs
     from .gan.evaluate import evaluate, figure, generator_rows, row_name, train_cnn_filter, write_table
     from .translate import export_translator, load_translator
 
@@ -264,7 +263,7 @@ def cmd_calibrate(args) -> int:
 
 
 def cmd_new_segment(args) -> int:
-    """ "I re-mounted the radar": a new segment, in a stopped node's state file (``--state-file``) or
+    """'I re-mounted the radar': a new segment, in a stopped node's state file (``--state-file``) or
     in the running calibration node (its ``~/new_segment`` service)."""
     if args.state_file:
         from .pipeline import Calibrator
@@ -308,7 +307,7 @@ def _call_new_segment(node: str, timeout: float) -> int:
 
 
 def cmd_benchmark_calibration(args) -> int:
-    from .calibration_benchmark import HEADER, benchmark, write_table
+    from .calibration_benchmark import benchmark, HEADER, write_table
 
     deskew = {"on": (True,), "off": (False,), "both": (True, False)}[args.deskew]
     config = file_params(args.config) if args.config else None

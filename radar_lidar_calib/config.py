@@ -7,12 +7,12 @@ name the file, the parameter and the value.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import difflib
 import math
 import os
-import sys
-from dataclasses import dataclass
 from pathlib import Path
+import sys
 
 import yaml
 
@@ -27,11 +27,12 @@ class Parameter:
     default: object
     description: str
     choices: tuple = ()
-    range: tuple | None = None  # (low, high) for numbers, checked by validate and the nodes' descriptors
+    # (low, high) for numbers, checked by validate and the nodes' descriptors (their name for it)
+    range: tuple | None = None  # noqa: A003
     dynamic: bool = False  # the nodes accept a change at run time (the others are read-only there)
 
 
-def _p(name, default, description, choices=(), range=None, dynamic=False):
+def _p(name, default, description, choices=(), range=None, dynamic=False):  # noqa: A002
     return Parameter(name, default, description, tuple(choices), range, dynamic)
 
 
@@ -75,7 +76,8 @@ PARAMETERS = {p.name: p for p in [
     _p("deskew.time_resolution", 1e-4, "s, point times are grouped into bins this wide for deskewing"),
     _p("pairing.t_max", 0.05, "s, largest header-stamp difference of a radar/LiDAR pair"),
     _p("pairing.queue_size", 8, "scans queued per sensor while waiting for a partner"),
-    _p("pairing.reorder_window", 1.0, "s, scans wait this long for out-of-order arrivals before pairing (the nodes get topics out of step by up to about a second under load)"),
+    _p("pairing.reorder_window", 1.0, "s, scans wait this long for out-of-order arrivals before pairing (the nodes "
+       "get topics out of step by up to about a second under load)"),
     _p("calibration.initial_guess", [], "[x, y, yaw] (m, rad) of T_lidar_radar from CAD, or [] to search every yaw"),
     _p("calibration.fixed", [], "[z, roll, pitch] (m, rad) of the radar in the LiDAR frame from CAD: the parts of "
        "the published transform that are not estimated; [] unknown (0, variance 1e6)"),

@@ -23,7 +23,7 @@ import numpy as np
 from .bev import to_uint8
 from .config import defaults
 from .datasets import samples, synthetic
-from .radar import PRESETS, polar_image
+from .radar import polar_image, PRESETS
 
 
 def write_synthetic_inputs(folder: Path, stamp_ns: int = 1_600_000_000_250_000_000) -> list[Path]:

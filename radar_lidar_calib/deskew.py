@@ -18,9 +18,9 @@ from __future__ import annotations
 import numpy as np
 
 from .bev import BevGrid
-from .lidar import LidarBevStyle, LidarScan, finite_points, scan_bev
+from .lidar import finite_points, LidarBevStyle, LidarScan, scan_bev
 from .linalg import matmul
-from .radar import RadarPoints, RadarScan, bins_in_grid
+from .radar import bins_in_grid, RadarPoints, RadarScan
 from .trajectory import Window
 from .transforms import matrix_from_planar
 

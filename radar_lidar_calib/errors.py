@@ -23,9 +23,9 @@ class BadInput:
     came last (``clock``: s, monotonic) for :meth:`recent`. Thread-safe."""
 
     def __init__(self, say=None, clock=None):
+        from collections import Counter
         import threading
         import time
-        from collections import Counter
 
         self.say = say or (lambda text: print(text, file=__import__("sys").stderr))
         self.clock = clock or time.monotonic

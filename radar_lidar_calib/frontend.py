@@ -17,8 +17,8 @@ none has come within 1 s of the first LiDAR scan), ``lidar`` (KISS-ICP on the Li
 from __future__ import annotations
 
 import dataclasses
-import sys
 from dataclasses import dataclass, field
+import sys
 
 import numpy as np
 
@@ -29,7 +29,7 @@ from .lidar import LidarBevStyle, LidarScan, scan_bev
 from .lidar_odometry import EgoMotion
 from .odometry import OdometrySample
 from .pairing import ApproximateTimePairer, Pair
-from .radar import RadarScan, polar_to_bev
+from .radar import polar_to_bev, RadarScan
 from .trajectory import TrajectoryEstimator, TrajectoryParams, Window
 from .transforms import matrix_from_xyzrpy
 

@@ -86,7 +86,7 @@ def ego_motion_missing(modes: dict, least: int = 5) -> str:
     """'' while the pairs' deskew ``modes`` (mode -> pairs) show some ego-motion, or too few pairs came
     to tell; else why the calibration has none."""
     n = sum(modes.values())
-    if n >= least and set(k for k, v in modes.items() if v) == {"none"}:
+    if n >= least and {k for k, v in modes.items() if v} == {"none"}:
         return (f"no ego-motion: none of {n} pairs had a trajectory (no IMU, odometry or trajectory_node "
                 "poses), so nothing is deskewed and the time offset cannot be estimated")
     return ""

@@ -99,7 +99,7 @@ def message_types(kind: str = "rclpy") -> MessageTypes:
 @lru_cache(maxsize=None)
 def rosbags_typestore():
     """The rosbags typestore with the ROS 2 Jazzy message definitions."""
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
 
     return get_typestore(Stores.ROS2_JAZZY)
 
@@ -134,8 +134,8 @@ def compressed_image_message(array: np.ndarray, stamp: float, frame_id: str, typ
         raise ValueError(f"OpenCV could not encode a {array.shape} {array.dtype} array as {codec}")
     encoding = "mono8" if array.dtype == np.uint8 else "mono16"
     return types.msg("sensor_msgs/msg/CompressedImage")(header=types.header(stamp, frame_id),
-                                                      format=f"{encoding}; {codec} compressed ",
-                                                      data=types.byte_array(data.tobytes()))
+                                                        format=f"{encoding}; {codec} compressed ",
+                                                        data=types.byte_array(data.tobytes()))
 
 
 def transform_message(T: np.ndarray, stamp: float, parent: str, child: str, types: MessageTypes):

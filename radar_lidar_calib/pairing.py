@@ -21,8 +21,8 @@ partner is more than ``t_max`` away are dropped, and everything dropped is count
 from __future__ import annotations
 
 import bisect
-import heapq
 from dataclasses import dataclass, field
+import heapq
 
 SENSORS = ("radar", "lidar")
 
@@ -63,8 +63,8 @@ class ApproximateTimePairer:
             raise ValueError(f"pairing.reorder_window: {reorder_window!r} is not >= 0 s")
         self.t_max, self.queue_size, self.jump_back = float(t_max), int(queue_size), float(jump_back)
         self.reorder_window = float(reorder_window)
-        self.counts = {k: 0 for k in ("pairs", "unmatched_radar", "unmatched_lidar", "duplicates", "late",
-                                      "overflow", "resets", "discarded")}
+        self.counts = dict.fromkeys(("pairs", "unmatched_radar", "unmatched_lidar", "duplicates", "late",
+                                     "overflow", "resets", "discarded"), 0)
         self._seq = 0
         self.reset()
 
@@ -81,7 +81,7 @@ class ApproximateTimePairer:
         self._watermark = -float("inf")  # everything stamped before it has left the reorder buffer
         self._floor = {s: -float("inf") for s in SENSORS}  # stamp of the newest decided scan
         self._newest = {s: -float("inf") for s in SENSORS}
-        self._backward = {s: 0 for s in SENSORS}
+        self._backward = dict.fromkeys(SENSORS, 0)
 
     def add(self, sensor: str, stamp: float, item) -> list[Pair]:
         """Queue a scan of ``sensor`` (radar | lidar) stamped ``stamp`` s; returns the new pairs."""
@@ -162,7 +162,7 @@ class ApproximateTimePairer:
             B.pop(0)
             self._floor[a_sensor] = max(self._floor[a_sensor], a.stamp)
             self._floor[b_sensor] = max(self._floor[b_sensor], b.stamp)
-            r, l = (a, b) if a_sensor == "radar" else (b, a)
-            pairs.append(Pair(r.item, l.item, r.stamp, l.stamp))
+            r, li = (a, b) if a_sensor == "radar" else (b, a)
+            pairs.append(Pair(r.item, li.item, r.stamp, li.stamp))
             self.counts["pairs"] += 1
         return pairs

@@ -32,11 +32,11 @@ from .bev import BevGrid
 from .bootstrap import Bootstrap
 from .change import ChangeConfig, ChangeDetector, Confirmation
 from .frontend import BevPair, MotionFrontEnd
-from .guard import MIN_LIT, lit_fraction, misfit_advice, translation_kept
+from .guard import lit_fraction, MIN_LIT, misfit_advice, translation_kept
 from .range_bias import range_bias_sensitivity
-from .register import Registration, mi_register, ncc, phase_register, warp
-from .segments import Segment, change_record, describe
-from .statistics import TABLE_COLUMNS, Measurement, RunningStatistics, StatisticsConfig, padded_table
+from .register import mi_register, ncc, phase_register, Registration, warp
+from .segments import change_record, describe, Segment
+from .statistics import Measurement, padded_table, RunningStatistics, StatisticsConfig, TABLE_COLUMNS
 
 METHODS = ("mi", "phase")
 #: pairs drawn before the radar's mounting was known whose scans are kept, to be drawn again deskewed
@@ -549,8 +549,9 @@ class Calibrator:
                 "segments": [{**seg.record(), "rows": len(seg.table)} for seg in self.segments],
                 "changes": [dict(c) for c in self.changes],
                 "segment_measurements": self._segment_table(),
-                "watch": {"peak": [float(v) for v in self.detector.peak], "peak_rejected": float(self.detector.peak_rejected),
-                          "alarms": self.alarms, "undone": [dict(u) for u in self.undone]}}
+                "watch": {"peak": [float(v) for v in self.detector.peak],
+                          "peak_rejected": float(self.detector.peak_rejected), "alarms": self.alarms,
+                          "undone": [dict(u) for u in self.undone]}}
 
     def _segment_table(self) -> np.ndarray:
         return np.concatenate([seg.table for seg in self.segments]) if self.segments else \

@@ -152,7 +152,8 @@ def write_plots(result: dict, out_dir: Path, grid: BevGrid | None = None, pair=N
     registered), ``overlay.png`` in ``out_dir``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [pairs_figure(result, out_dir / "pairs.png", truth), convergence_figure(result, out_dir / "convergence.png", truth)]
+    paths = [pairs_figure(result, out_dir / "pairs.png", truth),
+             convergence_figure(result, out_dir / "convergence.png", truth)]
     est = (result["x"], result["y"], result["yaw"])
     if pair is not None and grid is not None and all(v is not None and np.isfinite(v) for v in est):
         paths.append(overlay_figure(pair[0], pair[1], grid, est, out_dir / "overlay.png"))

@@ -12,12 +12,12 @@ nodes and the CLI). MulRan, Oxford and Boreas are presets of it (:data:`PRESETS`
 """
 from __future__ import annotations
 
-import dataclasses
-import math
-import re
 from collections import OrderedDict
+import dataclasses
 from dataclasses import dataclass
+import math
 from pathlib import Path
+import re
 from typing import NamedTuple
 
 import cv2

@@ -54,7 +54,6 @@ def _pixel_metric(grid: BevGrid) -> tuple[np.ndarray, np.ndarray]:
     return A, inverse(A)
 
 
-
 def warp_matrix(grid: BevGrid, x: float, y: float, yaw: float) -> np.ndarray:
     """2 x 3 OpenCV affine (pixels) that redraws a radar-frame image in the LiDAR frame."""
     A, A_inv = _pixel_metric(grid)

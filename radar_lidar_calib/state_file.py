@@ -23,7 +23,7 @@ import yaml
 
 from .config import write_text_atomic
 from .errors import ConfigError
-from .statistics import TABLE_COLUMNS, padded_table
+from .statistics import padded_table, TABLE_COLUMNS
 
 VERSION = 5
 _ACCEPTED = TABLE_COLUMNS.index("accepted")

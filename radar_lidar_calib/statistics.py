@@ -166,6 +166,8 @@ def padded_table(rows) -> np.ndarray:
     if k < 6:
         out[:, 5] = np.nan
     return out
+
+
 _SCALE_FLOOR = np.array([1e-3, 1e-3, np.radians(0.01)])  # m, m, rad: the smallest residual scale believed
 
 
@@ -374,8 +376,9 @@ def unconverged_advice(fitted: int, se: np.ndarray, drift: np.ndarray | None, co
                    "structure (buildings, poles, parked cars)")
     if np.any(sided):
         why.append(f"standard errors {named(se, sided)} cannot fall below the limits here: the structure lies on "
-                   f"one side, so a bias of the radar's ranges (some {100 * config.range_bias:.0f} cm, long or short: objects "
-                   f"lower than it seen at a slant, surfaces seen obliquely through its wide beam) would move the estimate by "
+                   f"one side, so a bias of the radar's ranges (some {100 * config.range_bias:.0f} cm, long or short: "
+                   f"objects lower than it seen at a slant, surfaces seen obliquely through its wide beam) would move "
+                   f"the estimate by "
                    f"{named(one_sided, sided)}: drive the same road the other way too, or where structure "
                    "surrounds the vehicle")
     if drift is not None and np.any(drift >= limits):
@@ -500,8 +503,8 @@ class RunningStatistics:
 
     def table(self) -> np.ndarray:
         """Every measurement as a row of :data:`TABLE_COLUMNS` (stamp s, x m, y m, yaw rad, score,
-        accepted 1/0, vx vy m/s, wz rad/s, offset s, range-bias sensitivity m/m m/m rad/m), in order: a copy, O(n) with no Python object per
-        row (the state file's)."""
+        accepted 1/0, vx vy m/s, wz rad/s, offset s, range-bias sensitivity m/m m/m rad/m), in order:
+        a copy, O(n) with no Python object per row (the state file's)."""
         return self._table[: self._total].copy()
 
     # ------------------------------------------------------------------ output

@@ -18,6 +18,9 @@ register them (:func:`~.pipeline.register_in_worker`), for the calibration node.
 from __future__ import annotations
 
 import atexit
+from collections import deque
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 import contextlib
 import functools
 import multiprocessing
@@ -29,9 +32,6 @@ import sys
 import tempfile
 import threading
 import time
-from collections import deque
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
 
 from .pipeline import init_registration_worker, register_in_worker, warm_registration_worker
 
@@ -61,8 +61,9 @@ def spawning_quietly():
     the caller's SIGINT handler stays, and the main script is hidden from multiprocessing (a worker
     imports the package's functions, not rclpy and the node again). Where no such executable can be
     made, SIGINT is ignored in this process meanwhile instead (main thread only)."""
-    import __main__
     from multiprocessing import spawn
+
+    import __main__
 
     main_thread = threading.current_thread() is threading.main_thread()
     with _SPAWN_LOCK:

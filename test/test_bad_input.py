@@ -11,10 +11,10 @@ rclpy = pytest.importorskip("rclpy", reason="the ROS 2 wheels are the [ros] extr
 from radar_lidar_calib.config import defaults, file_params  # noqa: E402
 from radar_lidar_calib.datasets.sources import MessageDecoder  # noqa: E402
 from radar_lidar_calib.errors import BadInput, DecodeError  # noqa: E402
-from radar_lidar_calib.imu import ImuSample, imu_message  # noqa: E402
+from radar_lidar_calib.imu import imu_message, ImuSample  # noqa: E402
 from radar_lidar_calib.lidar import LidarScan, pointcloud2_message  # noqa: E402
 from radar_lidar_calib.messages import image_message, message_types  # noqa: E402
-from radar_lidar_calib.odometry import OdometrySample, odometry_message  # noqa: E402
+from radar_lidar_calib.odometry import odometry_message, OdometrySample  # noqa: E402
 from radar_lidar_calib.pipeline import Calibrator  # noqa: E402
 from radar_lidar_calib.state_file import read_state, write_state  # noqa: E402
 from radar_lidar_calib.statistics import Measurement  # noqa: E402
@@ -251,9 +251,9 @@ def test_a_full_disk_keeps_the_old_state_file_and_the_estimate(node, monkeypatch
 
 
 def test_a_missing_corrupt_or_other_grid_model_stops_the_node_at_start(tmp_path):
+    from pathlib import Path
     import subprocess
     import sys
-    from pathlib import Path
 
     exe = Path(sys.executable).parent / "calibration_node"
     (tmp_path / "corrupt.pt").write_bytes(b"not a model")
@@ -309,7 +309,7 @@ def test_imu_stopping_mid_run_falls_back_says_so_and_a_silent_sensor_shows(tmp_p
     from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
     from radar_lidar_calib.datasets.sources import simulation_samples
     from radar_lidar_calib.nodes.calibration_node import CalibrationNode
-    from radar_lidar_calib.radar import RadarLayout, polar_image
+    from radar_lidar_calib.radar import polar_image, RadarLayout
 
     sim = Simulation(SimConfig(scene="street_canyon", duration=4.0, seed=7))
     params = {**defaults(), **sim.parameters()}
@@ -394,9 +394,9 @@ def test_clock_jumps_under_sim_time_change_nothing_but_the_diagnostics_stamp(tmp
 
 
 def test_a_parameter_file_with_an_unknown_name_or_a_wrong_type_stops_the_node(tmp_path):
+    from pathlib import Path
     import subprocess
     import sys
-    from pathlib import Path
 
     exe = Path(sys.executable).parent / "calibration_node"
     for text, say in (("/**:\n  ros__parameters:\n    bev:\n      sise: 200\n", "'bev.sise' (did you mean 'bev.size'?)"),
@@ -444,7 +444,7 @@ def test_a_registration_worker_that_cannot_start_is_not_made_again_for_every_pai
     t0 = time.monotonic()
     for k in range(30):  # 3 s of pairs at 10 Hz
         reg.put(SimpleNamespace(radar_bev=image, lidar_bev=image, stamp=STAMP + k, mode="imu+odometry",
-                                      lidar_twist=np.array([-10.0, 0.0, 0.0]), time_offset=0.0, radar_lag=0.0))
+                                lidar_twist=np.array([-10.0, 0.0, 0.0]), time_offset=0.0, radar_lag=0.0))
         time.sleep(0.1)
     assert 2 <= len(made) <= 4, [round(t - t0, 2) for t in made]  # 1 s, then 2 s between tries
     assert node.bad.counts[f"registration {error}"] >= 2 and all(w.is_alive() for w in reg.threads)

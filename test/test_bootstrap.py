@@ -1,7 +1,7 @@
 """The bootstrap of the radar's mounting: the largest set of agreeing full-circle registrations."""
 import numpy as np
 
-from radar_lidar_calib.bootstrap import Bootstrap, agreeing_rows, moved_rows
+from radar_lidar_calib.bootstrap import agreeing_rows, Bootstrap, moved_rows
 from radar_lidar_calib.config import defaults
 from radar_lidar_calib.frontend import BevPair
 from radar_lidar_calib.pipeline import Calibrator, statistics_config

@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from radar_lidar_calib.config import PARAMETERS, config_file, defaults, load_params, share_dir
+from radar_lidar_calib.config import config_file, defaults, load_params, PARAMETERS, share_dir
 from radar_lidar_calib.errors import ConfigError
 from radar_lidar_calib.lidar import LidarBevStyle, SpinModel
 from radar_lidar_calib.radar import PRESETS, RadarLayout

@@ -10,13 +10,13 @@ of its examples decoded (the share is a hypothesis event: ``pytest test/test_fuz
 from collections import Counter
 from types import SimpleNamespace as NS
 
+from hypothesis import event, given, HealthCheck, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, event, given, settings
-from hypothesis import strategies as st
 
 from radar_lidar_calib.config import defaults, file_params, share_dir
-from radar_lidar_calib.datasets.sources import MAX_ACCEL, MAX_GYRO, MessageDecoder, bag_samples
+from radar_lidar_calib.datasets.sources import bag_samples, MAX_ACCEL, MAX_GYRO, MessageDecoder
 from radar_lidar_calib.errors import BadInput, DecodeError
 from radar_lidar_calib.lidar import DTYPE_POINTFIELD, MAX_POINT_TIME_OFFSET
 from radar_lidar_calib.messages import stamp_seconds
@@ -28,6 +28,8 @@ SETTINGS = settings(max_examples=200, deadline=None, suppress_health_check=[Heal
 def examples(what: str) -> settings:
     """Hypothesis settings for one kind of example: many valid ones, fewer of each perturbation."""
     return settings(SETTINGS, max_examples=150 if what == "none" else 30)
+
+
 STAMP = NS(sec=1_600_000_000, nanosec=5)
 T0 = stamp_seconds(STAMP)
 

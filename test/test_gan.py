@@ -1,8 +1,8 @@
 """CycleGAN: the networks of Tables 1-2, training, data parallel, export and the loader's refusals."""
 import os
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,12 +10,10 @@ import torch
 
 from radar_lidar_calib.bev import BevGrid
 from radar_lidar_calib.errors import ConfigError
-from radar_lidar_calib.gan.data import BevDataset, align_radar
+from radar_lidar_calib.gan.data import align_radar, BevDataset
 from radar_lidar_calib.gan.export import export_checkpoint
-from radar_lidar_calib.gan.networks import (PRESETS, Discriminator, Generator, Translator, layer_table,
-                                            parameter_count)
-from radar_lidar_calib.gan.train import (ImagePool, TrainConfig, content_shift, gan_loss, load_checkpoint, lr_factor,
-                                         train)
+from radar_lidar_calib.gan.networks import Discriminator, Generator, layer_table, parameter_count, PRESETS, Translator
+from radar_lidar_calib.gan.train import content_shift, gan_loss, ImagePool, load_checkpoint, lr_factor, train, TrainConfig
 from radar_lidar_calib.translate import load_translator
 
 # Table 1 (generator) and Table 2 (discriminator) of the paper: parameters per layer
@@ -143,8 +141,8 @@ def test_the_shift_loss_measures_how_far_a_translation_moves_the_content_and_its
     ds = _toy_dataset(size=40)
     off = train(ds, tmp_path / "off", TrainConfig(preset="tiny", epochs=1, crop=32, iterations_per_epoch=3),
                 progress=False, log=None)["history"][0]
-    on = train(ds, tmp_path / "on", TrainConfig(preset="tiny", epochs=1, crop=32, iterations_per_epoch=3,
-                                                 shift_weight=1.0), progress=False, log=None)["history"][0]
+    config = TrainConfig(preset="tiny", epochs=1, crop=32, iterations_per_epoch=3, shift_weight=1.0)
+    on = train(ds, tmp_path / "on", config, progress=False, log=None)["history"][0]
     assert off["shift"] == 0 and on["shift"] > 0
     assert on["cycle"] != off["cycle"]  # the term reaches the generators' step
 
@@ -326,8 +324,9 @@ def test_the_range_channel_is_each_cells_distance_and_travels_with_crops_trainin
     x = torch.from_numpy(ds.radar[0].astype(np.float32) / 255)[None, None]
     with torch.no_grad():
         rimg = range_image(40, 40, 0.4, 19.5, 19.5)
-        views = [torch.rot90(Translator(gen, resolution=0.4)._image(gen(torch.cat([torch.rot90(x * 1.8 - 0.9, k, [2, 3]), rimg], 1))),
-                             -k, [2, 3]) for k in range(4)]
+        image = Translator(gen, resolution=0.4)._image
+        views = [torch.rot90(image(gen(torch.cat([torch.rot90(x * 1.8 - 0.9, k, [2, 3]), rimg], 1))), -k, [2, 3])
+                 for k in range(4)]
     assert np.abs(tr(x[0, 0].numpy()) - torch.stack(views).mean(0)[0, 0].numpy()).max() < 1e-5
     with torch.no_grad():  # other sizes: the channel is made for them
         assert Translator(gen, tta=4, resolution=0.4)(torch.rand(1, 1, 36, 42)).shape == (1, 1, 36, 42)
@@ -456,7 +455,7 @@ def test_only_the_recordings_radar_crops_are_randomised(tmp_path, monkeypatch):
     img[:2], img[2:] = 10, 200  # simulated 10, real 200
     data = BevDataset(img, img[:1], img[:0], np.zeros(4), np.array([0, 0, 1, 1]), ["sim:a:0:1", "radar:oxford"],
                       (32, 32, 0.5))
-    cfg = dict(preset="tiny", epochs=1, crop=32, iterations_per_epoch=12, seed=0, balance_sources=True)
+    cfg = {"preset": "tiny", "epochs": 1, "crop": 32, "iterations_per_epoch": 12, "seed": 0, "balance_sources": True}
     train(data, tmp_path / "off", TrainConfig(**cfg), progress=False, log=None)
     assert seen == []
     train(data, tmp_path / "on", TrainConfig(**cfg, radar_randomise=1.0), progress=False, log=None)
@@ -467,8 +466,8 @@ def test_only_the_recordings_radar_crops_are_randomised(tmp_path, monkeypatch):
 
 def test_the_moving_average_of_the_generator_is_what_export_and_evaluation_take_and_it_resumes(tmp_path):
     from radar_lidar_calib.gan.evaluate import generator_rows
-    from radar_lidar_calib.gan.train import Discriminators, Generators, radar_generator_state
     from radar_lidar_calib.gan.networks import init_weights
+    from radar_lidar_calib.gan.train import Discriminators, Generators, radar_generator_state
 
     ds = _toy_dataset(size=40)
     d = 0.6
@@ -509,7 +508,7 @@ def test_a_teacher_is_followed_on_the_recordings_radar_only_and_must_fit_the_run
     crops, not on radar:PATH scans; --teacher-init starts G at the teacher (no gap then); a teacher
     of another network or radar window, or not a model, is refused by name."""
     ds = _toy_dataset(size=40)
-    base = dict(preset="tiny", crop=32, seed=3)
+    base = {"preset": "tiny", "crop": 32, "seed": 3}
     train(ds, tmp_path / "t", TrainConfig(**base, epochs=1, iterations_per_epoch=5), progress=False, log=None)
     teacher = str(export_checkpoint(tmp_path / "t" / "latest.pt", tmp_path / "teacher.pt"))
     # started at the teacher and not moved: G's output is the teacher's

@@ -6,7 +6,7 @@ import torch
 
 from radar_lidar_calib.bev import BevGrid
 from radar_lidar_calib.config import defaults
-from radar_lidar_calib.guard import MIN_LIT, lit_fraction, misfit_advice, poses_agree, translation_kept
+from radar_lidar_calib.guard import lit_fraction, MIN_LIT, misfit_advice, poses_agree, translation_kept
 from radar_lidar_calib.pipeline import Calibrator, register_pair
 from radar_lidar_calib.translate import export_translator, load_translator
 

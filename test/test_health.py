@@ -1,7 +1,7 @@
 """The diagnostics' rule, without rclpy: OK only when converged with fresh inputs and no recent bad
 input; WARN while calibrating, stale or fed bad input; ERROR for a change not yet re-converged or
 no ego-motion at all. Only the topics taken now, against their own rate, can be stale."""
-from radar_lidar_calib.health import ERROR, OK, WARN, Inputs, ego_motion_missing, level
+from radar_lidar_calib.health import ego_motion_missing, ERROR, Inputs, level, OK, WARN
 
 
 def test_the_level_rule():

@@ -4,8 +4,8 @@ import pytest
 from radar_lidar_calib.bev import BevGrid
 from radar_lidar_calib.config import config_file, load_params
 from radar_lidar_calib.errors import DecodeError
-from radar_lidar_calib.lidar import (LidarBevStyle, LidarScan, SpinModel, lidar_bev, pointcloud2_message,
-                                     read_lidar_file, scan_from_pointcloud2)
+from radar_lidar_calib.lidar import (lidar_bev, LidarBevStyle, LidarScan, pointcloud2_message, read_lidar_file,
+                                     scan_from_pointcloud2, SpinModel)
 from radar_lidar_calib.messages import message_types
 
 KINDS = ["rclpy", "rosbags"]

@@ -60,7 +60,7 @@ def _kernel_calls(path: Path) -> list[str]:
         elif isinstance(node, ast.Call) and ast.unparse(node.func) == "np.linalg.norm":
             if not any(k.arg == "axis" for k in node.keywords):  # a whole array's norm is a BLAS dot
                 found.append(f"{node.lineno}: np.linalg.norm without axis")
-    return sorted(found, key=lambda f: int(f.split(':')[0]))
+    return sorted(found, key=lambda f: int(f.split(":")[0]))
 
 
 @pytest.mark.parametrize("module", DECIDING)

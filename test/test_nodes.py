@@ -2,11 +2,11 @@
 import json
 import math
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,9 +18,9 @@ from radar_lidar_calib.config import defaults, write_param_file  # noqa: E402
 from radar_lidar_calib.datasets.recording import write_recording  # noqa: E402
 from radar_lidar_calib.datasets.simulator import SimConfig, Simulation  # noqa: E402
 from radar_lidar_calib.errors import ConfigError  # noqa: E402
-from radar_lidar_calib.pipeline import RANGE_BIAS, Calibrator  # noqa: E402
-from radar_lidar_calib.state_file import VERSION, read_state, write_state  # noqa: E402
-from radar_lidar_calib.statistics import TABLE_COLUMNS, Measurement  # noqa: E402
+from radar_lidar_calib.pipeline import Calibrator, RANGE_BIAS  # noqa: E402
+from radar_lidar_calib.state_file import read_state, VERSION, write_state  # noqa: E402
+from radar_lidar_calib.statistics import Measurement, TABLE_COLUMNS  # noqa: E402
 
 #: node processes at rate 1: run alone (conftest)
 pytestmark = pytest.mark.serial
@@ -136,6 +136,7 @@ def test_state_file_round_trip_restores_the_statistics(tmp_path):
     cal.stats.add(Measurement(60.0, float("nan"), 0.0, 0.0, 0.3))  # not finite: rejected, and kept as such
     path = write_state(tmp_path / "state.yaml", cal.result(), cal.state())
     r = cal.result()
+
     def flags(path):
         line = next(t for t in path.read_text().splitlines() if t.startswith("static_transform_publisher:"))
         words = line.split()
@@ -191,7 +192,7 @@ def test_state_file_round_trip_restores_the_statistics(tmp_path):
         columns,
         "measurement_columns: [stamp, x, y, yaw, score, accepted]").split("measurements: |")[0]
         + "measurements: |\n" + "".join("  " + ",".join(repr(v) for v in row[:5]) + f",{int(row[5])}\n"
-                                       for row in table.tolist()))
+                                        for row in table.tolist()))
     older.append(Calibrator(params))
     older[-1].restore(read_state(v2))
     p = plain.result()
@@ -256,8 +257,8 @@ def test_nodes_as_processes_calibrate_a_played_bag_and_restore_after_sigkill(tmp
     state = tmp_path / "state.yaml"
     ros_args = ["--ros-args", "--params-file", str(tmp_path / "rec" / "params.yaml")]
     calib_args = ros_args + ["-p", f"node.state_file:={state}", "-p", "node.state_period:=1.0"]
-    logs = {n: open(tmp_path / f"{n}.log", "w") for n in ("trajectory_node", "radar_bev_node", "lidar_bev_node",
-                                                           "calibration_node", "calibration_node_2")}
+    names = ("trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node", "calibration_node_2")
+    logs = {n: open(tmp_path / f"{n}.log", "w") for n in names}
     procs = [_start(n, *ros_args, log=logs[n]) for n in ("trajectory_node", "radar_bev_node", "lidar_bev_node")]
     calib = _start("calibration_node", *calib_args, log=logs["calibration_node"])
     procs.append(calib)
@@ -367,8 +368,8 @@ def test_a_fusion_stack_receives_only_accepted_calibrations_whole_and_every_node
     state = tmp_path / "calib_state.yaml"
     ros_args = ["--ros-args", "--params-file", str(tmp_path / "rec" / "params.yaml")]
     calib_args = ros_args + ["-p", f"node.state_file:={state}", "-p", f"calibration.fixed:={fixed}"]
-    logs = {n: open(tmp_path / f"{n}.log", "w") for n in ("trajectory_node", "radar_bev_node", "lidar_bev_node",
-                                                           "calibration_node", "restarts")}
+    names = ("trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node", "restarts")
+    logs = {n: open(tmp_path / f"{n}.log", "w") for n in names}
     procs = [_start(n, *ros_args, log=logs[n]) for n in ("trajectory_node", "radar_bev_node", "lidar_bev_node")]
     procs.append(_start("calibration_node", *calib_args, log=logs["calibration_node"]))
     done = tmp_path / "played"
@@ -451,7 +452,7 @@ def test_a_fusion_stack_receives_only_accepted_calibrations_whole_and_every_node
 
 def _imu_bag(path, seconds=2.0, rate=100, ros1=False):
     """A bag of ``seconds`` of IMU messages at ``rate`` Hz (ROS 2 mcap, or ROS 1 with rosbags)."""
-    from radar_lidar_calib.imu import ImuSample, imu_message
+    from radar_lidar_calib.imu import imu_message, ImuSample
     from radar_lidar_calib.messages import message_types
 
     t0 = 1_600_000_000_000_000_000
@@ -467,7 +468,7 @@ def _imu_bag(path, seconds=2.0, rate=100, ros1=False):
                     ImuSample(ns * 1e-9, np.array([0.0, 0.0, 0.1 * k]), np.array([0.0, 0.0, 9.8])), types))
         return n
     from rosbags.rosbag1 import Writer
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
 
     ts = get_typestore(Stores.ROS1_NOETIC)
     Imu, Header, Time = ts.types["sensor_msgs/msg/Imu"], ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
@@ -526,10 +527,11 @@ def test_a_best_effort_subscriber_gets_every_large_scan_bag_player_plays(ros, tm
     """Radar-sized images (1.3 MB) at 8 Hz played into a sensor-data (best effort) subscription, as
     radar_bev_node's: every one arrives. The package's transport (bag_player and the nodes) gives
     Fast DDS's shared memory a 32 MB segment; with its 512 kB one three in four were lost here."""
+    from sensor_msgs.msg import Image
+
     from radar_lidar_calib.datasets.bag import BagWriter
     from radar_lidar_calib.messages import image_message, message_types
     from radar_lidar_calib.nodes.common import sensor_qos
-    from sensor_msgs.msg import Image
 
     n, types = 24, message_types("rosbags")
     scan = np.random.default_rng(0).integers(0, 255, (400, 3360), dtype=np.uint8)
@@ -714,7 +716,7 @@ for _ in range(3):
 
 
 def test_fastdds_profile_is_used_only_where_the_user_configured_nothing():
-    from radar_lidar_calib.nodes.common import FASTDDS_USER_SETTINGS, fastdds_profile
+    from radar_lidar_calib.nodes.common import fastdds_profile, FASTDDS_USER_SETTINGS
 
     env = {}
     path = fastdds_profile(env)
@@ -754,8 +756,7 @@ def test_the_processes_that_hold_the_estimate_free_their_payloads(monkeypatch):
     """calibration_node and calibration_stack start with the profile; the BEV and trajectory nodes
     (20 Hz clouds: new pages for every 4 MB payload cost CPU) keep rmw_fastrtps's memory policies
     (the package's transport only)."""
-    from radar_lidar_calib.nodes import (calibration_node, calibration_stack, lidar_bev_node, radar_bev_node,
-                                         trajectory_node)
+    from radar_lidar_calib.nodes import calibration_node, calibration_stack, lidar_bev_node, radar_bev_node, trajectory_node
 
     for module, frees in ((calibration_node, True), (calibration_stack, True), (lidar_bev_node, False),
                           (radar_bev_node, False), (trajectory_node, False)):
@@ -898,9 +899,9 @@ def test_trajectory_node_that_fell_behind_sends_its_poses_in_order(ros):
     batch starts after the last one ended and the IMU-rate poses go on. A node blocked for over a
     second takes the IMU for silent and sends the odometry's poses; the IMU's resume after them,
     never behind. A bag loop starts the poses again."""
-    from radar_lidar_calib.imu import ImuSample, imu_message
+    from radar_lidar_calib.imu import imu_message, ImuSample
     from radar_lidar_calib.nodes import trajectory_node
-    from radar_lidar_calib.odometry import OdometrySample, odometry_message, path_arrays
+    from radar_lidar_calib.odometry import odometry_message, OdometrySample, path_arrays
 
     ros()
     node = trajectory_node.TrajectoryNode()

@@ -1,11 +1,11 @@
 """The package installs both ways: pip into a fresh venv, and colcon into a ROS-style workspace."""
 import os
+from pathlib import Path
 import shutil
 import site
 import subprocess
 import sys
 import venv
-from pathlib import Path
 
 import pytest
 

@@ -9,7 +9,7 @@ from radar_lidar_calib.config import defaults
 from radar_lidar_calib.datasets.recording import write_recording
 from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
 from radar_lidar_calib.datasets.sources import simulation_samples
-from radar_lidar_calib.pipeline import REDRAWN, Calibrator
+from radar_lidar_calib.pipeline import Calibrator, REDRAWN
 from radar_lidar_calib.transforms import planar
 
 
@@ -69,8 +69,8 @@ def test_the_bootstrap_finds_the_mounting_and_the_deskewed_pairs_the_extrinsic(t
 
 
 def test_running_estimates_replay_the_statistics_median():
-    from radar_lidar_calib.plots import overlay_image, running_estimates
     from radar_lidar_calib.bev import BevGrid
+    from radar_lidar_calib.plots import overlay_image, running_estimates
 
     pairs = [{"stamp": float(t), "x": x, "y": 0.0, "yaw": np.pi - 0.01 * (t % 2), "accepted": t != 2, "score": 1}
              for t, x in enumerate([0.1, 0.3, 9.0, 0.2])]
@@ -133,7 +133,7 @@ def test_a_held_start_keeps_the_translation_where_the_place_repeats_itself():
     peaks farther than the search window from it (on a road of regular poles: the next pole along),
     scored by the NCC there; a free one (a guess, the bootstrap) takes the peak wherever it is."""
     from radar_lidar_calib.bev import BevGrid
-    from radar_lidar_calib.pipeline import Start, coarse_registration, held
+    from radar_lidar_calib.pipeline import coarse_registration, held, Start
     from radar_lidar_calib.register import ncc, warp
 
     grid = BevGrid(300, 300, 0.5)

@@ -8,8 +8,7 @@ import pytest
 import yaml
 
 from radar_lidar_calib.exports import sensor_kit_yaml, static_transform_lines, urdf, write_exports
-from radar_lidar_calib.publication import (UNKNOWN_VARIANCE, Calibration, FixedParts, Publication, from_record,
-                                           from_result)
+from radar_lidar_calib.publication import Calibration, FixedParts, from_record, from_result, Publication, UNKNOWN_VARIANCE
 from radar_lidar_calib.transforms import matrix_from_xyzrpy
 
 PITCH = math.radians(2.0)

@@ -9,7 +9,7 @@ from radar_lidar_calib import radar
 from radar_lidar_calib.bev import BevGrid
 from radar_lidar_calib.errors import DecodeError
 from radar_lidar_calib.messages import message_types
-from radar_lidar_calib.radar import PRESETS, RadarLayout, polar_to_bev, scan_from_array
+from radar_lidar_calib.radar import polar_to_bev, PRESETS, RadarLayout, scan_from_array
 
 A, R, RES = 400, 1500, 0.0595238
 GRID = BevGrid()
@@ -60,8 +60,8 @@ LAYOUTS = [RadarLayout(lay, meta, RES, roff, 0.25, stamp, direction, aoff)
            if not (meta and lay == "range_rows")]
 
 
-@pytest.mark.parametrize("layout", LAYOUTS, ids=lambda l: f"{l.layout}-m{l.metadata_columns}-{l.stamp}-"
-                         f"{l.azimuth_direction}-a{l.azimuth_offset}-r{l.range_offset}")
+@pytest.mark.parametrize("layout", LAYOUTS, ids=lambda c: f"{c.layout}-m{c.metadata_columns}-{c.stamp}-"
+                         f"{c.azimuth_direction}-a{c.azimuth_offset}-r{c.range_offset}")
 def test_point_targets_land_on_their_pixels(layout):
     targets = well_inside_targets(layout)
     scan = scan_from_array(raw_polar(layout, targets), layout, stamp=50.0)
@@ -80,8 +80,8 @@ def test_point_targets_land_on_their_pixels(layout):
         assert np.all(np.abs(centroid - 3) <= 1.0), (k, b, centroid)
 
 
-@pytest.mark.parametrize("layout", [l for l in LAYOUTS if l.azimuth_offset == 0 and l.range_offset == 0],
-                         ids=lambda l: f"{l.layout}-m{l.metadata_columns}-{l.stamp}-{l.azimuth_direction}")
+@pytest.mark.parametrize("layout", [c for c in LAYOUTS if c.azimuth_offset == 0 and c.range_offset == 0],
+                         ids=lambda c: f"{c.layout}-m{c.metadata_columns}-{c.stamp}-{c.azimuth_direction}")
 def test_azimuth_times_follow_the_stamp_option(layout):
     stamp = 50.0
     scan = scan_from_array(raw_polar(layout, []), layout, stamp=stamp)

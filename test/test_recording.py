@@ -1,7 +1,7 @@
 """Simulated recordings as users get them: ROS 2 bags, MulRan folders, parameter and ground-truth files."""
 import hashlib
-import shutil
 from pathlib import Path
+import shutil
 
 import numpy as np
 import pytest
@@ -11,7 +11,7 @@ from radar_lidar_calib.config import load_params
 from radar_lidar_calib.datasets.bag import bag_topics
 from radar_lidar_calib.datasets.mulran import mulran_to_bag, read_global_pose, read_mulran
 from radar_lidar_calib.datasets.recording import read_ground_truth, write_recording
-from radar_lidar_calib.datasets.simulator import TOPICS, SimConfig, Simulation
+from radar_lidar_calib.datasets.simulator import SimConfig, Simulation, TOPICS
 from radar_lidar_calib.imu import imu_from_msg
 from radar_lidar_calib.lidar import scan_from_pointcloud2
 from radar_lidar_calib.odometry import odometry_from_msg

@@ -398,7 +398,7 @@ def test_a_registration_is_the_same_bits_with_another_processors_last_bits(stree
     another processor's last bits every registration, a full-circle search and one around a start,
     comes out the same to the bit. Without, the MI's start moves by those bits and its optimiser
     ends elsewhere on the cost's steps (the warp's 1/32 px interpolation table): centimetres."""
-    from radar_lidar_calib.pipeline import Start, register_pair
+    from radar_lidar_calib.pipeline import register_pair, Start
 
     pairs, truth, grid, _ = street_pairs
     starts = (None, Start(*(truth + [0.2, -0.15, np.radians(0.5)])))

@@ -2,11 +2,11 @@
 used (unreadable, truncated, of another configuration) is moved aside: the node starts fresh."""
 import json
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest

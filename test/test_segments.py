@@ -232,4 +232,3 @@ def test_an_alarm_the_pairs_after_it_do_not_confirm_is_undone_and_a_real_one_sta
     # a step that stays is confirmed by the pairs after it
     drive.pairs(80, NEW)
     assert len(cal.changes) == 1 and "confirmed" in cal.changes[0] and _near(cal.stats.estimate, NEW)
-

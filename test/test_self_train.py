@@ -9,7 +9,7 @@ import pytest
 
 from radar_lidar_calib.cli import main
 from radar_lidar_calib.errors import ConfigError
-from radar_lidar_calib.gan.self_train import HOLDOUT, combined, more_precise, registration_spread, split
+from radar_lidar_calib.gan.self_train import combined, HOLDOUT, more_precise, registration_spread, split
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +56,7 @@ def test_self_train_runs_every_stage_and_goes_on_where_it_stopped(drive, tmp_pat
     from radar_lidar_calib.datasets.recording import read_ground_truth
     from radar_lidar_calib.gan.data import BevDataset
     from radar_lidar_calib.guard import misfit_advice
-    from radar_lidar_calib.translate import TorchTranslator, load_translator
+    from radar_lidar_calib.translate import load_translator, TorchTranslator
 
     out = tmp_path / "st"
     args = ["self-train", str(drive / "bag"), "--config", str(drive / "params.yaml"), "--out", str(out),
@@ -173,8 +173,8 @@ def test_checkpoints_and_exported_models_are_written_atomically(tmp_path, monkey
     rng = np.random.default_rng(1)
     data = BevDataset(rng.integers(0, 255, (2, 40, 40), dtype=np.uint8), rng.integers(0, 255, (2, 40, 40), dtype=np.uint8),
                       np.zeros((0, 40, 40), np.uint8), np.zeros(2), np.zeros(2, int), ["a"], (40, 40, 0.5))
-    train_module.train(data, tmp_path / "run", train_module.TrainConfig(preset="tiny", epochs=1, crop=32,
-                                                                         iterations_per_epoch=1), progress=False, log=None)
+    config = train_module.TrainConfig(preset="tiny", epochs=1, crop=32, iterations_per_epoch=1)
+    train_module.train(data, tmp_path / "run", config, progress=False, log=None)
     export_checkpoint(tmp_path / "run" / "checkpoint_epoch_1.pt", tmp_path / "model.pt")
     assert sorted(written) == ["checkpoint_epoch_1.pt", "latest.pt", "model.pt"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.pt", "run"]

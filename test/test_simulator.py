@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 
 from radar_lidar_calib.datasets.drive import DriveProfile, make_drive
-from radar_lidar_calib.datasets.raycast import GROUND, first_hits, intersect
-from radar_lidar_calib.datasets.sensor_models import (ImuModel, LidarModel, RadarModel, ideal_imu, imu_track,
-                                                      odometry_track, OdometryModel)
+from radar_lidar_calib.datasets.raycast import first_hits, GROUND, intersect
+from radar_lidar_calib.datasets.sensor_models import (ideal_imu, imu_track, ImuModel, LidarModel, odometry_track,
+                                                      OdometryModel, RadarModel)
 from radar_lidar_calib.datasets.simulator import RIGS, SimConfig, Simulation
-from radar_lidar_calib.datasets.world import KIND, SCENES, Route, custom_world, make_world
+from radar_lidar_calib.datasets.world import custom_world, KIND, make_world, Route, SCENES
 from radar_lidar_calib.transforms import apply, inverse, matrix_from_xyzrpy, planar, rotation_log
 
 

@@ -2,8 +2,7 @@
 import numpy as np
 import pytest
 
-from radar_lidar_calib.statistics import (Measurement, RunningStatistics, StatisticsConfig, circular_mean,
-                                          circular_median)
+from radar_lidar_calib.statistics import circular_mean, circular_median, Measurement, RunningStatistics, StatisticsConfig
 
 
 def _nan_free(d):
@@ -117,8 +116,8 @@ def test_running_statistics_stay_linear_in_time_and_memory():
 def test_the_measurements_kept_are_rows_not_objects():
     """Every measurement is kept for the statistics, the state file and the result, but as an
     array row: 2 000 more pairs hold under 400 bytes each, the arrays' room to grow included (a
-    Python object per pair held 540 more and fragmented the heap of a node running for hours); what comes back is what went in, the
-    reasons of the rejected ones included."""
+    Python object per pair held 540 more and fragmented the heap of a node running for hours); what
+    comes back is what went in, the reasons of the rejected ones included."""
     import tracemalloc
 
     rng = np.random.default_rng(3)
@@ -469,7 +468,7 @@ def _steady(config, n=30, yaw=0.1, twist=True, seed=12):
 
 
 def test_converged_needs_the_motion_when_asked_and_exactly_min_pairs():
-    rule = dict(min_pairs=30, converge_se=(0.05, 0.05, np.radians(0.5)), stable_pairs=10)
+    rule = {"min_pairs": 30, "converge_se": (0.05, 0.05, np.radians(0.5)), "stable_pairs": 10}
     moving = _steady(StatisticsConfig(require_motion=True, **rule)).summary()
     assert moving["converged"] and moving["motion_known"] == 1.0 and not moving["advice"]  # 30 pairs: min_pairs
     assert len(moving["estimate"]) == len(moving["std"]) == len(moving["standard_error"]) == 3

@@ -7,7 +7,7 @@ from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
 from radar_lidar_calib.datasets.world import make_world
 from radar_lidar_calib.imu import ImuSample
 from radar_lidar_calib.odometry import OdometrySample
-from radar_lidar_calib.trajectory import BSpline, StampedPoses, TrajectoryEstimator, interpolate_poses
+from radar_lidar_calib.trajectory import BSpline, interpolate_poses, StampedPoses, TrajectoryEstimator
 from radar_lidar_calib.transforms import inverse, matrix_from_xyzrpy, rotation_log, se3_exp, se3_log
 
 

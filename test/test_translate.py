@@ -6,8 +6,7 @@ from radar_lidar_calib.bev import BevGrid
 from radar_lidar_calib.config import defaults
 from radar_lidar_calib.errors import ConfigError
 from radar_lidar_calib.gan.evaluate import DenoiserCNN, evaluate, quality, write_table
-from radar_lidar_calib.translate import (TRANSLATORS, cfar_filter, gaussian_filter, make_translator,
-                                         median_filter)
+from radar_lidar_calib.translate import cfar_filter, gaussian_filter, make_translator, median_filter, TRANSLATORS
 
 
 def test_cfar_keeps_targets_and_drops_the_floor():

@@ -1,10 +1,10 @@
 """Registration off the node's threads, without rclpy: the bounded queue's drop policy, the worker
 processes and their signal handling, and the front-end thread's bound on waiting scans."""
 import os
+from pathlib import Path
 import signal
 import threading
 import time
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -95,8 +95,8 @@ def test_registration_workers_start_ignoring_sigint_and_the_caller_keeps_its_han
     not lost), and the workers start with SIGINT ignored (the disposition they are exec'd with, so
     Python installs no KeyboardInterrupt while they import); afterwards multiprocessing spawns this
     Python again."""
-    import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing
     from multiprocessing import spawn
 
     def handler(*_):

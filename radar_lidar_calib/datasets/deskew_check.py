@@ -15,11 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .simulator import Simulation
 from ..deskew import deskew_lidar, deskewed_radar_points
 from ..radar import radar_points
 from ..trajectory import TrajectoryEstimator, Window
 from ..transforms import apply
-from .simulator import Simulation
 
 #: which streams feed the estimator in each row; "imu (odometry lost)": the odometry stops
 #: ``LOST_BEFORE`` s before each scan (a fresh estimator per scan)

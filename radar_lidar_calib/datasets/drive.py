@@ -16,8 +16,8 @@ from scipy.interpolate import CubicSpline
 from scipy.ndimage import gaussian_filter1d, minimum_filter1d
 from scipy.spatial.transform import Rotation
 
-from ..transforms import matrix
 from .world import Route
+from ..transforms import matrix
 
 RATE = 100.0  # Hz of the spline knots
 

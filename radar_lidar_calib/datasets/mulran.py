@@ -25,7 +25,7 @@ from ..imu import ImuSample
 from ..lidar import LidarScan, SpinModel
 from ..linalg import matmul
 from ..messages import ns_seconds
-from ..radar import PRESETS, RadarScan, polar_image, read_radar_png
+from ..radar import polar_image, PRESETS, RadarScan, read_radar_png
 from ..transforms import inverse, matrix
 
 OUSTER_BEAMS, OUSTER_COLUMNS, OUSTER_PERIOD = 64, 1024, 0.1
@@ -217,7 +217,7 @@ def _convert(folder: Path, bag_path: Path, storage: str, records, poses, types, 
     from ..imu import imu_message
     from ..lidar import pointcloud2_message
     from ..messages import image_message
-    from ..odometry import OdometrySample, odometry_message
+    from ..odometry import odometry_message, OdometrySample
     from .bag import BagWriter
 
     with BagWriter(bag_path, storage) as bag, tqdm(total=len(records) + (len(poses[0]) if poses else 0),

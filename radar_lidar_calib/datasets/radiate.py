@@ -18,8 +18,8 @@ T_lidar_radar's yaw is about +90 deg for a forward-facing radar.
 """
 from __future__ import annotations
 
-import re
 from pathlib import Path
+import re
 from typing import Iterator
 
 import cv2

@@ -114,7 +114,7 @@ def _blocking_distance(world: World, view, travel, ids, dist, grown, sensor_z, t
     boxes = ids[ids < world.n_boxes]
     sel = np.isin(ids, boxes)
     static = (world.box_mover[boxes] < 0) & np.isin(world.box_kind[boxes], (KIND["building"], KIND["wall"]))
-    boxes, d, g = boxes[static], dist[sel][static], grown[sel][static]
+    boxes, d = boxes[static], dist[sel][static]
     if not len(boxes):
         return block
     radius = np.hypot(*world.box_half[boxes].T)

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from .simulator import FRAMES, Simulation, TOPICS
 from ..config import write_param_file, write_text_atomic
 from ..transforms import matrix
-from .simulator import FRAMES, TOPICS, Simulation
 
 FORMATS = ("mcap", "sqlite3", "mulran")
 #: where the MulRan folder's world frame sits in UTM (KAIST campus, zone 52N), m

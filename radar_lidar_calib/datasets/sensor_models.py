@@ -10,17 +10,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import cv2
+import numpy as np
 
+from .drive import Drive
+from .raycast import all_hits_2d, first_hits, GROUND
+from .world import LIDAR_REFLECTIVITY, RADAR_RCS, RADAR_TRANSMISSION, World
 from ..imu import GRAVITY
 from ..linalg import matmul
-from ..radar import RadarLayout, normalised_intensity, sweep_times
+from ..radar import normalised_intensity, RadarLayout, sweep_times
 from ..transforms import inverse, rotation_log
-from .drive import Drive
-from .raycast import GROUND, all_hits_2d, first_hits
-from .world import LIDAR_REFLECTIVITY, RADAR_RCS, RADAR_TRANSMISSION, World
-
 
 # --------------------------------------------------------------------------- LiDAR
 
@@ -291,8 +290,9 @@ def ideal_imu(drive: Drive, T_base_imu: np.ndarray, times: np.ndarray, h: float 
 def imu_track(drive: Drive, T_base_imu: np.ndarray, model: ImuModel, t0: float, t1: float,
               rng: np.random.Generator) -> ImuTrack:
     """IMU samples at ``model.rate`` from ``t0`` to ``t1`` s."""
-    from ..transforms import quaternion
     from scipy.spatial.transform import Rotation
+
+    from ..transforms import quaternion
 
     times = np.arange(int(np.ceil(t0 * model.rate)), int(np.floor(t1 * model.rate)) + 1) / model.rate
     n = len(times)

@@ -24,6 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .drive import Drive, DriveProfile, make_drive
+from .sensor_models import (imu_track, ImuModel, lidar_sweep, LidarModel, LidarSweep, odometry_track, OdometryModel,
+                            radar_sweep, RadarModel)
+from .world import make_world, SCENES, World
 from ..imu import ImuSample
 from ..lidar import LidarScan
 from ..linalg import matmul
@@ -31,10 +35,6 @@ from ..messages import ns_seconds
 from ..odometry import OdometrySample
 from ..radar import PRESETS, RadarLayout, RadarScan
 from ..transforms import inverse, matrix_from_xyzrpy, planar, quaternion
-from .drive import Drive, DriveProfile, make_drive
-from .sensor_models import (ImuModel, LidarModel, LidarSweep, OdometryModel, RadarModel, imu_track,
-                            lidar_sweep, odometry_track, radar_sweep)
-from .world import SCENES, World, make_world
 
 DEG = np.pi / 180
 

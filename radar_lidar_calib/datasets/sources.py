@@ -15,10 +15,10 @@ import numpy as np
 
 from ..errors import BadInput, DecodeError
 from ..imu import imu_from_msg
-from ..lidar import MAX_POINT_TIME_OFFSET, SpinModel, finite_points, scan_from_pointcloud2
+from ..lidar import finite_points, MAX_POINT_TIME_OFFSET, scan_from_pointcloud2, SpinModel
 from ..linalg import matmul
 from ..messages import ns_seconds, rosbags_typestore
-from ..odometry import OdometrySample, odometry_from_msg, path_arrays
+from ..odometry import odometry_from_msg, OdometrySample, path_arrays
 from ..radar import RadarLayout, scan_from_image_msg
 from ..transforms import matrix_from_quaternion
 

@@ -111,10 +111,10 @@ def simulation_dataset(spec: str, params: dict | None = None, progress: bool = F
     """BEV pairs of the simulated drive ``sim:SCENE:SEED:DURATION[:RIG][:KEY=VALUE...]`` (extrinsic: the
     ground truth)."""
     from ..config import defaults
-    from ..frontend import MotionFrontEnd
-    from ..transforms import planar
     from ..datasets.simulator import SimConfig, Simulation
     from ..datasets.sources import feed, simulation_samples
+    from ..frontend import MotionFrontEnd
+    from ..transforms import planar
 
     sim = Simulation(SimConfig.from_spec(spec))
     params = {**defaults(), **(params or {}), **sim.parameters()}
@@ -132,8 +132,8 @@ def recording_dataset(path: str | Path, params: dict, topics: dict | None = None
                       progress: bool = False) -> BevDataset:
     """BEV pairs of a bag or MulRan folder; the extrinsic comes from ``extrinsic`` or a
     ``ground_truth.yaml`` beside the recording (else no aligned images)."""
-    from ..frontend import MotionFrontEnd
     from ..datasets.sources import feed, recording_samples
+    from ..frontend import MotionFrontEnd
 
     path = Path(path)
     if extrinsic is None:

@@ -17,8 +17,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..translate import cfar_filter, gaussian_filter, median_filter
 from .data import BevDataset
+from ..translate import cfar_filter, gaussian_filter, median_filter
 
 
 def quality(pred: np.ndarray, target: np.ndarray) -> tuple[float, float]:

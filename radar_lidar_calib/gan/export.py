@@ -4,9 +4,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..translate import export_translator
-from .networks import SCALE, Generator, NetworkConfig, Translator, parameter_count
+from .networks import Generator, NetworkConfig, parameter_count, SCALE, Translator
 from .train import load_checkpoint, radar_generator_state
+from ..translate import export_translator
 
 
 def export_checkpoint(checkpoint: str | Path, out: str | Path, floor: float = 0.0, tta: int = 1) -> Path:
@@ -23,7 +23,8 @@ def export_checkpoint(checkpoint: str | Path, out: str | Path, floor: float = 0.
     rows, cols, res = data["grid"]
     meta = {"grid": {"rows": int(rows), "cols": int(cols), "resolution": float(res)},
             "normalisation": (f"input levelled to clip((x - {window[0]:g}) / ({window[1]:g} - {window[0]:g}), 0, 1); "
-                              if tuple(window) != (0.0, 1.0) else "") + f"input x in [0, 1] is mapped to {SCALE} (2 x - 1) for the generator; its tanh "
+                              if tuple(window) != (0.0, 1.0) else "") +
+                             f"input x in [0, 1] is mapped to {SCALE} (2 x - 1) for the generator; its tanh "
                              f"output y to (y / {SCALE} + 1) / 2, clamped to [0, 1]; sizes not a multiple of 4 "
                              "are reflect-padded and cropped back" +
                              (f"; the outputs of {tta} turns/flips of the input are averaged" if tta > 1 else "") +

@@ -142,7 +142,7 @@ def self_train(recordings, out, params: dict, preset: str | None = None, epochs:
     from ..bev import BevGrid
     from ..translate import load_translator
     from .export import export_checkpoint
-    from .train import TrainConfig, load_checkpoint, train
+    from .train import load_checkpoint, train, TrainConfig
 
     out = Path(out)
     if fresh and out.exists():

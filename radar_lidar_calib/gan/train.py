@@ -33,21 +33,21 @@ averaged (DDP).
 """
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass, field
 import io
 import json
 import math
 import os
-import random
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
+import random
 
 import numpy as np
 import torch
 from torch import nn
 
-from ..config import write_atomic
 from .data import BevDataset
-from .networks import PRESETS, SCALE, Discriminator, Generator, NetworkConfig, init_weights, range_image
+from .networks import Discriminator, Generator, init_weights, NetworkConfig, PRESETS, range_image, SCALE
+from ..config import write_atomic
 
 
 @dataclass
@@ -392,8 +392,8 @@ def train(dataset: BevDataset, out_dir: str | Path, config: TrainConfig = TrainC
         pool_y.rng = random.Random(config.seed * 1000 + epoch * 10 + rank + 5)
         shuffle = np.random.default_rng([config.seed, epoch])
         order = (shuffle.permutation(n) if weights is None else
-                 shuffle.choice(n, size=per_epoch * config.batch_size * world, p=weights))[rank::world]  # each rank its share
-        sums = {k: 0.0 for k in ("G", "D", "cycle", "identity", "shift", "teacher")}
+                 shuffle.choice(n, size=per_epoch * config.batch_size * world, p=weights))[rank::world]  # its share
+        sums = dict.fromkeys(("G", "D", "cycle", "identity", "shift", "teacher"), 0.0)
         bar = range(per_epoch)
         if progress and rank == 0:
             from tqdm import tqdm

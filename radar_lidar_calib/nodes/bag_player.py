@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+from pathlib import Path
 import re
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 

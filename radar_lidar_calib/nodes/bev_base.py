@@ -4,19 +4,18 @@ is deskewed to its own stamp along a B-spline through them, and its BEV goes out
 scan's stamp, frame_id = the sensor's frame)."""
 from __future__ import annotations
 
-import time
 from collections import deque
+import time
 
 import numpy as np
 from rclpy.node import Node
 
+from .common import BadInput, declare_parameters, publish_node_diagnostics, sensor_qos, steady_timer, trajectory_batch_topic
 from ..bev import BevGrid
-from ..health import Inputs
 from ..datasets.sources import MessageDecoder, msgtype_of
+from ..health import Inputs
 from ..messages import image_message, message_types
 from ..trajectory import PoseBuffer, Window
-from .common import BadInput, declare_parameters, publish_node_diagnostics, sensor_qos, steady_timer, \
-    trajectory_batch_topic
 
 #: s (of data) a scan waits for the trajectory to cover it before it goes out un-deskewed
 COVER_TIMEOUT = 1.0

@@ -23,29 +23,29 @@ processes behind a bounded queue (:class:`~..workers.Registrations`), what is pu
 """
 from __future__ import annotations
 
+from collections import deque
 import math
 import threading
 import time
-from collections import deque
 
 import numpy as np
 from rclpy.node import Node
 
+from .common import (bad_input_warning, BadInput, declare_parameters, latched_qos, main_for, sensor_qos, steady_timer,
+                     trajectory_batch_topic)
 from .. import health
 from ..bev import BevGrid, to_uint8
 from ..datasets.sources import DEFAULT_TOPICS, MessageDecoder, msgtype_of
 from ..errors import DecodeError
 from ..exports import write_exports
 from ..messages import image_message, message_types, pose_message, status_message, transform_message
-from ..pipeline import KEEP_SOURCES, Calibrator
+from ..pipeline import Calibrator, KEEP_SOURCES
 from ..plots import overlay_image
-from ..publication import Calibration, FixedParts, Publication, from_record, from_summary
+from ..publication import Calibration, FixedParts, from_record, from_summary, Publication
 from ..segments import describe
 from ..state_file import restore, write_state
 from ..transforms import matrix_from_planar
 from ..workers import FrontThread, Registrations
-from .common import (BadInput, bad_input_warning, declare_parameters, latched_qos, main_for, sensor_qos,
-                     steady_timer, trajectory_batch_topic)
 
 NAME = "radar_lidar_calibration"
 #: the inputs that are scans (or BEVs); at most SCANS_WAITING of them wait for the front end, the
@@ -359,8 +359,7 @@ class CalibrationNode(Node):
     def diagnostics_values(self) -> dict:
         """The running statistics and counters /diagnostics carries (strings by key)."""
         with self.lock:
-            values = health.calibration_values(self.cal, self.bev_in and self.bev_in.front, self.decode,
-                                                self.publication)
+            values = health.calibration_values(self.cal, self.bev_in and self.bev_in.front, self.decode, self.publication)
         lat = np.array(self.latency) if self.latency else np.zeros(1)
         values.update({**self.reg.counts, "pairs_pending": self.reg.pending, "latency_ms_mean": 1e3 * float(lat.mean()),
                        "latency_ms_max": 1e3 * float(lat.max()), "messages": self.counts["messages"],

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .bev_base import BevNode
+from .common import main_for
 from ..deskew import deskewed_lidar_bev
 from ..lidar import LidarBevStyle, scan_bev
 from ..transforms import matrix_from_xyzrpy
-from .bev_base import BevNode
-from .common import main_for
 
 
 class LidarBevNode(BevNode):

@@ -15,18 +15,18 @@ the scan's stamp.
 """
 from __future__ import annotations
 
-import dataclasses
 from collections import deque
+import dataclasses
 
 import numpy as np
 
-from ..deskew import deskew_radar_bev, radar_mount
-from ..messages import image_message
-from ..radar import polar_to_bev
-from ..transforms import matrix_from_xyzrpy, planar
-from ..pipeline import KEEP_SOURCES
 from .bev_base import BevNode
 from .common import latched_qos, main_for
+from ..deskew import deskew_radar_bev, radar_mount
+from ..messages import image_message
+from ..pipeline import KEEP_SOURCES
+from ..radar import polar_to_bev
+from ..transforms import matrix_from_xyzrpy, planar
 
 
 class RadarBevNode(BevNode):

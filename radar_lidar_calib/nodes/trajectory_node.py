@@ -14,15 +14,14 @@ import time
 import numpy as np
 from rclpy.node import Node
 
+from .common import (BadInput, declare_parameters, main_for, publish_node_diagnostics, sensor_qos, steady_timer,
+                     trajectory_batch_topic)
 from ..health import Inputs
 from ..lidar_odometry import EgoMotion
 from ..messages import message_types
-from ..odometry import OdometrySample, odometry_message, path_message
-from ..transforms import matrix_from_xyzrpy
+from ..odometry import odometry_message, OdometrySample, path_message
 from ..trajectory import TrajectoryEstimator, TrajectoryParams
-from .common import BadInput, declare_parameters, main_for, publish_node_diagnostics, sensor_qos, steady_timer, \
-    trajectory_batch_topic
-
+from ..transforms import matrix_from_xyzrpy
 
 #: s of IMU samples published together (one trajectory query each)
 BATCH = 0.05

@@ -9,16 +9,17 @@ process), the calibration states in order ("states"), the last diagnostics of th
 the first converged status, with the time it came ("levels_after_converged"). With WAIT_EXTRINSIC it stops at the first
 extrinsic (and state) instead, and says when the extrinsic's publisher matched ("matched_monotonic").
 
-    extrinsic_listener.py [TIMEOUT] [MIN_SECONDS] [DONE] [WAIT_EXTRINSIC]"""
+    extrinsic_listener.py [TIMEOUT] [MIN_SECONDS] [DONE] [WAIT_EXTRINSIC]
+"""
 import json
 import math
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
+import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 

@@ -5,8 +5,8 @@ profile file used (null: rmw's own defaults), the images taken and the resident 
     python reader_pool.py   (run by test_nodes.py, with the environment it chooses)
 """
 import json
-import time
 from pathlib import Path
+import time
 
 import numpy as np
 

@@ -2,7 +2,8 @@
 calibration_stack makes its nodes: rclpy's handler shuts the context down, and the node's next
 publisher fails on it. ``main_for`` must call that a clean stop (exit 0).
 
-    stop_while_starting.py"""
+    stop_while_starting.py
+"""
 import sys
 
 import rclpy

@@ -4,8 +4,8 @@ import json
 import sys
 import time
 
-import rclpy
 from nav_msgs.msg import Odometry
+import rclpy
 from sensor_msgs.msg import Image
 
 
