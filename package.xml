@@ -32,6 +32,8 @@
        scikit-image, kiss-icp. Install them with `pip install -r` of setup.py's install_requires
        (see README, "In a ROS 2 workspace"). -->
 
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -17,6 +17,8 @@ def pytest_configure(config):
     config.addinivalue_line("markers", "serial: real-time assertions (ROS 2 node processes at rate 1, "
                             "wall-clock staleness); `make test` runs them alone, after the others ran on "
                             "every core")
+    for name in ("linter", "flake8", "pep257"):  # as ament's pytest plugins name them
+        config.addinivalue_line("markers", f"{name}: a linter of the ROS package template")
 
 
 @pytest.fixture(scope="session", autouse=True)
