@@ -420,9 +420,11 @@ def test_compressed_radar_decodes_to_its_image_or_one_error(what):
 
     params, counts = defaults(), Counter()
 
+    # a colour image of one row has channels that agree (it decodes): hypothesis draws that edge often,
+    # and 15 or more of the 30 colour examples once, so colour images have two rows or more
     @examples(what)
-    @given(width=st.integers(1, 40), height=st.integers(1, 40), deep=st.booleans(), seed=st.integers(0, 2**32 - 1),
-           cut=st.floats(0.05, 0.95))
+    @given(width=st.integers(1, 40), height=st.integers(2 if what == "colour" else 1, 40), deep=st.booleans(),
+           seed=st.integers(0, 2**32 - 1), cut=st.floats(0.05, 0.95))
     def run(width, height, deep, seed, cut):
         rng = np.random.default_rng(seed)
         image = rng.integers(1, 65535 if deep else 255, (height, width)).astype(np.uint16 if deep else np.uint8)
@@ -439,7 +441,7 @@ def test_compressed_radar_decodes_to_its_image_or_one_error(what):
         if scan is None:
             return
         outcome(counts, "compressed radar (MulRan)", "decoded", what)
-        assert what in ("none", "flip") or (what == "colour" and height == 1)  # one row: its channels agree
+        assert what in ("none", "flip")
         np.testing.assert_allclose(scan.intensity, image.T / np.iinfo(image.dtype).max, rtol=1e-6)
 
     run()
