@@ -20,13 +20,12 @@ import os
 from pathlib import Path
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from memory_common import children, cpu_seconds, stop_processes  # noqa: E402, I100 (bench/)
-from realtime import bag_counts, BIN, CALIBRATION, CHAIN, Listener  # noqa: E402, I100
+from realtime import bag_counts, BIN, CALIBRATION, CHAIN, drive_recording, Listener  # noqa: E402, I100
 
 
 class ConvergedListener(Listener):
@@ -142,19 +141,9 @@ def main() -> int:
     ap.add_argument("--stages", action="store_true", help="the CPU of each window split by stage (stage_sampler/)")
     ap.add_argument("-p", dest="params", action="append", default=[], metavar="NAME:=VALUE")
     args = ap.parse_args()
-    out = args.out or Path(tempfile.mkdtemp(prefix="cpu_budget_"))
-    out.mkdir(parents=True, exist_ok=True)
-    rec = out / "rec"
-    if not (rec / "bag").exists():
-        from radar_lidar_calib.datasets.recording import write_recording
-        from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
-
-        write_recording(Simulation(SimConfig(scene=args.scene, duration=args.duration, seed=args.seed)), rec, "mcap",
-                        progress=False)
+    out, rec = drive_recording(args, "cpu_budget_")
     import rclpy
 
-    os.environ.setdefault("ROS_DOMAIN_ID", str(50 + os.getpid() % 50))
-    rclpy.init()
     listener = ConvergedListener()
     try:
         r = run(rec, [a for p in args.params for a in ("-p", p)], listener, out, args.stages)

@@ -219,6 +219,26 @@ def stages(r: dict) -> list[tuple[str, str, str]]:
     return rows
 
 
+def drive_recording(args, prefix: str) -> tuple[Path, Path]:
+    """The bench's folder (``args.out`` or a new temporary one) and in it ``rec/``, the simulated drive
+    of ``args.scene``, ``args.seed`` and ``args.duration`` as an mcap bag (made once, kept in
+    ``args.out``); rclpy started on a ROS domain of the bench's own."""
+    import rclpy
+
+    out = args.out or Path(tempfile.mkdtemp(prefix=prefix))
+    out.mkdir(parents=True, exist_ok=True)
+    rec = out / "rec"
+    if not (rec / "bag").exists():
+        from radar_lidar_calib.datasets.recording import write_recording
+        from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
+
+        write_recording(Simulation(SimConfig(scene=args.scene, duration=args.duration, seed=args.seed)), rec, "mcap",
+                        progress=False)
+    os.environ.setdefault("ROS_DOMAIN_ID", str(50 + os.getpid() % 50))
+    rclpy.init()
+    return out, rec
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=20.0)
@@ -230,19 +250,9 @@ def main() -> int:
                     help="py-spy (on PATH) samples every process: collapsed stacks in OUT/KIND_NODE.profile.txt")
     ap.add_argument("-p", dest="params", action="append", default=[], metavar="NAME:=VALUE")
     args = ap.parse_args()
-    out = args.out or Path(tempfile.mkdtemp(prefix="realtime_"))
-    out.mkdir(parents=True, exist_ok=True)
-    rec = out / "rec"
-    if not (rec / "bag").exists():
-        from radar_lidar_calib.datasets.recording import write_recording
-        from radar_lidar_calib.datasets.simulator import SimConfig, Simulation
-
-        write_recording(Simulation(SimConfig(scene=args.scene, duration=args.duration, seed=args.seed)), rec, "mcap",
-                        progress=False)
+    out, rec = drive_recording(args, "realtime_")
     import rclpy
 
-    os.environ.setdefault("ROS_DOMAIN_ID", str(50 + os.getpid() % 50))
-    rclpy.init()
     listener = Listener()
     extra = [a for p in args.params for a in ("-p", p)]
     results = []
