@@ -32,7 +32,10 @@ shows it as a large along-track variance instead of a number it does not have.
 - ``mean`` / ``std`` (Table 4): of the accepted measurements moved to the estimated ``tau``.
 - **converged** (documented rule): at least ``min_pairs`` accepted, the standard errors below
   ``converge_se`` (2 cm, 2 cm, 0.1 deg), the estimate steady over the last ``stable_pairs``
-  accepted pairs, the time offset inside its window, and the motion of most pairs known.
+  accepted pairs, the time offset inside its window, and the motion of most pairs known. Once it
+  holds, a converged estimate stays converged while the standard errors and the drift stay below
+  ``converge_release`` times ``converge_se`` (and the rest holds): a standard error hovering at its
+  limit does not flip the flag with every pair. Judged after every fit, whoever asks.
 """
 from __future__ import annotations
 
@@ -125,6 +128,7 @@ class StatisticsConfig:
     huber: float = 2.0                # the Huber threshold on a measurement's RMS standardised residual
     require_motion: bool = False      # converged only when most pairs' motion (twist) is known
     refit_pairs: int = 1000           # accepted pairs refitted after every one; beyond, see :func:`refits_after`
+    converge_release: float = 1.5     # a converged estimate stays so below this many times converge_se
 
 
 def refits_after(n, refit_pairs: int):
@@ -410,6 +414,7 @@ class RunningStatistics:
         self._fitted = 0  # the accepted rows the fit is of
         self._cov: np.ndarray | None = None  # of the current fit, made when asked for
         self._summary: dict | None = None  # of the current fit, made when asked for
+        self.converged_since: float | None = None  # the stamp of the pair whose fit first converged, held since
 
     # ------------------------------------------------------------------ input
 
@@ -440,11 +445,12 @@ class RunningStatistics:
                 self._refit()
         return m
 
-    def load(self, measurements) -> None:
+    def load(self, measurements, converged_since: float | None = None) -> None:
         """Take in ``measurements`` whose ``accepted`` was decided before (a state file), without
         gating them again: one regression per kept history entry, where :meth:`add` one by one would
         refit after every pair it picks. The estimate and the convergence history come out as they
-        would from adding them one by one with the gating that accepted them."""
+        would from adding them one by one with the gating that accepted them; ``converged_since``: the
+        saved :attr:`converged_since` (the fits before the history's are not redone)."""
         ms = list(measurements)
         for m in ms:
             m.yaw = float(wrap(m.yaw))
@@ -460,6 +466,8 @@ class RunningStatistics:
             self._used = k
             self._refit()
         self._used = n
+        if converged_since is not None and np.isfinite(converged_since) and self._convergence()[1]:
+            self.converged_since = float(converged_since)
 
     @staticmethod
     def row(m: Measurement) -> np.ndarray:
@@ -475,6 +483,11 @@ class RunningStatistics:
         self._fitted = self._used
         self._cov = self._summary = None
         self._history.append(self._fit.theta.copy())
+        strict, relaxed = self._convergence()
+        if strict and self.converged_since is None:
+            self.converged_since = self.last_stamp
+        elif not relaxed:
+            self.converged_since = None
 
     def _append_rows(self, ms: list) -> None:
         n, k = self._total, len(ms)
@@ -548,6 +561,31 @@ class RunningStatistics:
         """The estimated (or fixed) time offset, s."""
         return float(self.config.time_offset) if self._fit is None else float(self._fit.theta[3])
 
+    def _drift(self) -> np.ndarray | None:
+        """The spread (m, m, rad) of the last ``stable_pairs`` fits' estimates, None before as many."""
+        if len(self._history) < self.config.stable_pairs:
+            return None
+        recent = np.array(self._history)
+        return np.abs([np.ptp(recent[:, 0]), np.ptp(recent[:, 1]), np.ptp(wrap(recent[:, 2] - self._fit.theta[2]))])
+
+    def _convergence(self) -> tuple[bool, bool]:
+        """The current fit by the documented rule (module docstring): whether it converges, and
+        whether it stays converged (the standard errors and drift within ``converge_release`` times
+        their limits)."""
+        c = self.config
+        rows = self._values[: self._fitted]
+        if self._cov is None:
+            self._cov = covariance(self._fit, rows, c)
+        se = np.sqrt(np.diag(self._cov)[:3])
+        drift = self._drift()
+        rest = bool(self._fitted >= c.min_pairs and abs(float(self._fit.theta[3]) - c.time_offset) <= c.time_offset_window
+                    and (not c.require_motion or float(np.mean(np.isfinite(rows[:, 5]))) >= 0.5) and drift is not None)
+        if not rest:
+            return False, False
+        limits = np.asarray(c.converge_se, float)
+        return bool(np.all(se < limits) and np.all(drift < limits)), \
+            bool(np.all(se < c.converge_release * limits) and np.all(drift < c.converge_release * limits))
+
     def summary(self) -> dict:
         """Estimate, time offset, mean, std, standard errors, covariances (of the ``fitted`` pairs),
         counts (of all), the convergence flag, and ``advice`` when the motion so far cannot tell the
@@ -579,13 +617,8 @@ class RunningStatistics:
         se = np.sqrt(np.diag(cov4)[:3])
         tau, tau_std = float(f.theta[3]), float(np.sqrt(cov4[3, 3])) if c.estimate_time_offset else 0.0
         in_window = bool(abs(tau - c.time_offset) <= c.time_offset_window)
-        converged = bool(self._fitted >= c.min_pairs and np.all(se < np.asarray(c.converge_se)) and in_window
-                         and (known >= 0.5 or not c.require_motion))
-        drift = None
-        if len(self._history) >= c.stable_pairs:
-            recent = np.array(self._history)
-            drift = np.abs([np.ptp(recent[:, 0]), np.ptp(recent[:, 1]), np.ptp(wrap(recent[:, 2] - f.theta[2]))])
-        converged = converged and drift is not None and bool(np.all(drift < np.asarray(c.converge_se)))
+        drift = self._drift()
+        converged = self.converged_since is not None
         advice = []
         if known < 0.5 and c.require_motion:
             advice.append("the ego-motion of most pairs is unknown (no odometry, IMU or LiDAR odometry): "

@@ -490,12 +490,55 @@ def test_converged_needs_the_last_estimates_to_agree_on_every_axis():
         history[:, axis] += step * np.arange(10)  # drifting by 9 steps: past converge_se on this axis only
         stats._history.clear()
         stats._history.extend(history)
-        assert not stats.summary()["converged"], axis
+        assert stats._convergence() == (False, False), axis  # 0.09 apart: past 1.5 converge_se too
     seam = np.repeat(base[None], 10, axis=0)
     seam[::2, 2] = -np.pi + 1e-4  # 0.01 deg either side of +-pi: agreeing
     stats._history.clear()
     stats._history.extend(seam)
-    assert stats.summary()["converged"]
+    assert stats._convergence() == (True, True)
+
+
+def _hovering(n=120, seed=0):
+    """Pairs whose y scatter grows from 1 cm to 10 cm after the 40th, judged against a y limit of
+    5 mm: the standard error rises through the limit, and past 1.5 times it; each step's
+    (strict, release) rule and flag."""
+    rng = np.random.default_rng(seed)
+    stats = RunningStatistics(StatisticsConfig(converge_se=(0.05, 0.005, np.radians(0.5)), stable_pairs=10))
+    steps = []
+    for i in range(n):
+        stats.add(Measurement(float(i), 0.5 + 0.01 * rng.normal(), -0.3 + (0.01 if i < 40 else 0.1) * rng.normal(),
+                              0.1, 1.0, vx=10.0 + np.sin(i), vy=0.0, wz=0.1 * np.cos(i)))
+        steps.append((*stats._convergence(), stats.summary()["converged"], stats.converged_since))
+    return stats, steps
+
+
+def test_a_converged_estimate_stays_so_until_past_the_release_limits():
+    """Hysteresis: converged once the rule holds, and then while the standard errors and drift stay
+    within converge_release times the limits; released above them; judged after every fit."""
+    _, steps = _hovering()
+    held = released = 0
+    previous = False
+    for strict, release, flag, since in steps:
+        assert flag == (strict or (previous and release)) and (since is not None) == flag
+        held += flag and not strict  # the memoryless rule would have said not converged here
+        released += previous and not flag
+        previous = flag
+    assert held >= 20 and released >= 1
+    assert steps[-1][2] is False
+
+
+def test_the_held_convergence_comes_back_from_a_state_file():
+    """A restart on the measurements and the saved ``converged_since`` gives the same flag as the
+    running statistics, including where only the release rule holds."""
+    stats, steps = _hovering(n=70)
+    strict, release, flag, since = steps[-1]
+    assert flag and not strict and release  # held, not converged by the strict rule
+    restored = RunningStatistics(stats.config)
+    restored.load(stats.measurements, since)
+    assert restored.summary()["converged"] and restored.converged_since == since
+    again = RunningStatistics(stats.config)
+    again.load(stats.measurements)  # an older state file: the last fits judged again, strictly first
+    assert not again.summary()["converged"]
 
 
 def test_an_offset_in_window_is_read_around_its_prior_centre():
