@@ -9,7 +9,8 @@ parameters, a state file):
 1. **A knock while driving**: a simulated street whose radar mount moves at ``--knock`` s by +10 cm,
    -5 cm and +1.5 deg (on base_link), played at rate 1. It prints when ~/calibration_state and the
    calibration node's /diagnostics level changed, and every accepted calibration on ~/extrinsic with
-   its distance from the mounting before and after the knock.
+   its distance from the mounting before and after the knock, and the pair rate's mode (calibrating,
+   or watching once converged) as /diagnostics said it.
 2. **A restart on a stale state file**: the nodes calibrate a drive and save their state; then the
    radar is moved by the same amounts (a drive whose mount changed 0.1 s in), and the nodes start
    again on that file. It prints when the disagreement was detected (s of driving from the first
@@ -72,6 +73,7 @@ class Watcher:
 
     def reset(self):
         self.states, self.extrinsics, self.levels, self.last, self.estimates = [], [], [], {}, []
+        self.modes = []  # (wall time, the pair rate's mode) at each change, from /diagnostics
         self.first_imu = None  # (wall time, header stamp s) of the first IMU sample the bag played
 
     def on_imu(self, msg):
@@ -105,6 +107,8 @@ class Watcher:
             if s.name.startswith(CALIBRATION):
                 values = {kv.key: kv.value for kv in s.values}
                 self.last = values
+                if not self.modes or self.modes[-1][1] != values.get("pair_mode"):
+                    self.modes.append((time.monotonic(), values.get("pair_mode")))
                 if not self.levels or self.levels[-1][1] != s.level[0] or self.levels[-1][2] != values.get("segment"):
                     self.levels.append((time.monotonic(), s.level[0], values.get("segment"), s.message[:160]))
 
@@ -168,6 +172,8 @@ def report(title: str, watcher: Watcher, t0: float, before, after, t_change: flo
         print(f"- {t - t0:7.2f} s  ~/calibration_state: {state}")
     for t, level, segment, message in watcher.levels:
         print(f"- {t - t0:7.2f} s  /diagnostics level {level}, segment {segment}: {message}")
+    for t, mode in watcher.modes:
+        print(f"- {t - t0:7.2f} s  pair rate: {mode}")
     for t, *e in watcher.extrinsics:
         d_old, d_new = planar_distance((t, *e), before), planar_distance((t, *e), after)
         print(f"- {t - t0:7.2f} s  ~/extrinsic: from the old mounting {d_old}; from the new {d_new}; "
@@ -178,7 +184,9 @@ def report(title: str, watcher: Watcher, t0: float, before, after, t_change: flo
     blend = lambda items: sum(0.2 < along(e, before, after) < 0.8 for _, *e in items)  # noqa: E731
     detected = error[0] + t0 if error else math.inf
     estimates_after = [e for e in watcher.estimates if e[0] > detected]
-    out = {"error_after_change_s": (error[0] - t_change) if error else None,
+    modes_before = [m for t, m in watcher.modes if t - t0 <= t_change]
+    out = {"pair_mode_at_change": modes_before[-1] if modes_before else None,
+           "error_after_change_s": (error[0] - t_change) if error else None,
            "pending_after_change_s": (pending[0] - t_change) if pending else None,
            "extrinsics": len(watcher.extrinsics), "extrinsics_blended": blend(watcher.extrinsics),
            "estimates_after_detection": len(estimates_after), "estimates_blended": blend(estimates_after),

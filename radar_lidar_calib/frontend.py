@@ -82,6 +82,7 @@ class MotionFrontEnd:
         # wrong yaw would turn the correction the wrong way: worse than none)
         self.estimate = None if estimate is None else tuple(float(v) for v in estimate)
         self.keep_scans = keep_scans
+        self.select = None  # pair -> whether it is drawn (the nodes' pair rate, :mod:`.pair_rate`); None: every one
         self._waiting: list[Pair] = []
         self._newest_motion = -np.inf
         self._newest_scan = -np.inf
@@ -139,7 +140,8 @@ class MotionFrontEnd:
             end = self._end(pair)
             covered = self._newest_motion >= end + 0.02
             if final or not self._motion_expected or covered or self._newest_scan > end + COVER_TIMEOUT:
-                out.append(self.draw(pair))
+                if self.select is None or self.select(pair):
+                    out.append(self.draw(pair))
             else:
                 keep.append(pair)
         self._waiting = keep
@@ -199,6 +201,7 @@ class BevFrontEnd:
         period = float(params.get("radar.scan_period", 0.25))
         # a raw sweep's mean time before its stamp (radar_bev_node's raw BEVs are not deskewed)
         self.raw_lag = {"start": -0.5, "middle": 0.0, "end": 0.5}[str(params.get("radar.stamp", "end"))] * period
+        self.select = None  # pair -> whether it is drawn (the nodes' pair rate, :mod:`.pair_rate`); None: every one
         self._waiting: list[Pair] = []
         self._newest = -np.inf
 
@@ -234,7 +237,8 @@ class BevFrontEnd:
             lo, hi = min(stamps), max(stamps)
             covered = self.poses.covers(lo - 0.01, hi + 0.01)
             if final or covered or self._newest > hi + COVER_TIMEOUT:
-                out.append(self.draw(pair, covered))
+                if self.select is None or self.select(pair):
+                    out.append(self.draw(pair, covered))
             else:
                 keep.append(pair)
         self._waiting = keep

@@ -116,6 +116,9 @@ def calibration_values(cal, bev_front, decode, publication) -> dict:
         "pairs_used": s["pairs_used"], "pairs_rejected": s["pairs_rejected"], "pairs_bootstrap": len(cal.skipped),
         "converged": s["converged"], "deskew_modes": dict(cal.modes), "calibration_state": publication.state,
         "publish": publication.policy,
+        # the pair rate (pairing.*_period): pairs left out on purpose are skipped, never lost
+        "pair_mode": cal.rate.mode, "pair_period_s": cal.rate.period,
+        "pairs_skipped_calibrating": cal.rate.skipped["calibrating"], "pairs_skipped_watching": cal.rate.skipped["watching"],
         # the watch for a change, and the segments so far (the current one is the last)
         "segment": len(cal.segments), "change_level": cal.detector.level() if cal.watch else 0.0,
         "change_watch": ("off" if not cal.watch else "testing" if cal.detector.testing else

@@ -33,6 +33,7 @@ from .bootstrap import Bootstrap
 from .change import ChangeConfig, ChangeDetector, Confirmation
 from .frontend import BevPair, MotionFrontEnd
 from .guard import lit_fraction, MIN_LIT, misfit_advice, translation_kept
+from .pair_rate import PairRate, PairRateConfig
 from .range_bias import range_bias_sensitivity
 from .register import mi_register, ncc, phase_register, Registration, warp
 from .segments import change_record, describe, Segment
@@ -252,6 +253,7 @@ class Calibrator:
         self.confirming: Confirmation | None = None  # the last change, until the pairs after it confirm it
         self.undone: list[dict] = []  # alarms the pairs after them did not confirm (merged back)
         self.alarms = 0  # changes ever detected or started, the undone ones included
+        self.rate = PairRate(PairRateConfig.from_params(params))  # the nodes' pairs: every one, or watching
 
     def _new_bootstrap(self, pairs: int) -> Bootstrap:
         return Bootstrap(statistics_config(self.params, time_offset=False), pairs,
@@ -384,7 +386,8 @@ class Calibrator:
         else:
             before, after = [m for m in ms if m.stamp < start], [m for m in ms if m.stamp >= start]
         old = RunningStatistics(self.stats.config)
-        old.load(before)
+        since = self.stats.converged_since
+        old.load(before, since if since is not None and since < start else None)
         first = before[0].stamp if before else start
         self.segments.append(Segment.of(old, first, before[-1].stamp if before else start, cause))
         self.changes.append({"stamp": float(stamp), "start": float(start if after else stamp), "cause": cause,
@@ -422,6 +425,21 @@ class Calibrator:
         self.confirming = None
         self.detector.reset()
         self.detector.arm()  # the merged estimate is tested from the next pair on
+
+    # ------------------------------------------------------------------ the pair rate (the nodes)
+
+    def watching(self) -> bool:
+        """Whether only the watch needs pairs (:mod:`.pair_rate`): the segment's estimate converged and
+        tested, no change suspected, confirming or bootstrapping, no restored estimate being tested."""
+        return bool(self.watch and self.bootstrap is None and self.stats.converged_since is not None
+                    and not self.checking_restored and self.confirming is None and self.detector.testing
+                    and self.detector.level() < self.rate.config.suspect)
+
+    def wants(self, pair) -> bool:
+        """Whether the nodes register ``pair`` (anything with a ``radar_stamp``, s), the mode set first;
+        a pair left out is counted in :attr:`rate`'s ``skipped``. ``calibrate`` registers every pair."""
+        self.rate.set_mode("watching" if self.watching() else "calibrating")
+        return self.rate.wants(pair.radar_stamp)
 
     def new_segment(self, stamp: float | None = None) -> dict:
         """The operator's "I re-mounted the radar": every pair so far closes a segment, and the next
@@ -535,7 +553,7 @@ class Calibrator:
     def state(self) -> dict:
         """What a restart needs to lose nothing: the estimate, the time offset compensated, every
         measurement taken in, the bootstrap's while it runs, and the configuration they belong to."""
-        return {"estimate": [float(v) for v in self.stats.estimate],
+        return {"estimate": [float(v) for v in self.stats.estimate], "converged_since": self.stats.converged_since,
                 "time_offset": self.stats.time_offset, "time_offset_compensated": float(self.frontend.time_offset),
                 "bootstrap_estimate": None if self.boot_estimate is None else [float(v) for v in self.boot_estimate],
                 "measurements": self.stats.table(),  # (n, 13): TABLE_COLUMNS
@@ -543,6 +561,7 @@ class Calibrator:
                 else np.zeros((0, len(TABLE_COLUMNS))),
                 "bootstrap_pairs": self._outside() + self.restored["outside"],  # every pair outside the statistics
                 "counts": {"bootstrap": self._bootstrap_count(), "redrawn": self._redrawn_count(),
+                           "skipped": dict(self.rate.skipped),
                            "deskew_modes": dict(self.modes), "translator": dict(self.fallbacks)},
                 "configuration": self.configuration(),
                 # the closed segments (their rows one after another in segment_measurements) and their changes
@@ -571,7 +590,7 @@ class Calibrator:
         front end compensates the saved time offset."""
         rows = padded_table(state.get("measurements", []))
         if np.isfinite(rows[:, 5]).all():
-            self.stats.load(self._measurements(rows))
+            self.stats.load(self._measurements(rows), state.get("converged_since"))
         else:  # a file without the decisions: gated again, one by one
             for m in self._measurements(rows):
                 self.stats.add(m)
@@ -589,6 +608,9 @@ class Calibrator:
         counts = state.get("counts") or {}
         self.restored = {"outside": int(state.get("bootstrap_pairs", 0)), "bootstrap": int(counts.get("bootstrap", 0)),
                          "redrawn": int(counts.get("redrawn", 0))}
+        for mode, n in (counts.get("skipped") or {}).items():
+            if mode in self.rate.skipped:
+                self.rate.skipped[mode] += int(n)
         for mode, n in (counts.get("deskew_modes") or {}).items():
             self.modes[mode] = self.modes.get(mode, 0) + int(n)
         for key, n in (counts.get("translator") or {}).items():
@@ -654,6 +676,8 @@ class Calibrator:
             "method": self.method, "deskew_modes": dict(self.modes),
             "bootstrap_pairs": self._bootstrap_count(),
             "pairs_redrawn": self._redrawn_count(),
+            # left out on purpose by the nodes' pair rate (pairing.*_period), by mode: not lost, not in pairs_total
+            "pairs_skipped": dict(self.rate.skipped),
             # the segments, oldest first: the top level is the last one's estimate; the changes between them
             "segment": len(self.segments), "segments": self.segment_records(s), "changes": self.change_records(),
             "change_watch": self.watch_record(),

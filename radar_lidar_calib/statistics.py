@@ -561,6 +561,10 @@ class RunningStatistics:
         """The estimated (or fixed) time offset, s."""
         return float(self.config.time_offset) if self._fit is None else float(self._fit.theta[3])
 
+    def _motion_known(self) -> float:
+        """The share of the fitted pairs whose motion (twist) is known."""
+        return float(np.mean(np.isfinite(self._values[: self._fitted, 5])))
+
     def _drift(self) -> np.ndarray | None:
         """The spread (m, m, rad) of the last ``stable_pairs`` fits' estimates, None before as many."""
         if len(self._history) < self.config.stable_pairs:
@@ -579,7 +583,7 @@ class RunningStatistics:
         se = np.sqrt(np.diag(self._cov)[:3])
         drift = self._drift()
         rest = bool(self._fitted >= c.min_pairs and abs(float(self._fit.theta[3]) - c.time_offset) <= c.time_offset_window
-                    and (not c.require_motion or float(np.mean(np.isfinite(rows[:, 5]))) >= 0.5) and drift is not None)
+                    and (not c.require_motion or self._motion_known() >= 0.5) and drift is not None)
         if not rest:
             return False, False
         limits = np.asarray(c.converge_se, float)
@@ -611,7 +615,7 @@ class RunningStatistics:
                 self._cov = covariance(f, rows, c)
             self._summary = {"mean": [float(moved[:, 0].mean()), float(moved[:, 1].mean()), yaw_mean],
                              "std": dev.std(axis=0, ddof=1) if len(rows) > 1 else np.full(3, np.nan),
-                             "known": float(np.mean(np.isfinite(rows[:, 5]))), "shift": range_bias_shift(f, rows)}
+                             "known": self._motion_known(), "shift": range_bias_shift(f, rows)}
         mean, std, known, shift = (self._summary[k] for k in ("mean", "std", "known", "shift"))
         cov4 = self._cov
         se = np.sqrt(np.diag(cov4)[:3])

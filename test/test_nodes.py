@@ -418,6 +418,13 @@ def test_a_fusion_stack_receives_only_accepted_calibrations_whole_and_every_node
         assert ended - got["converged_monotonic"] > 20.0, ended - got["converged_monotonic"]
         bad = {n: [(lv, m) for lv, t, m in got["levels_after_converged"][n] if t < ended and lv] for n in healthy}
         assert all(len(v) >= 15 for v in healthy.values()) and not any(bad.values()), bad
+        # converged, the nodes watch: two pairs a second registered, the BEV nodes draw only their scans
+        nodes = got["nodes"]
+        assert d["pair_mode"] == "watching" and float(d["pair_period_s"]) == 0.5, d
+        assert int(d["pairs_skipped_calibrating"]) == 0, d  # (the core's own; in the chain the BEV nodes skip)
+        radar, lidar = nodes["radar_bev_node"], nodes["lidar_bev_node"]
+        assert int(radar["skipped"]) > 20 and int(lidar["skipped"]) > 20, nodes  # 20 s at 1 of 2 and 1 of 5
+        assert int(radar["skipped"]) + int(radar["published"]) <= int(radar["received"]), radar
         _stop(procs)
         for key, suffix in SUFFIXES.items():  # the pasted forms, beside the state file
             assert (tmp_path / f"calib_state{suffix}").is_file(), key

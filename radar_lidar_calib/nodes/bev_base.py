@@ -1,7 +1,11 @@
 """The part both BEV nodes share: a scan waits (bounded) until trajectory_node's poses cover it,
 is deskewed to its own stamp along a B-spline through them, and its BEV goes out as a 32FC1
 ``sensor_msgs/Image`` (row 0 forward, column 0 left, the sensor at the centre; header.stamp = the
-scan's stamp, frame_id = the sensor's frame)."""
+scan's stamp, frame_id = the sensor's frame).
+
+The calibration node's latched ``/radar_lidar_calibration/pair_period`` (s; 0 or never heard: every
+scan) is the pair rate (:mod:`..pair_rate`): once it watches, only the scans of the pairs it will
+register are decoded and drawn (:meth:`BevNode.wanted`), the rest counted as ``skipped``."""
 from __future__ import annotations
 
 from collections import deque
@@ -10,11 +14,12 @@ import time
 import numpy as np
 from rclpy.node import Node
 
-from .common import BadInput, declare_parameters, publish_node_diagnostics, sensor_qos, steady_timer, trajectory_batch_topic
+from .common import (BadInput, declare_parameters, latched_qos, publish_node_diagnostics, sensor_qos, steady_timer,
+                     trajectory_batch_topic)
 from ..bev import BevGrid
 from ..datasets.sources import MessageDecoder, msgtype_of
 from ..health import Inputs
-from ..messages import image_message, message_types
+from ..messages import image_message, message_types, stamp_seconds
 from ..trajectory import PoseBuffer, Window
 
 #: s (of data) a scan waits for the trajectory to cover it before it goes out un-deskewed
@@ -47,7 +52,10 @@ class BevNode(Node):
         self.pending: deque = deque(maxlen=max(int(p["pairing.queue_size"]), PENDING_SCANS))
         self.deskew = bool(p["deskew.enabled"])
         self.counts = {"received": 0, "poses_received": 0, "published": 0, "deskewed": 0, "not_deskewed": 0,
-                       "dropped": 0}
+                       "dropped": 0, "skipped": 0}
+        self.pair_period = 0.0  # s: the calibration node's pair rate (0: every scan)
+        self.create_subscription(self.types.msg("std_msgs/msg/Float64"), "/radar_lidar_calibration/pair_period",
+                                 self.on_pair_period, latched_qos())
         self.pub = self.create_publisher(self.types.Image, f"{self.sensor}/bev", 10)
         self.pub_diag = self.create_publisher(self.types.msg("diagnostic_msgs/msg/DiagnosticArray"), "/diagnostics", 10)
         steady_timer(self, float(p["node.diagnostics_period"]), self.publish_diagnostics)
@@ -69,10 +77,28 @@ class BevNode(Node):
     def bev(self, scan, window: Window) -> tuple[np.ndarray, bool]:
         raise NotImplementedError
 
+    def wanted(self, stamp: float) -> bool:
+        """Whether the scan stamped ``stamp`` (s) may be in a pair the calibration node registers."""
+        return True
+
+    def on_pair_period(self, msg) -> None:
+        value = float(msg.data)
+        if np.isfinite(value) and value >= 0:
+            self.pair_period = value
+
     def on_scan(self, msg) -> None:
         topic = self.resolve_topic_name(self.in_topic)
         self.counts["received"] += 1
         self.inputs.count(topic)
+        if self.pair_period > 0:
+            try:
+                wanted = self.wanted(stamp_seconds(msg.header.stamp))
+            except Exception:  # noqa: BLE001 -- a broken header: decoded, and reported there
+                wanted = True
+            if not wanted:  # not drawn, never decoded: the calibration node watches
+                self.counts["skipped"] += 1
+                self.inputs.arrive(topic)
+                return
         try:
             scan = self.decode(self.sensor, msg, topic)
         except Exception as exc:  # noqa: BLE001 -- a bad message costs itself, never the node

@@ -20,6 +20,9 @@ processes behind a bounded queue (:class:`~..workers.Registrations`), what is pu
 - A detected change of the mounting or time offset (:mod:`..segments`) is logged as an error and
   flags the accepted calibration ``change_pending`` (/diagnostics at ERROR) until the new segment
   converges; ``~/new_segment`` (std_srvs/Trigger): "I re-mounted the radar", a new segment now.
+- ``~/pair_period`` (latched Float64, s; 0: every pair): the pair rate (:mod:`..pair_rate`): every
+  pair while calibrating, one per ``pairing.watch_period`` once converged; the BEV nodes draw only
+  the scans of those pairs.
 """
 from __future__ import annotations
 
@@ -103,6 +106,8 @@ class CalibrationNode(Node):
                           for k in ("radar_bev", "translated", "lidar_bev", "overlay")}
         self.pub_mount = self.create_publisher(Transform, "~/radar_mount", latched)
         self.pub_offset = self.create_publisher(msg("std_msgs/msg/Float64"), "~/time_offset", latched)
+        self.pub_period = self.create_publisher(msg("std_msgs/msg/Float64"), "~/pair_period", latched)
+        self.published_period = None
         self.callbacks = {}  # sensor -> subscription callback (the tests feed them directly)
         self.bev_in = None  # node.input bev: the BEVs' routing (frontend.BevInput)
         self.raw_subscription = self.raw_timer = None  # /radar/bev_raw, while the radar's mounting is unknown
@@ -134,6 +139,8 @@ class CalibrationNode(Node):
             self.publish_running(self.cal.stats.summary())
         self.publish_mount()  # an initial guess or a restored estimate: radar_bev_node deskews at once
         self.publish_time_offset()
+        self.publish_pair_period()
+        (self.cal.frontend if self.bev_in is None else self.bev_in.front).select = self._wants
         self.alarms_told, self.undone_told = self.cal.alarms, len(self.cal.undone)
         from std_srvs.srv import Trigger
 
@@ -212,6 +219,13 @@ class CalibrationNode(Node):
             redo = [self.cal.frontend.draw(src) for src in sources]
         return pairs, redo
 
+    def _wants(self, pair) -> bool:
+        """(front thread) Whether a ready pair is drawn and registered: the pair rate (:mod:`..pair_rate`)."""
+        with self.lock:
+            wanted = self.cal.wants(pair)
+        self.publish_pair_period()
+        return wanted
+
     # ------------------------------------------------------------------ registration (worker threads)
 
     def _start_of(self, pair):
@@ -252,6 +266,7 @@ class CalibrationNode(Node):
         self.publish_state()
         self.publish_mount()
         self.publish_time_offset()
+        self.publish_pair_period()  # a suspected change: every pair again, at once
         self.latency.append(time.monotonic() - ready)
         if self.get_parameter("node.debug_images").value:  # dynamic: read each time
             self.publish_debug(pair, reg.radar)
@@ -335,6 +350,21 @@ class CalibrationNode(Node):
         if offset != self.published_offset:
             self.published_offset = offset
             self.pub_offset.publish(self.types.msg("std_msgs/msg/Float64")(data=offset))
+
+    def publish_pair_period(self) -> None:
+        """``~/pair_period`` (latched, s; 0: every pair): the pair rate's period now, which the BEV nodes
+        draw at, when it changed; the BEV topics are judged stale against it."""
+        with self.lock:
+            self.cal.rate.set_mode("watching" if self.cal.watching() else "calibrating")
+            period = float(self.cal.rate.period)
+        if period == self.published_period:
+            return
+        self.published_period = period
+        self.pub_period.publish(self.types.msg("std_msgs/msg/Float64")(data=period))
+        for sensor, topic in (("radar_bev", "/radar/bev"), ("lidar_bev", "/lidar/bev")):
+            name = self.resolve_topic_name(topic)
+            if self.bev_in is not None and name in self.inputs.expected:
+                self.inputs.take(name, max(float(self.params[PERIODS[sensor]]), period))
 
     def publish_measurement(self, m, summary: dict) -> None:
         std = np.nan_to_num(np.asarray(summary["std"], float), nan=1e3)  # the per-pair spread so far

@@ -8,6 +8,7 @@ from .bev_base import BevNode
 from .common import main_for
 from ..deskew import deskewed_lidar_bev
 from ..lidar import LidarBevStyle, scan_bev
+from ..pair_rate import lidar_wanted, STAMP_JITTER
 from ..transforms import matrix_from_xyzrpy
 
 
@@ -18,6 +19,13 @@ class LidarBevNode(BevNode):
         super().__init__("lidar_bev_node", **kwargs)
         self.style = LidarBevStyle.from_params(self.params)
         self.T_body_lidar = matrix_from_xyzrpy(self.params["lidar.mount"])
+        # s: how far from the first radar scan of a pair period a cloud may be and still pair with it
+        # (the pairing compares header stamps), with room for the stamps' jitter
+        self.margin = float(self.params["pairing.t_max"]) + STAMP_JITTER
+
+    def wanted(self, stamp: float) -> bool:
+        """A cloud near the first radar scan of a pair period (the radar's stamps are not known here)."""
+        return lidar_wanted(stamp, self.pair_period, float(self.params["radar.scan_period"]), self.margin)
 
     def span(self, scan):
         t = scan.times[np.isfinite(scan.times)]

@@ -24,6 +24,7 @@ from .bev_base import BevNode
 from .common import latched_qos, main_for
 from ..deskew import deskew_radar_bev, radar_mount
 from ..messages import image_message
+from ..pair_rate import PairRate, PairRateConfig
 from ..pipeline import KEEP_SOURCES
 from ..radar import polar_to_bev
 from ..transforms import matrix_from_xyzrpy, planar
@@ -45,6 +46,12 @@ class RadarBevNode(BevNode):
                                  self.on_time_offset, latched_qos())
         self.pub_raw = self.create_publisher(self.types.Image, "radar/bev_raw", 10)
         self.counts["published_raw"] = 0
+        self.rate = PairRate(PairRateConfig(0.0, 0.0))  # the calibration node's period, set per scan
+
+    def wanted(self, stamp: float) -> bool:
+        """The first scan of each pair period: the one whose pair the calibration node registers."""
+        self.rate.config = PairRateConfig(self.pair_period, self.pair_period)
+        return self.rate.wants(stamp)
 
     def on_extrinsic(self, msg) -> None:
         from ..transforms import matrix_from_quaternion

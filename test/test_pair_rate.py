@@ -1,0 +1,121 @@
+"""The pair rate: every pair while calibrating, one per watch period once converged, and every pair
+again when a change is suspected, a restored estimate is tested or the estimate is lost."""
+import math
+
+import numpy as np
+import pytest
+from test_segments import _near, Drive, NEW, OLD
+
+from radar_lidar_calib.config import defaults
+from radar_lidar_calib.frontend import BevPair
+from radar_lidar_calib.pair_rate import lidar_wanted, PairRate, PairRateConfig, STAMP_JITTER
+from radar_lidar_calib.pipeline import Calibrator
+
+
+def test_the_first_scan_of_each_period_is_kept_and_the_rest_counted_as_skipped():
+    rate = PairRate(PairRateConfig(calibrating_period=0.0, watch_period=1.0))
+    stamps = 100.0 + 0.25 * np.arange(40) + 0.01  # a 4 Hz radar for 10 s
+    assert all(rate.wants(t) for t in stamps[:8]) and rate.skipped == {"calibrating": 0, "watching": 0}
+    rate.set_mode("watching")
+    kept = [t for t in stamps[8:] if rate.wants(t)]
+    assert len(kept) == 8 and np.allclose(np.diff(kept), 1.0) and rate.skipped["watching"] == 24
+    assert rate.wants(stamps[0])  # a replay looping back starts again
+    assert rate.set_mode("calibrating") and not rate.set_mode("calibrating")
+    with pytest.raises(ValueError):
+        rate.set_mode("idle")
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.013, 0.049, 0.099])
+def test_the_lidar_node_draws_every_cloud_the_kept_radar_scans_pair_with(offset):
+    """lidar_bev_node does not see the radar's stamps: every cloud within t_max of a radar scan the
+    rate keeps is drawn, and most of the others are not."""
+    period, t_max = 1.0, 0.05
+    radar = 50.0 + offset + 0.25 * np.arange(200)
+    lidar = 50.0 + 0.1 * np.arange(500) + 0.037
+    rate = PairRate(PairRateConfig(period, period))
+    kept = np.array([t for t in radar if rate.wants(t)])
+    drawn = np.array([lidar_wanted(t, period, 0.25, t_max + STAMP_JITTER) for t in lidar])
+    partners = np.any(np.abs(lidar[:, None] - kept[None]) <= t_max, axis=1)
+    assert np.all(drawn[partners]) and partners.sum() >= len(kept) - 1
+    assert drawn.mean() <= 0.45  # 10 clouds a second: about 4 of each 10 drawn
+    assert all(lidar_wanted(t, 0.0, 0.25, 0.15) for t in lidar[:20])  # period 0: every cloud
+
+
+def _select(cal: Calibrator, drive: Drive, n: int, mount=OLD) -> int:
+    """``n`` pairs offered to the node's selection (:meth:`Calibrator.wants`); the kept ones registered.
+    Returns how many were kept."""
+    kept = 0
+    for _ in range(n):
+        pair = BevPair(drive.stamp(), None, None, drive.stamp(), drive.stamp(), "imu+odometry")
+        if cal.wants(pair):
+            drive.pairs(1, mount)
+            kept += 1
+        else:
+            drive.k += 1
+    return kept
+
+
+def test_converged_the_calibrator_watches_at_its_period_and_a_knock_brings_every_pair_back():
+    params = {**defaults(), "pairing.watch_period": 1.0}
+    cal = Calibrator(params)
+    drive = Drive(cal, seed=3)
+    kept = _select(cal, drive, 120)  # 30 s: every pair until converged and tested, then one a second
+    assert cal.stats.summary()["converged"] and cal.watching() and cal.rate.mode == "watching"
+    assert kept >= cal.detector.config.start_pairs and kept + cal.rate.skipped["watching"] == 120
+    assert cal.rate.skipped["calibrating"] == 0
+    before = cal.rate.skipped["watching"]
+    assert _select(cal, drive, 80) == 20  # 20 s at one pair a second
+    assert cal.rate.skipped == {"calibrating": 0, "watching": before + 60}
+    watched = kept + 20
+    knock = drive.stamp()
+    kept = _select(cal, drive, 80, NEW)
+    r = cal.result()
+    assert len(r["changes"]) == 1 and r["changes"][0]["stamp"] - knock <= 4.0, r["changes"]
+    # the change and the new segment's start at every pair, until it converged and watches again
+    assert kept >= cal.detector.config.start_pairs + 4 and cal.rate.mode == "watching"
+    assert cal.stats.summary()["converged"] and _near(cal.stats.estimate, NEW)
+    assert r["pairs_total"] == watched + kept  # the skipped ones are not pairs lost, and not in the total
+    assert r["pairs_total"] + sum(r["pairs_skipped"].values()) == 280
+
+
+def test_a_restored_estimate_is_tested_at_every_pair_and_the_counts_come_back(tmp_path):
+    from radar_lidar_calib.state_file import read_state, write_state
+
+    cal = Calibrator(defaults())
+    drive = Drive(cal, seed=4)
+    _select(cal, drive, 160)
+    skipped = cal.rate.skipped["watching"]
+    assert skipped >= 40
+    write_state(tmp_path / "s.yaml", cal.result(with_pairs=False), cal.state())
+    again = Calibrator(defaults())
+    again.restore(read_state(tmp_path / "s.yaml"))
+    assert again.rate.skipped["watching"] == skipped and again.stats.summary()["converged"]
+    assert not again.watching() and again.checking_restored  # the first pairs test the restored estimate
+    drive.cal = again
+    assert _select(again, drive, again.detector.config.start_pairs) == again.detector.config.start_pairs
+    assert again.watching()
+
+
+def test_lost_convergence_brings_every_pair_back():
+    cal = Calibrator(defaults())
+    drive = Drive(cal, seed=5)
+    _select(cal, drive, 120)
+    assert cal.watching()
+    cal.stats.converged_since = None  # as after the standard errors grew past the release limits
+    assert not cal.watching()
+    pair = BevPair(drive.stamp(), None, None, drive.stamp(), drive.stamp(), "imu+odometry")
+    assert cal.wants(pair) and cal.rate.mode == "calibrating"
+    assert math.isclose(cal.rate.period, 0.0)
+
+
+def test_the_first_pair_of_a_knock_brings_every_pair_back():
+    """One pair at the new mounting (clipped: 4 of the threshold's 25) passes pairing.suspect: the
+    next ones are all registered, so the detection runs at the full rate."""
+    cal = Calibrator(defaults())
+    drive = Drive(cal, seed=7)
+    _select(cal, drive, 160)
+    assert cal.watching()
+    while _select(cal, drive, 1, NEW) == 0:
+        pass
+    assert cal.detector.level() >= cal.rate.config.suspect and not cal.watching()
+    assert _select(cal, drive, 8, NEW) == 8
