@@ -346,7 +346,9 @@ class Calibrator:
             fit = self.stats.fit
             self.stats.add(m)
             if self.watch:  # before the estimate is known, a step is not told from it still being found
-                self.detector.ready = self._known()
+                # a change suspected while testing keeps the test on: its own pairs widen the standard errors
+                suspected = self.detector.testing and self.detector.level() >= self.rate.config.suspect
+                self.detector.ready = self._known() or suspected
             change = self.detector.update(m.stamp, self.stats.row(m), fit, m.accepted) if self.watch else None
             if self.checking_restored and m.accepted:
                 self.checking_restored -= 1
