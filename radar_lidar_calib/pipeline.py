@@ -344,11 +344,13 @@ class Calibrator:
             self.skipped.append(m)
         else:
             fit = self.stats.fit
+            # whether the estimate the pair is tested against is known (before the pair: a knock's own
+            # pair widens the standard errors), or a change is suspected (its pairs go on widening them)
+            known = self.watch and (self._known() or self.detector.testing
+                                    and self.detector.level() >= self.rate.config.suspect)
             self.stats.add(m)
             if self.watch:  # before the estimate is known, a step is not told from it still being found
-                # a change suspected while testing keeps the test on: its own pairs widen the standard errors
-                suspected = self.detector.testing and self.detector.level() >= self.rate.config.suspect
-                self.detector.ready = self._known() or suspected
+                self.detector.ready = known
             change = self.detector.update(m.stamp, self.stats.row(m), fit, m.accepted) if self.watch else None
             if self.checking_restored and m.accepted:
                 self.checking_restored -= 1

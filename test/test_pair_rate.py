@@ -121,11 +121,12 @@ def test_the_first_pair_of_a_knock_brings_every_pair_back():
     assert _select(cal, drive, 8, NEW) == 8
 
 
-@pytest.mark.parametrize("suspect, found", [(0.1, True), (1.0, False)])
-def test_a_suspected_change_keeps_the_test_on_while_its_pairs_widen_the_standard_errors(suspect, found):
+@pytest.mark.parametrize("suspect", [0.1, 1.0])
+def test_a_knock_is_tested_against_the_estimate_known_before_its_pairs_widen_it(suspect):
     """An estimate known just within change.known (x's standard error 3.0 cm against 1.5 x 2 cm):
-    the knock's first pair widens it past that, which stopped the test before the change was found;
-    a change suspected (pairing.suspect) keeps it on. With suspect past any level the knock is lost."""
+    the knock's first pair widens it past that. The pair is tested against the estimate as it was
+    before it (known), and a change suspected keeps the test on while its pairs widen it further
+    (pairing.suspect; past any level, the first rule alone finds this one)."""
     cal = Calibrator({**defaults(), "pairing.suspect": suspect})
     drive = Drive(cal, seed=0, noise=0.075)
     drive.pairs(200)
@@ -133,6 +134,4 @@ def test_a_suspected_change_keeps_the_test_on_while_its_pairs_widen_the_standard
     assert 0.029 < se[0] <= 0.030 and cal._known()  # the premise: known, at the edge
     knock = drive.stamp()
     drive.pairs(60, NEW)
-    assert bool(cal.changes) == found, cal.changes
-    if found:
-        assert cal.changes[0]["stamp"] - knock <= 2.0
+    assert cal.changes and cal.changes[0]["stamp"] - knock <= 2.0, cal.changes
