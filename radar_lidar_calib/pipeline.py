@@ -467,9 +467,12 @@ class Calibrator:
         return bool(np.all(np.isfinite(se)) and np.all(se <= limits))
 
     def change_building(self) -> bool:
-        """Whether the watch sees a change building (its statistic past the share of the threshold
-        where it holds its reference): a converged estimate is not published as accepted meanwhile."""
-        return self.watch and self.detector.level() >= self.detector.config.hold
+        """Whether the watch sees a change building (its statistic past ``pairing.suspect`` of the
+        threshold, or past the share where it holds its reference if that is lower), or the first
+        pairs after a restart still test the restored estimate: a converged estimate is not
+        published as accepted meanwhile (it may hold pairs of two mountings)."""
+        share = min(self.detector.config.hold, self.rate.config.suspect)
+        return self.watch and (self.detector.level() >= share or self.checking_restored > 0)
 
     def watch_record(self) -> dict:
         """The watch's settings and the largest statistics it saw (as shares of their thresholds)."""

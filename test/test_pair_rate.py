@@ -135,3 +135,21 @@ def test_a_knock_is_tested_against_the_estimate_known_before_its_pairs_widen_it(
     knock = drive.stamp()
     drive.pairs(60, NEW)
     assert cal.changes and cal.changes[0]["stamp"] - knock <= 2.0, cal.changes
+
+
+def test_no_calibration_is_accepted_while_a_change_is_suspected_or_a_restored_one_tested(tmp_path):
+    """A knock's first pair (the statistic at 0.16 of its threshold, under change.hold's 0.25) moves
+    the converged estimate: it is not published as accepted. Nor is one while the first pairs after
+    a restart test the restored estimate."""
+    from radar_lidar_calib.state_file import read_state, write_state
+
+    cal = Calibrator(defaults())
+    drive = Drive(cal, seed=7)
+    drive.pairs(160)
+    assert not cal.change_building()
+    drive.pairs(1, NEW)
+    assert cal.rate.config.suspect <= cal.detector.level() < cal.detector.config.hold and cal.change_building()
+    write_state(tmp_path / "s.yaml", cal.result(with_pairs=False), cal.state())
+    again = Calibrator(defaults())
+    again.restore(read_state(tmp_path / "s.yaml"))
+    assert again.checking_restored and again.change_building()
