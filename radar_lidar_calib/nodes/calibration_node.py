@@ -107,7 +107,7 @@ class CalibrationNode(Node):
         self.pub_mount = self.create_publisher(Transform, "~/radar_mount", latched)
         self.pub_offset = self.create_publisher(msg("std_msgs/msg/Float64"), "~/time_offset", latched)
         self.pub_period = self.create_publisher(msg("std_msgs/msg/Float64"), "~/pair_period", latched)
-        self.published_period = None
+        self.published_period, self.period_lock = None, threading.Lock()  # threads that publish it, one at a time
         self.callbacks = {}  # sensor -> subscription callback (the tests feed them directly)
         self.bev_in = None  # node.input bev: the BEVs' routing (frontend.BevInput)
         self.raw_subscription = self.raw_timer = None  # /radar/bev_raw, while the radar's mounting is unknown
@@ -354,17 +354,18 @@ class CalibrationNode(Node):
     def publish_pair_period(self) -> None:
         """``~/pair_period`` (latched, s; 0: every pair): the pair rate's period now, which the BEV nodes
         draw at, when it changed; the BEV topics are judged stale against it."""
-        with self.lock:
-            self.cal.rate.set_mode("watching" if self.cal.watching() else "calibrating")
-            period = float(self.cal.rate.period)
-        if period == self.published_period:
-            return
-        self.published_period = period
-        self.pub_period.publish(self.types.msg("std_msgs/msg/Float64")(data=period))
-        for sensor, topic in (("radar_bev", "/radar/bev"), ("lidar_bev", "/lidar/bev")):
-            name = self.resolve_topic_name(topic)
-            if self.bev_in is not None and name in self.inputs.expected:
-                self.inputs.take(name, max(float(self.params[PERIODS[sensor]]), period))
+        with self.period_lock:  # the mode judged and published together: the latched value is the last mode's
+            with self.lock:
+                self.cal.rate.set_mode("watching" if self.cal.watching() else "calibrating")
+                period = float(self.cal.rate.period)
+            if period == self.published_period:
+                return
+            self.published_period = period
+            self.pub_period.publish(self.types.msg("std_msgs/msg/Float64")(data=period))
+            for sensor, topic in (("radar_bev", "/radar/bev"), ("lidar_bev", "/lidar/bev")):
+                name = self.resolve_topic_name(topic)
+                if self.bev_in is not None and name in self.inputs.expected:
+                    self.inputs.take(name, max(float(self.params[PERIODS[sensor]]), period))
 
     def publish_measurement(self, m, summary: dict) -> None:
         std = np.nan_to_num(np.asarray(summary["std"], float), nan=1e3)  # the per-pair spread so far
