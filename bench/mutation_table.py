@@ -187,7 +187,7 @@ MUTATIONS = [
      "        elif not strict:\n            self.converged_since = None",
      "test/test_statistics.py::test_a_converged_estimate_stays_so_until_past_the_release_limits"),
     ("watching: a suspected change does not bring every pair back", "radar_lidar_calib/pipeline.py",
-     "                    and self.detector.level() < self.rate.config.suspect)", "                    )",
+     "                    and not self.suspected())", "                    )",
      "test/test_pair_rate.py::test_the_first_pair_of_a_knock_brings_every_pair_back"),
     ("the watch judges the estimate known after the pair it tests", "radar_lidar_calib/pipeline.py",
      "                self.detector.ready = known", "                self.detector.ready = self._known()",

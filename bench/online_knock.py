@@ -1,7 +1,7 @@
 """The four node processes at rate 1 on a knock: the Why of the issue "Online for the vehicle's life".
 Run by hand:
 
-    .venv/bin/python bench/online_knock.py [--seed 7] [--duration 60] [--knock 30] [--out DIR]
+    .venv/bin/python bench/online_knock.py [--seed 7] [--duration 60] [--knock 30] [--out DIR] [-p NAME:=VALUE ...]
 
 Two runs of the chain (trajectory_node, radar_bev_node, lidar_bev_node, calibration_node; default
 parameters, a state file):
@@ -42,6 +42,7 @@ BIN = Path(sys.executable).parent
 CHAIN = ("trajectory_node", "radar_bev_node", "lidar_bev_node", "calibration_node")
 CALIBRATION = "radar_lidar_calibration"
 KNOCK = (0.10, -0.05, 1.5)
+PARAMS: list = []  # -p NAME:=VALUE given, for every node
 
 
 class Watcher:
@@ -131,7 +132,8 @@ def simulate(out: Path, seed: int, duration: float, change: tuple | None):
 def play(rec: Path, state: Path, watcher: Watcher, logs: Path, name: str, start_time: float) -> float:
     """The chain on ``rec`` at rate 1 with ``state`` as its state file; the wall time at which the data
     time was ``start_time`` (the drive's start, by the first IMU sample heard)."""
-    args = ["--ros-args", "--params-file", str(rec / "params.yaml"), "-p", f"node.state_file:={state}"]
+    args = ["--ros-args", "--params-file", str(rec / "params.yaml"), "-p", f"node.state_file:={state}",
+            *[a for p in PARAMS for a in ("-p", p)]]
     files = {n: open(logs / f"{name}_{n}.log", "w") for n in CHAIN}
     procs = {n: subprocess.Popen([str(BIN / n), *args], stdout=files[n], stderr=subprocess.STDOUT,
                                  start_new_session=True) for n in CHAIN}
@@ -204,7 +206,10 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--knock", type=float, default=30.0)
     ap.add_argument("--out", type=Path)
+    ap.add_argument("-p", dest="params", action="append", default=[], metavar="NAME:=VALUE",
+                    help="a parameter of every node (e.g. pairing.watch_period:=1.0)")
     args = ap.parse_args()
+    PARAMS.extend(args.params)
     out = args.out or Path(tempfile.mkdtemp(prefix="online_knock_"))
     out.mkdir(parents=True, exist_ok=True)
     import rclpy

@@ -59,7 +59,7 @@
       reorder_window: 1.0        # s, wait for out-of-order arrivals (topics drift apart under load)
       calibrating_period: 0.0    # s between the pairs the nodes register while calibrating (0: every pair)
       watch_period: 0.5          # s between them once converged, watching for a change (0: every pair)
-      suspect: 0.1               # share of change.threshold past which watching registers every pair again
+      suspect: 4.0               # scatters off the estimate past which a pair brings every pair back
     lidar:
       mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # [x, y, z, roll, pitch, yaw] m, rad in base_frame
       scan_period: 0.1           # s (only for clouds without a time field)

@@ -193,6 +193,7 @@ class ChangeDetector:
         self.rejected = 0  # gated out or scored low, once testing started
         self.tested = 0  # pairs fed while testing
         self.statistic = np.zeros(3)  # the GLR statistic per axis after the last pair
+        self.newest_off = 0.0  # the newest tested pair's largest |r / s| (clip: a pair left out far)
         self.bernoulli = 0.0
         self._since_rejected: list = []  # stamps since the Bernoulli CUSUM last stood at 0
         self._rows: deque = deque(maxlen=max(int(c.window), 1))  # the window's accepted rows
@@ -256,6 +257,8 @@ class ChangeDetector:
             r[2] = float(wrap(r[2]))  # sign of a change
             far = bool(np.any(np.abs(r / s) > c.clip))
         change = self._rejections(stamp, not far)  # against the share before this pair
+        if far or not accepted:
+            self.newest_off = c.clip if far else 0.0
         if change is not None:
             return change
         self.tested += 1
@@ -268,6 +271,7 @@ class ChangeDetector:
         r = rows[:, :3] - predict(self.reference.theta, rows)
         r[:, 2] = wrap(r[:, 2])
         z = np.clip(r / s, -c.clip, c.clip)
+        self.newest_off = float(np.abs(z[-1]).max())
         self._enter(z[-1])
         self.statistic, first = window_glr(z, self.factor)
         self.peak = np.maximum(self.peak, self.statistic)

@@ -82,8 +82,8 @@ PARAMETERS = {p.name: p for p in [
        "pair; longer: less CPU, a slower convergence)", range=(0.0, 3600.0)),
     _p("pairing.watch_period", 0.5, "s between the pairs the nodes register once converged, watching for a "
        "change (0: every pair; longer: less CPU, a later detection)", range=(0.0, 3600.0)),
-    _p("pairing.suspect", 0.1, "share of change.threshold past which a watching node registers every pair again",
-       range=(0.0, 1.0)),
+    _p("pairing.suspect", 4.0, "per-pair scatters off the estimate (on some axis) past which a pair brings every "
+       "pair back to a watching node, and holds the accepted calibration", range=(1.0, 1000.0)),
     _p("calibration.initial_guess", [], "[x, y, yaw] (m, rad) of T_lidar_radar from CAD, or [] to search every yaw"),
     _p("calibration.fixed", [], "[z, roll, pitch] (m, rad) of the radar in the LiDAR frame from CAD: the parts of "
        "the published transform that are not estimated; [] unknown (0, variance 1e6)"),

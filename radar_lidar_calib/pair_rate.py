@@ -2,12 +2,12 @@
 estimate is converged and only the watch for a change needs pairs (watching).
 
 - **calibrating** (``pairing.calibrating_period``, default 0: every pair): from the start, while not
-  converged, while a change is suspected (:mod:`.change`'s statistic past ``pairing.suspect`` of its
-  threshold), confirmed or bootstrapped, and while a restored state file's estimate is being tested by
-  the first pairs after a restart.
+  converged, while a change is suspected (the newest pair more than ``pairing.suspect`` scatters off
+  the estimate, or :mod:`.change`'s statistic past ``change.hold``), confirmed or bootstrapped, and
+  while a restored state file's estimate is being tested by the first pairs after a restart.
 - **watching** (``pairing.watch_period``, default 0.5 s): the estimate converged and tested by the watch.
-  A knock's first pairs raise the statistic past ``suspect`` and bring the full rate back, so the
-  rest of the detection runs at the full rate: the delay grows by at most one watch period.
+  A knock's first pair lies past ``suspect`` and brings the full rate back, so the rest of the
+  detection runs at the full rate: the delay grows by a watch period and the nodes' latency.
 
 The pairs kept are chosen by their radar scan's stamp alone, the first of each period
 (``floor(stamp / period)`` changes), so radar_bev_node picks the same scans as the calibration
@@ -28,17 +28,17 @@ STAMP_JITTER = 0.02
 
 @dataclass(frozen=True)
 class PairRateConfig:
-    """Seconds between registered pairs in each mode (0: every pair), and the share of the change
-    statistic's threshold past which watching goes back to calibrating."""
+    """Seconds between registered pairs in each mode (0: every pair), and how far (per-pair
+    scatters) the newest pair may lie off the estimate before watching goes back to calibrating."""
 
     calibrating_period: float = 0.0
     watch_period: float = 0.5
-    suspect: float = 0.1
+    suspect: float = 4.0
 
     @classmethod
     def from_params(cls, params: dict) -> "PairRateConfig":
         return cls(float(params.get("pairing.calibrating_period", 0.0)), float(params.get("pairing.watch_period", 0.5)),
-                   float(params.get("pairing.suspect", 0.1)))
+                   float(params.get("pairing.suspect", 4.0)))
 
     def period(self, mode: str) -> float:
         """s between registered pairs in ``mode``."""

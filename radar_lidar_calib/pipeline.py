@@ -346,8 +346,7 @@ class Calibrator:
             fit = self.stats.fit
             # whether the estimate the pair is tested against is known (before the pair: a knock's own
             # pair widens the standard errors), or a change is suspected (its pairs go on widening them)
-            known = self.watch and (self._known() or self.detector.testing
-                                    and self.detector.level() >= self.rate.config.suspect)
+            known = self.watch and (self._known() or self.suspected())
             self.stats.add(m)
             if self.watch:  # before the estimate is known, a step is not told from it still being found
                 self.detector.ready = known
@@ -437,7 +436,14 @@ class Calibrator:
         tested, no change suspected, confirming or bootstrapping, no restored estimate being tested."""
         return bool(self.watch and self.bootstrap is None and self.stats.converged_since is not None
                     and not self.checking_restored and self.confirming is None and self.detector.testing
-                    and self.detector.level() < self.rate.config.suspect)
+                    and not self.suspected())
+
+    def suspected(self) -> bool:
+        """Whether the watch suspects a change: testing, and the newest pair more than
+        ``pairing.suspect`` scatters off the estimate on some axis (or left out far from it), or the
+        statistic past ``change.hold`` of its threshold."""
+        d = self.detector
+        return bool(d.testing and (d.newest_off >= self.rate.config.suspect or d.level() >= d.config.hold))
 
     def wants(self, pair) -> bool:
         """Whether the nodes register ``pair`` (anything with a ``radar_stamp``, s), the mode set first;
@@ -467,12 +473,12 @@ class Calibrator:
         return bool(np.all(np.isfinite(se)) and np.all(se <= limits))
 
     def change_building(self) -> bool:
-        """Whether the watch sees a change building (its statistic past ``pairing.suspect`` of the
-        threshold, or past the share where it holds its reference if that is lower), or the first
+        """Whether the watch sees a change building (its statistic past the share of the threshold
+        where it holds its reference, or the newest pair suspect: :meth:`suspected`), or the first
         pairs after a restart still test the restored estimate: a converged estimate is not
         published as accepted meanwhile (it may hold pairs of two mountings)."""
-        share = min(self.detector.config.hold, self.rate.config.suspect)
-        return self.watch and (self.detector.level() >= share or self.checking_restored > 0)
+        return self.watch and (self.detector.level() >= self.detector.config.hold or self.suspected()
+                               or self.checking_restored > 0)
 
     def watch_record(self) -> dict:
         """The watch's settings and the largest statistics it saw (as shares of their thresholds)."""

@@ -109,19 +109,19 @@ def test_lost_convergence_brings_every_pair_back():
 
 
 def test_the_first_pair_of_a_knock_brings_every_pair_back():
-    """One pair at the new mounting (clipped: 4 of the threshold's 25) passes pairing.suspect: the
-    next ones are all registered, so the detection runs at the full rate."""
+    """One pair at the new mounting (more than pairing.suspect scatters off the estimate) brings
+    every pair back, so the detection runs at the full rate."""
     cal = Calibrator(defaults())
     drive = Drive(cal, seed=7)
     _select(cal, drive, 160)
     assert cal.watching()
     while _select(cal, drive, 1, NEW) == 0:
         pass
-    assert cal.detector.level() >= cal.rate.config.suspect and not cal.watching()
+    assert cal.detector.newest_off >= cal.rate.config.suspect and not cal.watching()
     assert _select(cal, drive, 8, NEW) == 8
 
 
-@pytest.mark.parametrize("suspect", [0.1, 1.0])
+@pytest.mark.parametrize("suspect", [4.0, 1000.0])
 def test_a_knock_is_tested_against_the_estimate_known_before_its_pairs_widen_it(suspect):
     """An estimate known just within change.known (x's standard error 3.0 cm against 1.5 x 2 cm):
     the knock's first pair widens it past that. The pair is tested against the estimate as it was
@@ -138,9 +138,9 @@ def test_a_knock_is_tested_against_the_estimate_known_before_its_pairs_widen_it(
 
 
 def test_no_calibration_is_accepted_while_a_change_is_suspected_or_a_restored_one_tested(tmp_path):
-    """A knock's first pair (the statistic at 0.16 of its threshold, under change.hold's 0.25) moves
-    the converged estimate: it is not published as accepted. Nor is one while the first pairs after
-    a restart test the restored estimate."""
+    """A knock's first pair (past pairing.suspect; the statistic at 0.16 of its threshold, under
+    change.hold's 0.25) moves the converged estimate: it is not published as accepted. Nor is one
+    while the first pairs after a restart test the restored estimate."""
     from radar_lidar_calib.state_file import read_state, write_state
 
     cal = Calibrator(defaults())
@@ -148,8 +148,21 @@ def test_no_calibration_is_accepted_while_a_change_is_suspected_or_a_restored_on
     drive.pairs(160)
     assert not cal.change_building()
     drive.pairs(1, NEW)
-    assert cal.rate.config.suspect <= cal.detector.level() < cal.detector.config.hold and cal.change_building()
+    assert cal.detector.newest_off >= cal.rate.config.suspect and cal.detector.level() < cal.detector.config.hold
+    assert cal.change_building()
     write_state(tmp_path / "s.yaml", cal.result(with_pairs=False), cal.state())
     again = Calibrator(defaults())
     again.restore(read_state(tmp_path / "s.yaml"))
     assert again.checking_restored and again.change_building()
+
+
+def test_one_outlier_pair_brings_every_pair_back_only_until_the_next_agrees():
+    cal = Calibrator(defaults())
+    drive = Drive(cal, seed=8)
+    _select(cal, drive, 160)
+    assert cal.watching()
+    while _select(cal, drive, 1, (OLD[0] + 0.3, OLD[1], OLD[2])) == 0:  # one registration 30 cm off
+        pass
+    assert not cal.watching() and cal.change_building()
+    assert _select(cal, drive, 1) == 1  # the next pair at once
+    assert cal.watching() and not cal.changes
