@@ -193,7 +193,7 @@ MUTATIONS = [
      "                self.detector.ready = known", "                self.detector.ready = self._known()",
      "test/test_pair_rate.py::test_a_knock_is_tested_against_the_estimate_known_before_its_pairs_widen_it"),
     ("a calibration accepted while a restored one is tested", "radar_lidar_calib/pipeline.py",
-     "self.detector.level() >= share or self.checking_restored > 0)", "self.detector.level() >= share)",
+     "                               or self.checking_restored > 0)", "                               )",
      "test/test_pair_rate.py::test_no_calibration_is_accepted_while_a_change_is_suspected_or_a_restored_one_tested"),
     ("lidar_bev_node's window misses a late radar scan's partners", "radar_lidar_calib/pair_rate.py",
      "    return start - margin <= stamp <= start + radar_period + margin",
