@@ -46,11 +46,14 @@ class RadarBevNode(BevNode):
                                  self.on_time_offset, latched_qos())
         self.pub_raw = self.create_publisher(self.types.Image, "radar/bev_raw", 10)
         self.counts["published_raw"] = 0
-        self.rate = PairRate(PairRateConfig(0.0, 0.0))  # the calibration node's period, set per scan
+        self.rate = PairRate(PairRateConfig(0.0, 0.0))  # the calibration node's period (on_pair_period)
+
+    def on_pair_period(self, msg) -> None:
+        super().on_pair_period(msg)
+        self.rate.config = PairRateConfig(self.pair_period, self.pair_period)
 
     def wanted(self, stamp: float) -> bool:
         """The first scan of each pair period: the one whose pair the calibration node registers."""
-        self.rate.config = PairRateConfig(self.pair_period, self.pair_period)
         return self.rate.wants(stamp)
 
     def on_extrinsic(self, msg) -> None:
