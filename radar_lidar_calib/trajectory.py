@@ -41,6 +41,54 @@ class StampedPoses:
         return len(self.times)
 
 
+class ImuSamples:
+    """IMU samples in time order, in arrays grown by doubling: :attr:`times` (N,) s, gyro (N, 3)
+    rad/s and accel (N, 3) m/s^2 in the IMU frame. Appending and trimming the oldest are amortised
+    O(1), a time range is two binary searches (no list of samples to copy)."""
+
+    def __init__(self, capacity: int = 1024):
+        self._t, self._g, self._a = np.empty(capacity), np.empty((capacity, 3)), np.empty((capacity, 3))
+        self._lo = self._hi = 0
+
+    def __len__(self) -> int:
+        return self._hi - self._lo
+
+    @property
+    def times(self) -> np.ndarray:
+        """Stamps (N,) s, a read-only view (valid until the next append)."""
+        v = self._t[self._lo:self._hi]
+        v.flags.writeable = False
+        return v
+
+    @property
+    def newest(self) -> float:
+        return float(self._t[self._hi - 1])
+
+    def append(self, stamp: float, gyro, accel) -> None:
+        if self._hi == len(self._t):
+            n = len(self)
+            if n > len(self._t) // 2:  # more than half full: double, else move the samples to the front
+                grow = lambda old: np.concatenate([old, np.empty_like(old)])  # noqa: E731
+                self._t, self._g, self._a = grow(self._t), grow(self._g), grow(self._a)
+            for buf in (self._t, self._g, self._a):
+                buf[:n] = buf[self._lo:self._hi].copy()
+            self._lo, self._hi = 0, n
+        self._t[self._hi], self._g[self._hi], self._a[self._hi] = stamp, gyro, accel
+        self._hi += 1
+
+    def trim(self, horizon: float, keep: int = 2) -> None:
+        """Drop the samples stamped before ``horizon`` s, keeping at least the newest ``keep``."""
+        drop = min(int(np.searchsorted(self.times, horizon, side="left")), len(self) - keep)
+        self._lo += max(drop, 0)
+
+    def between(self, t0: float, t1: float):
+        """Copies of (times, gyro, accel) with t0 < t <= t1, plus the sample just before t0."""
+        times = self.times
+        lo = self._lo + max(0, int(np.searchsorted(times, t0, side="right")) - 1)
+        hi = self._lo + int(np.searchsorted(times, t1, side="right"))
+        return self._t[lo:hi].copy(), self._g[lo:hi].copy(), self._a[lo:hi].copy()
+
+
 def interpolate_poses(poses: StampedPoses, t: np.ndarray) -> np.ndarray:
     """T at times ``t`` (M,) by geodesic (constant twist) interpolation between neighbours; the
     end segments are extended at their constant twist. (M, 4, 4)."""
@@ -170,7 +218,7 @@ class TrajectoryEstimator:
 
     def reset(self) -> None:
         """Forget everything (a bag loop, a clock jump)."""
-        self.imu: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self.imu = ImuSamples()
         self.odom: deque[OdometrySample] = deque()
         self.keys: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque()  # t, T, v_world, bias(6)
         self.segments: deque[StampedPoses] = deque()  # optimised poses at IMU rate, between keys
@@ -198,9 +246,9 @@ class TrajectoryEstimator:
         return False
 
     def add_imu(self, sample: ImuSample) -> None:
-        if not self._accept(sample.stamp, self.imu[-1][0] if self.imu else None):
+        if not self._accept(sample.stamp, self.imu.newest if self.imu else None):
             return
-        self.imu.append((sample.stamp, np.asarray(sample.gyro, float), np.asarray(sample.accel, float)))
+        self.imu.append(sample.stamp, sample.gyro, sample.accel)
         while self._pending_odom and self._pending_odom[0].stamp <= sample.stamp:
             self._add_key(self._pending_odom.popleft())
         self._trim(sample.stamp)
@@ -212,11 +260,11 @@ class TrajectoryEstimator:
         last_key = self._pending_odom[-1].stamp if self._pending_odom else (self.keys[-1][0] if self.keys else -np.inf)
         if sample.stamp - last_key < self.params.key_interval:
             pass  # a fast odometry (100 Hz poses): every key_interval is enough for the graph
-        elif self.imu and self.imu[-1][0] >= sample.stamp:
+        elif self.imu and self.imu.newest >= sample.stamp:
             self._add_key(sample)
         elif self.imu:  # the IMU is behind: the key waits until its interval is covered (as LIO-SAM)
             self._pending_odom.append(sample)
-            while self._pending_odom and self._pending_odom[0].stamp < self.imu[-1][0] - self.params.odometry_timeout \
+            while self._pending_odom and self._pending_odom[0].stamp < self.imu.newest - self.params.odometry_timeout \
                     or len(self._pending_odom) > 50:
                 self._pending_odom.popleft()
                 self.dropped["odometry_without_imu"] += 1
@@ -224,7 +272,8 @@ class TrajectoryEstimator:
 
     def _trim(self, now: float) -> None:
         horizon = now - self.params.history
-        for q, key in ((self.imu, lambda e: e[0]), (self.odom, lambda e: e.stamp), (self.keys, lambda e: e[0]),
+        self.imu.trim(horizon)
+        for q, key in ((self.odom, lambda e: e.stamp), (self.keys, lambda e: e[0]),
                        (self.segments, lambda e: e.times[-1])):
             while len(q) > 2 and key(q[0]) < horizon:
                 q.popleft()
@@ -233,12 +282,7 @@ class TrajectoryEstimator:
 
     def _imu_between(self, t0: float, t1: float):
         """IMU samples (times, gyro, accel) with t0 < t <= t1, plus the one just before t0."""
-        times = np.array([e[0] for e in self.imu])
-        lo = max(0, int(np.searchsorted(times, t0, side="right")) - 1)
-        hi = int(np.searchsorted(times, t1, side="right"))
-        sel = list(self.imu)[lo:hi]
-        return (np.array([e[0] for e in sel]), np.array([e[1] for e in sel]).reshape(-1, 3),
-                np.array([e[2] for e in sel]).reshape(-1, 3))
+        return self.imu.between(t0, t1)
 
     def _covered(self, times: np.ndarray, a: float, b: float) -> bool:
         """Whether IMU samples ``times`` cover [a, b] with no gap over ``imu_gap`` (edges included)."""
@@ -406,7 +450,7 @@ class TrajectoryEstimator:
     def window(self, t0: float, t1: float, margin: float = 0.05) -> Window:
         """The trajectory around [t0, t1] s (a scan), as a B-spline, with the mode that made it."""
         lo, hi = t0 - margin, t1 + margin
-        imu_t = np.array([e[0] for e in self.imu]) if self.imu else np.zeros(0)
+        imu_t = self.imu.times
         imu_covers = self._covered(imu_t, t0, t1)
         keys_t = np.array([k[0] for k in self.keys]) if self.keys else np.zeros(0)
         if imu_covers and len(keys_t) and keys_t[0] <= t0 and hi - keys_t[keys_t <= hi].max(initial=-np.inf) \
@@ -443,7 +487,7 @@ class TrajectoryEstimator:
             keep = (times >= lo - 0.05) & (times <= hi + 0.05)
             return StampedPoses(times[keep], T[keep]) if keep.sum() > 1 else None
         if hi > last_t:
-            imu_end = self.imu[-1][0]
+            imu_end = self.imu.newest
             seg = self._propagate(last_t, last_T, last_v, last_b, t_end=max(min(hi, imu_end), last_t + 1e-3))
             if seg is None:
                 return None

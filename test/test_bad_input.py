@@ -215,7 +215,7 @@ def test_imu_and_odometry_out_of_order_are_dropped_and_counted_a_loop_resets():
     assert est.dropped["duplicate"] + est.dropped["stale"] == 1 and est.resets == 0
     for k in range(3):  # a bag loop: a run of stamps far back restarts cleanly
         est.add_imu(ImuSample(STAMP - 100 + 0.01 * k, np.zeros(3), np.array([0, 0, 9.8])))
-    assert est.resets == 1 and est.imu[-1][0] == pytest.approx(STAMP - 100 + 0.02)
+    assert est.resets == 1 and est.imu.newest == pytest.approx(STAMP - 100 + 0.02)
     decode = MessageDecoder(defaults())
     decode("odom", _odom(0.0, STAMP), "/odom")
     decode("odom", _odom(1.0, STAMP + 0.1), "/odom")

@@ -247,3 +247,33 @@ def test_pose_buffer_windows_resets_and_a_scan_between_two_poses():
     assert holed.window(10.45, 10.6).mode == "none"
     buf.add(50.0, np.eye(4))  # far back: a loop clears it
     assert buf.resets == 1 and buf.times == [50.0]
+
+
+def test_the_imu_samples_grow_trim_and_slice_like_the_list_they_replace():
+    """ImuSamples against a plain list of (t, gyro, accel): appends past the capacity (doubling and
+    moving to the front), trims keeping the newest two, and between() with the sample before t0."""
+    from radar_lidar_calib.trajectory import ImuSamples
+
+    rng = np.random.default_rng(0)
+    buf, ref = ImuSamples(capacity=8), []
+    t = 0.0
+    for k in range(3000):
+        t += rng.uniform(0.005, 0.015)
+        g, a = rng.normal(size=3), rng.normal(size=3)
+        buf.append(t, g, a)
+        ref.append((t, g, a))
+        if k % 7 == 0:
+            horizon = t - rng.uniform(0.0, 2.0)
+            buf.trim(horizon)
+            while len(ref) > 2 and ref[0][0] < horizon:
+                ref.pop(0)
+        assert len(buf) == len(ref) and buf.newest == ref[-1][0]
+        if k % 97 == 0:
+            t0, t1 = ref[0][0] + rng.uniform(-0.1, 1.0), t - rng.uniform(0.0, 0.5)
+            times, gyro, accel = buf.between(t0, t1)
+            lo = max(0, sum(e[0] <= t0 for e in ref) - 1)
+            sel = [e for e in ref[lo:] if e[0] <= t1]
+            assert np.array_equal(times, [e[0] for e in sel])
+            assert np.array_equal(gyro.reshape(-1, 3), np.reshape([e[1] for e in sel], (-1, 3)))
+            assert np.array_equal(accel.reshape(-1, 3), np.reshape([e[2] for e in sel], (-1, 3)))
+    assert np.array_equal(buf.times, [e[0] for e in ref]) and not buf.times.flags.writeable

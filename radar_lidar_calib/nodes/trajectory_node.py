@@ -135,7 +135,7 @@ class TrajectoryNode(Node):
             # one fusion query per BATCH s of IMU: the poses go out together; an IMU behind the poses
             # published (the odometry's, while it seemed silent) catches up before anything goes out
             return
-        times = np.array([e[0] for e in self.estimator.imu], float)
+        times = self.estimator.imu.times
         times = times[(times > self.last) & (times <= t)]
         if not len(times):
             return
