@@ -57,7 +57,8 @@
       t_max: 0.05                # s, largest header-stamp difference of a radar/LiDAR pair
       queue_size: 8              # scans per sensor waiting for a partner
       reorder_window: 1.0        # s, wait for out-of-order arrivals (topics drift apart under load)
-      calibrating_period: 0.0    # s between the pairs the nodes register while calibrating (0: every pair)
+      calibrating_period: 0.0    # s between the pairs the nodes register while calibrating, after the first
+                                 # statistics.min_pairs and while no change builds (0: every pair)
       watch_period: 0.5          # s between them once converged, watching for a change (0: every pair)
       suspect: 4.0               # scatters off the estimate past which a pair brings every pair back
     lidar:

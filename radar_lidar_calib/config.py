@@ -78,8 +78,10 @@ PARAMETERS = {p.name: p for p in [
     _p("pairing.queue_size", 8, "scans queued per sensor while waiting for a partner"),
     _p("pairing.reorder_window", 1.0, "s, scans wait this long for out-of-order arrivals before pairing (the nodes "
        "get topics out of step by up to about a second under load)"),
-    _p("pairing.calibrating_period", 0.0, "s between the pairs the nodes register while calibrating (0: every "
-       "pair; longer: less CPU, a slower convergence)", range=(0.0, 3600.0)),
+    _p("pairing.calibrating_period", 0.0, "s between the pairs the nodes register while calibrating, once the "
+       "segment has statistics.min_pairs pairs and no change builds (every pair before; 0: every pair; longer: "
+       "less CPU, a slower convergence, or none where the standard errors only just reach their limits)",
+       range=(0.0, 3600.0)),
     _p("pairing.watch_period", 0.5, "s between the pairs the nodes register once converged, watching for a "
        "change (0: every pair; longer: less CPU, a later detection)", range=(0.0, 3600.0)),
     _p("pairing.suspect", 4.0, "per-pair scatters off the estimate (on some axis) past which a pair brings every "

@@ -1,19 +1,23 @@
-"""How many pairs are registered: every one while calibrating, one per ``watch_period`` once the
-estimate is converged and only the watch for a change needs pairs (watching).
+"""How many pairs are registered: every one while calibrating (or one per ``calibrating_period``
+once a segment has started and no change builds), one per ``watch_period`` once the estimate is
+converged and only the watch for a change needs pairs (watching).
 
-- **calibrating** (``pairing.calibrating_period``, default 0: every pair): from the start, while not
-  converged, while a change is suspected (the newest pair more than ``pairing.suspect`` scatters off
-  the estimate, or :mod:`.change`'s statistic past ``change.hold``), confirmed or bootstrapped, and
-  while a restored state file's estimate is being tested by the first pairs after a restart.
+- **calibrating** (``pairing.calibrating_period``, default 0: every pair): while not converged. With a
+  period (a small or busy computer's budget), still **every pair** while the segment is young (its
+  bootstrap, then until ``statistics.min_pairs`` pairs are fitted: where one pair adds most), while
+  a change is suspected (the newest pair more than ``pairing.suspect`` scatters off the estimate,
+  or :mod:`.change`'s statistic past ``change.hold``), confirmed or bootstrapped, and while a
+  restored state file's estimate is being tested by the first pairs after a restart.
 - **watching** (``pairing.watch_period``, default 0.5 s): the estimate converged and tested by the watch.
-  A knock's first pair lies past ``suspect`` and brings the full rate back, so the rest of the
+  A knock's first pair lies past ``suspect`` and brings every pair back, so the rest of the
   detection runs at the full rate: the delay grows by a watch period and the nodes' latency.
 
 The pairs kept are chosen by their radar scan's stamp alone, the first of each period
 (``floor(stamp / period)`` changes), so radar_bev_node picks the same scans as the calibration
-node without talking to it, and lidar_bev_node draws only the clouds that may pair with them
-(:func:`lidar_wanted`). A pair left out on purpose is counted as skipped (by mode), never as lost.
-``calibrate`` (offline) registers every pair: it has no CPU to share.
+node (it reads the period from the calibration node's latched ``~/pair_period``), and
+lidar_bev_node draws only the clouds that may pair with them (:func:`lidar_wanted`). A pair left
+out on purpose is counted as skipped (by mode), never as lost. ``calibrate`` (offline) registers
+every pair: it has no CPU to share.
 """
 from __future__ import annotations
 
@@ -66,20 +70,22 @@ class PairRate:
     def __init__(self, config: PairRateConfig = PairRateConfig()):
         self.config = config
         self.mode = "calibrating"
+        self.every = False  # every pair now (a young segment, a change building), whatever the mode's period
         self.skipped = dict.fromkeys(MODES, 0)
         self._last: int | None = None
 
     @property
     def period(self) -> float:
-        """s between the pairs kept now."""
-        return self.config.period(self.mode)
+        """s between the pairs kept now (0: every pair)."""
+        return 0.0 if self.every else self.config.period(self.mode)
 
-    def set_mode(self, mode: str) -> bool:
-        """Switch to ``mode``; True when it changed."""
+    def set_mode(self, mode: str, every: bool = False) -> bool:
+        """Switch to ``mode``, at every pair when ``every`` (calibrating only); True when the period changed."""
         if mode not in MODES:
             raise ValueError(f"mode {mode!r} is not one of {MODES}")
-        changed, self.mode = mode != self.mode, mode
-        return changed
+        before = (self.mode, self.period)
+        self.mode, self.every = mode, bool(every and mode == "calibrating")
+        return (self.mode, self.period) != before
 
     def wants(self, radar_stamp: float) -> bool:
         """Whether the pair of the radar scan stamped ``radar_stamp`` (s) is registered: the first of

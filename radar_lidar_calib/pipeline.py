@@ -445,10 +445,21 @@ class Calibrator:
         d = self.detector
         return bool(d.testing and (d.newest_off >= self.rate.config.suspect or d.level() >= d.config.hold))
 
+    def every_pair(self) -> bool:
+        """Whether every pair is registered whatever the mode's period (:mod:`.pair_rate`): the segment
+        young (bootstrapping, or fewer than ``statistics.min_pairs`` pairs fitted) or a change building."""
+        return bool(self.bootstrap is not None or self.stats.fitted < self.stats.config.min_pairs
+                    or self.confirming is not None or self.change_building())
+
+    def set_pair_mode(self) -> None:
+        """The pair rate's mode (and whether every pair) for the next pair."""
+        watching = self.watching()
+        self.rate.set_mode("watching" if watching else "calibrating", every=not watching and self.every_pair())
+
     def wants(self, pair) -> bool:
         """Whether the nodes register ``pair`` (anything with a ``radar_stamp``, s), the mode set first;
         a pair left out is counted in :attr:`rate`'s ``skipped``. ``calibrate`` registers every pair."""
-        self.rate.set_mode("watching" if self.watching() else "calibrating")
+        self.set_pair_mode()
         return self.rate.wants(pair.radar_stamp)
 
     def new_segment(self, stamp: float | None = None) -> dict:

@@ -1,5 +1,6 @@
-"""The pair rate: every pair while calibrating, one per watch period once converged, and every pair
-again when a change is suspected, a restored estimate is tested or the estimate is lost."""
+"""The pair rate: every pair while a segment starts, one per calibrating period while it converges,
+one per watch period once converged, and every pair again when a change is suspected or a restored
+estimate is tested; the calibrating period when the estimate is lost."""
 import math
 
 import numpy as np
@@ -56,26 +57,51 @@ def _select(cal: Calibrator, drive: Drive, n: int, mount=OLD) -> int:
 
 
 def test_converged_the_calibrator_watches_at_its_period_and_a_knock_brings_every_pair_back():
-    params = {**defaults(), "pairing.watch_period": 1.0}
+    params = {**defaults(), "pairing.watch_period": 1.0, "pairing.calibrating_period": 0.5}
     cal = Calibrator(params)
     drive = Drive(cal, seed=3)
-    kept = _select(cal, drive, 120)  # 30 s: every pair until converged and tested, then one a second
+    # 40 s: every pair until min_pairs are fitted, then one per 0.5 s until converged and tested,
+    # then one a second
+    kept = _select(cal, drive, 160)
     assert cal.stats.summary()["converged"] and cal.watching() and cal.rate.mode == "watching"
-    assert kept >= cal.detector.config.start_pairs and kept + cal.rate.skipped["watching"] == 120
-    assert cal.rate.skipped["calibrating"] == 0
-    before = cal.rate.skipped["watching"]
+    assert kept >= cal.detector.config.start_pairs and kept + sum(cal.rate.skipped.values()) == 160
+    assert cal.rate.skipped["calibrating"] > 0
+    before = dict(cal.rate.skipped)
     assert _select(cal, drive, 80) == 20  # 20 s at one pair a second
-    assert cal.rate.skipped == {"calibrating": 0, "watching": before + 60}
+    assert cal.rate.skipped == {"calibrating": before["calibrating"], "watching": before["watching"] + 60}
     watched = kept + 20
     knock = drive.stamp()
-    kept = _select(cal, drive, 80, NEW)
+    kept = _select(cal, drive, 120, NEW)
     r = cal.result()
     assert len(r["changes"]) == 1 and r["changes"][0]["stamp"] - knock <= 4.0, r["changes"]
     # the change and the new segment's start at every pair, until it converged and watches again
     assert kept >= cal.detector.config.start_pairs + 4 and cal.rate.mode == "watching"
     assert cal.stats.summary()["converged"] and _near(cal.stats.estimate, NEW)
     assert r["pairs_total"] == watched + kept  # the skipped ones are not pairs lost, and not in the total
-    assert r["pairs_total"] + sum(r["pairs_skipped"].values()) == 280
+    assert r["pairs_total"] + sum(r["pairs_skipped"].values()) == 360
+
+
+@pytest.mark.parametrize("period", [0.0, 0.5, 1.0])
+def test_a_segment_starts_at_every_pair_then_converges_at_the_calibrating_period(period):
+    """The bootstrap and the first statistics.min_pairs fitted pairs at every pair (where one adds
+    most), then one per pairing.calibrating_period until converged (0: every pair)."""
+    cal = Calibrator({**defaults(), "pairing.calibrating_period": period, "pairing.watch_period": 2.0})
+    drive = Drive(cal, seed=6)
+    offered = 0
+    while cal.stats.fitted < cal.stats.config.min_pairs:
+        assert _select(cal, drive, 1) == 1 and cal.rate.period == 0.0  # none skipped while young
+        offered += 1
+    assert offered >= cal.stats.config.min_pairs
+    kept, n = 0, 0
+    while not cal.stats.summary()["converged"]:
+        kept += _select(cal, drive, 1)
+        n += 1
+        assert n < 400
+    assert cal.rate.skipped["watching"] == 0 and cal.rate.skipped["calibrating"] == n - kept
+    if period == 0.0:
+        assert kept == n
+    else:  # a 4 Hz radar: one pair per period of the pairs offered while converging
+        assert abs(kept - n * 0.25 / period) <= 2, (kept, n)
 
 
 def test_a_restored_estimate_is_tested_at_every_pair_and_the_counts_come_back(tmp_path):
@@ -96,16 +122,17 @@ def test_a_restored_estimate_is_tested_at_every_pair_and_the_counts_come_back(tm
     assert again.watching()
 
 
-def test_lost_convergence_brings_every_pair_back():
-    cal = Calibrator(defaults())
+def test_lost_convergence_brings_the_calibrating_period_back():
+    cal = Calibrator({**defaults(), "pairing.calibrating_period": 0.5})
     drive = Drive(cal, seed=5)
     _select(cal, drive, 120)
     assert cal.watching()
     cal.stats.converged_since = None  # as after the standard errors grew past the release limits
     assert not cal.watching()
     pair = BevPair(drive.stamp(), None, None, drive.stamp(), drive.stamp(), "imu+odometry")
-    assert cal.wants(pair) and cal.rate.mode == "calibrating"
-    assert math.isclose(cal.rate.period, 0.0)
+    cal.wants(pair)
+    assert cal.rate.mode == "calibrating"
+    assert math.isclose(cal.rate.period, cal.rate.config.calibrating_period)  # no change builds: not every pair
 
 
 def test_the_first_pair_of_a_knock_brings_every_pair_back():

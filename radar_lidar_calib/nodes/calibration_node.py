@@ -21,8 +21,9 @@ processes behind a bounded queue (:class:`~..workers.Registrations`), what is pu
   flags the accepted calibration ``change_pending`` (/diagnostics at ERROR) until the new segment
   converges; ``~/new_segment`` (std_srvs/Trigger): "I re-mounted the radar", a new segment now.
 - ``~/pair_period`` (latched Float64, s; 0: every pair): the pair rate (:mod:`..pair_rate`): every
-  pair while calibrating, one per ``pairing.watch_period`` once converged; the BEV nodes draw only
-  the scans of those pairs.
+  pair while calibrating (or one per ``pairing.calibrating_period`` once a segment has started, while
+  no change builds), one per ``pairing.watch_period`` once converged; the BEV nodes draw only the scans of
+  those pairs.
 """
 from __future__ import annotations
 
@@ -356,7 +357,7 @@ class CalibrationNode(Node):
         draw at, when it changed; the BEV topics are judged stale against it."""
         with self.period_lock:  # the mode judged and published together: the latched value is the last mode's
             with self.lock:
-                self.cal.rate.set_mode("watching" if self.cal.watching() else "calibrating")
+                self.cal.set_pair_mode()
                 period = float(self.cal.rate.period)
             if period == self.published_period:
                 return
