@@ -135,10 +135,11 @@ def test_lost_convergence_brings_the_calibrating_period_back():
     assert math.isclose(cal.rate.period, cal.rate.config.calibrating_period)  # no change builds: not every pair
 
 
-def test_the_first_pair_of_a_knock_brings_every_pair_back():
+@pytest.mark.parametrize("calibrating_period", [0.0, 0.5])
+def test_the_first_pair_of_a_knock_brings_every_pair_back(calibrating_period):
     """One pair at the new mounting (more than pairing.suspect scatters off the estimate) brings
-    every pair back, so the detection runs at the full rate."""
-    cal = Calibrator(defaults())
+    every pair back, so the detection runs at the full rate, whatever the calibrating period."""
+    cal = Calibrator({**defaults(), "pairing.calibrating_period": calibrating_period})
     drive = Drive(cal, seed=7)
     _select(cal, drive, 160)
     assert cal.watching()
