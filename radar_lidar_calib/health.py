@@ -98,6 +98,8 @@ def calibration_values(cal, bev_front, decode, publication) -> dict:
     deskew modes, pairing, trajectory and decoding counters, and the published calibration's state."""
     import math
 
+    from .pair_rate import cost as pair_rate_cost
+
     s = cal.stats.summary()
     est, std, mean = s["estimate"], s["std"], s["mean"]
     deg = lambda v: math.degrees(v) if math.isfinite(v) else float("nan")  # noqa: E731
@@ -118,6 +120,7 @@ def calibration_values(cal, bev_front, decode, publication) -> dict:
         "publish": publication.policy,
         # the pair rate (pairing.*_period): pairs left out on purpose are skipped, never lost
         "pair_mode": cal.rate.mode, "pair_period_s": cal.rate.period,
+        "pair_budget": pair_rate_cost(cal.rate.config, cal.stats.config.min_pairs),
         "pairs_skipped_calibrating": cal.rate.skipped["calibrating"], "pairs_skipped_watching": cal.rate.skipped["watching"],
         # the watch for a change, and the segments so far (the current one is the last)
         "segment": len(cal.segments), "change_level": cal.detector.level() if cal.watch else 0.0,

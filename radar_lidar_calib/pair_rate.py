@@ -49,6 +49,24 @@ class PairRateConfig:
         return self.watch_period if mode == "watching" else self.calibrating_period
 
 
+def cost(config: PairRateConfig, min_pairs: int) -> str:
+    """What the pair rate's periods cost, in a line for /diagnostics (``pair_budget``): a later
+    convergence for a calibrating period, a later detection for a watch period."""
+    parts = []
+    if config.calibrating_period > 0:
+        parts.append(f"calibrating: one pair per {config.calibrating_period:g} s after a segment's first {min_pairs} "
+                     "(every pair while a change builds): less CPU, a later convergence, none where the standard "
+                     "errors only just reach their limits")
+    else:
+        parts.append("calibrating: every pair")
+    if config.watch_period > 0:
+        parts.append(f"watching: one pair per {config.watch_period:g} s: a knock is found up to "
+                     f"{config.watch_period:g} s later (its first pair brings every pair back)")
+    else:
+        parts.append("watching: every pair")
+    return "; ".join(parts)
+
+
 def slot(stamp: float, period: float) -> int | None:
     """The period a scan stamped ``stamp`` (s) falls in; None with ``period`` 0 (every scan its own)."""
     return None if period <= 0 else math.floor(stamp / period)

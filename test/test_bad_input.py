@@ -518,3 +518,34 @@ def test_every_nodes_level_follows_one_rule_for_a_stopped_topic_and_no_ego_motio
     finally:
         bev.destroy_node()
         none.destroy_node()
+
+
+def test_a_backlog_of_scans_is_drawn_in_slices_that_hand_the_executor_back():
+    """A BEV node's backlog (scans that waited for the trajectory) is drawn FLUSH_BUDGET s at a
+    time, at least one scan a call, oldest first, so the executor takes the scans that arrive
+    meanwhile; the next calls draw the rest."""
+    from collections import deque
+    from types import SimpleNamespace
+
+    from radar_lidar_calib.nodes.bev_base import BevNode, FLUSH_BUDGET
+    from radar_lidar_calib.trajectory import Window
+
+    drawn = []
+
+    def bev(scan, window):
+        time.sleep(0.6 * FLUSH_BUDGET)  # a slow scan: two fit in one budget
+        drawn.append(scan.stamp)
+        return None, True
+
+    covered = SimpleNamespace(newest=100.0, covers=lambda t0, t1: True, window=lambda t0, t1: Window(None, "none"))
+    now = time.monotonic()
+    node = SimpleNamespace(pending=deque((now, SimpleNamespace(stamp=float(k)), (k, k + 0.1)) for k in range(7)),
+                           poses=covered, deskew=True, bev=bev, counts={"deskewed": 0, "not_deskewed": 0},
+                           bad=None, in_topic="/lidar/points", publish_bev=lambda scan, image: None)
+    calls = 0
+    while node.pending:
+        before = len(drawn)
+        BevNode.flush(node)
+        calls += 1
+        assert 1 <= len(drawn) - before <= 2  # at least one scan, and never past the budget by more than one
+    assert drawn == [float(k) for k in range(7)] and calls >= 4 and node.counts["deskewed"] == 7

@@ -2,6 +2,7 @@
 one per watch period once converged, and every pair again when a change is suspected or a restored
 estimate is tested; the calibrating period when the estimate is lost."""
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ from test_segments import _near, Drive, NEW, OLD
 
 from radar_lidar_calib.config import defaults
 from radar_lidar_calib.frontend import BevPair
-from radar_lidar_calib.pair_rate import lidar_wanted, PairRate, PairRateConfig, STAMP_JITTER
+from radar_lidar_calib.pair_rate import cost, lidar_wanted, PairRate, PairRateConfig, STAMP_JITTER
 from radar_lidar_calib.pipeline import Calibrator
 
 
@@ -194,3 +195,19 @@ def test_one_outlier_pair_brings_every_pair_back_only_until_the_next_agrees():
     assert not cal.watching() and cal.change_building()
     assert _select(cal, drive, 1) == 1  # the next pair at once
     assert cal.watching() and not cal.changes
+
+
+def test_diagnostics_say_what_each_period_costs():
+    """/diagnostics' pair_budget: every pair, or the period with its cost (a later convergence,
+    a knock found up to a watch period later), from the calibration node's own values."""
+    from radar_lidar_calib.health import calibration_values
+    from radar_lidar_calib.publication import Publication
+
+    assert cost(PairRateConfig(0.0, 0.0), 20) == "calibrating: every pair; watching: every pair"
+    line = cost(PairRateConfig(0.5, 2.0), 20)
+    assert "one pair per 0.5 s after a segment's first 20" in line and "later convergence" in line
+    assert "one pair per 2 s: a knock is found up to 2 s later" in line
+    cal = Calibrator({**defaults(), "pairing.calibrating_period": 0.5})
+    values = calibration_values(cal, None, SimpleNamespace(dropped_points={}), Publication())
+    assert values["pair_budget"] == cost(cal.rate.config, cal.stats.config.min_pairs)
+    assert "0.5 s" in values["pair_budget"] and "watching: one pair per 0.5 s" in values["pair_budget"]

@@ -30,6 +30,11 @@ WALL_TIMEOUT = 5.0
 PENDING_SCANS = 24
 #: depth of the scan subscription's queue
 SCAN_DEPTH = 10
+#: s of wall time one :meth:`BevNode.flush` may spend drawing scans before it hands the executor back
+#: (the rest wait for the next pose batch, scan or timer): a backlog drawn in one callback (the
+#: scans that waited for the trajectory's start, 0.5-1 s of work on a loaded machine) kept the
+#: executor from taking the clouds that came meanwhile, and past the queue's depth they were lost
+FLUSH_BUDGET = 0.1
 
 
 class BevNode(Node):
@@ -131,8 +136,10 @@ class BevNode(Node):
                                                        "pose_resets": self.poses.resets}, self.bad, self.inputs)
 
     def flush(self) -> None:
-        """Publish every waiting scan the trajectory now covers (or that waited too long)."""
-        while self.pending:
+        """Publish the waiting scans the trajectory now covers (or that waited too long), oldest
+        first, for at most :data:`FLUSH_BUDGET` s (at least one scan); the rest on the next call."""
+        deadline = time.monotonic() + FLUSH_BUDGET
+        while self.pending and time.monotonic() <= deadline:
             arrived, scan, (t0, t1) = self.pending[0]
             newest = max(self.poses.newest, self.pending[-1][1].stamp)
             waited = time.monotonic() - arrived  # no newer data at all (the end of a replay) is a timeout too
