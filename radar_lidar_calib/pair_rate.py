@@ -98,7 +98,7 @@ class PairRate:
         return 0.0 if self.every else self.config.period(self.mode)
 
     def set_mode(self, mode: str, every: bool = False) -> bool:
-        """Switch to ``mode``, at every pair when ``every`` (calibrating only); True when the period changed."""
+        """Switch to ``mode``, at every pair when ``every`` (calibrating only); True when the mode or period changed."""
         if mode not in MODES:
             raise ValueError(f"mode {mode!r} is not one of {MODES}")
         before = (self.mode, self.period)
