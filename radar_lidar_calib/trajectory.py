@@ -280,10 +280,6 @@ class TrajectoryEstimator:
 
     # ------------------------------------------------------------------ gtsam
 
-    def _imu_between(self, t0: float, t1: float):
-        """IMU samples (times, gyro, accel) with t0 < t <= t1, plus the one just before t0."""
-        return self.imu.between(t0, t1)
-
     def _covered(self, times: np.ndarray, a: float, b: float) -> bool:
         """Whether IMU samples ``times`` cover [a, b] with no gap over ``imu_gap`` (edges included)."""
         gap = self.params.imu_gap
@@ -305,7 +301,7 @@ class TrajectoryEstimator:
         force), and the poses predicted from NavState ``state`` at ``out_times``."""
         import gtsam
 
-        times, gyro, accel = self._imu_between(t0, t1)
+        times, gyro, accel = self.imu.between(t0, t1)
         pim = gtsam.PreintegratedImuMeasurements(self._pim_params, bias)
         partial = []
         if len(times) == 0:
@@ -436,7 +432,7 @@ class TrajectoryEstimator:
         """Poses from integrating the IMU from state (T0, v0) at t0 to t_end, at each IMU sample time."""
         import gtsam
 
-        times, _, _ = self._imu_between(t0, t_end)
+        times, _, _ = self.imu.between(t0, t_end)
         out = np.concatenate([[t0], times[(times > t0) & (times < t_end)], [t_end]])
         bias = gtsam.imuBias.ConstantBias(bias6[:3], bias6[3:])
         state = gtsam.NavState(gtsam.Pose3(T0), v0)
@@ -505,7 +501,7 @@ class TrajectoryEstimator:
     def _gyro_only(self, lo: float, hi: float) -> StampedPoses:
         """Rotation from integrating the gyro (minus the last bias estimate), translation from the
         last known body velocity, starting at identity at ``lo``."""
-        times, gyro, _ = self._imu_between(lo, hi)
+        times, gyro, _ = self.imu.between(lo, hi)
         v_body = np.zeros(3)
         bias = np.zeros(3)
         if self.keys:
