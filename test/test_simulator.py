@@ -383,3 +383,24 @@ def test_a_knock_and_a_driver_restart_change_the_radar_from_their_time_on():
     for bad in ("mount_change=1,0.1", "latency_change=a,b", "mount_change=-1,0,0,0"):
         with pytest.raises(ValueError, match="change"):
             SimConfig.from_spec(f"{spec}:{bad}")
+
+
+def test_a_mount_drift_moves_the_radar_linearly_between_its_times_then_holds():
+    """``mount_drift=T0,T1,DX,DY,DYAW``: the unchanged mount before T0, the share (t - T0) / (T1 - T0)
+    of the move between, all of it after T1; the truth lists it with its end."""
+    spec = "sim:street_canyon:5:3:forward"
+    drifting = Simulation(SimConfig.from_spec(spec + ":mount_drift=1,2,0.1,-0.2,1.0"))
+    plain = Simulation(SimConfig.from_spec(spec))
+
+    def moved(t):  # dx m, dy m, dyaw deg of the mount at drive time t
+        a, b = planar(drifting.T_base_radar(t)), planar(plain.T_base_radar(t))
+        return np.array([a[0] - b[0], a[1] - b[1], np.degrees(a[2] - b[2])])
+
+    assert np.allclose(moved(0.5), 0.0) and np.allclose(moved(1.25), [0.025, -0.05, 0.25])
+    assert np.allclose(moved(2.0), [0.1, -0.2, 1.0]) and np.allclose(moved(2.9), [0.1, -0.2, 1.0])
+    (drift,) = drifting.ground_truth(1.0)["changes"]
+    assert drift["kind"] == "drift" and drift["end"] - drift["stamp"] == pytest.approx(1.0)
+    assert drift["T_lidar_radar"]["yaw_deg"] - plain.ground_truth(1.0)["T_lidar_radar"]["yaw_deg"] == pytest.approx(1.0)
+    for bad in ("mount_drift=2,1,0,0,1", "mount_drift=1,2,0,0"):
+        with pytest.raises(ValueError, match="mount_drift"):
+            SimConfig.from_spec(f"{spec}:{bad}")

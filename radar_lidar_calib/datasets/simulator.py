@@ -15,7 +15,8 @@ A drive can also be written as a spec, ``sim:SCENE:SEED:DURATION[:RIG][:KEY=VALU
 The radar's mounting and latency can change during a drive, as after a knock, a re-mount or a
 driver restart: ``mount_change=T,DX,DY,DYAW`` moves the radar's mount on the base by DX, DY (m) and
 DYAW (deg) from drive time T (s) on, ``latency_change=T,STEP`` makes its stamps STEP s later from
-T on. A sweep takes the mounting and the lateness of its start.
+T on; ``mount_drift=T0,T1,DX,DY,DYAW`` moves it by DX, DY, DYAW linearly from T0 to T1 (a bracket
+creeping or warming), then holds. A sweep takes the mounting and the lateness of its start.
 """
 from __future__ import annotations
 
@@ -92,23 +93,24 @@ class SimConfig:
     lidar_time_offset: float = 0.0  # s, the LiDAR's
     mount_change: tuple = ()  # (t s, dx m, dy m, dyaw deg): the radar's mount on the base moves at t
     latency_change: tuple = ()  # (t s, step s): the radar's stamps step later at t
+    mount_drift: tuple = ()  # (t0 s, t1 s, dx m, dy m, dyaw deg): the mount moves linearly from t0 to t1
 
     #: the KEY=VALUE options of a spec: the SimConfig or DriveProfile field each sets
     SPEC_KEYS = {"radar_latency": "radar_time_offset", "lidar_latency": "lidar_time_offset",
                  "speed": "drive.cruise_speed", "start_speed": "drive.start_speed", "max_speed": "drive.max_speed",
                  "stops": "drive.stops_per_minute", "accel": "drive.max_accel", "start": "drive.start_s",
                  "radar_floor": "radar.noise_floor", "radar_interference": "radar.interference",
-                 "mount_change": "mount_change", "latency_change": "latency_change"}
+                 "mount_change": "mount_change", "latency_change": "latency_change", "mount_drift": "mount_drift"}
     #: the options whose VALUE is a comma-separated list, and its length
-    SPEC_LISTS = {"mount_change": 4, "latency_change": 2}
+    SPEC_LISTS = {"mount_change": 4, "latency_change": 2, "mount_drift": 5}
 
     @classmethod
     def from_spec(cls, spec: str) -> "SimConfig":
         """``sim:SCENE:SEED:DURATION[:RIG][:KEY=VALUE...]``; KEYs are :data:`SPEC_KEYS` (s, m/s, stops
         per minute, m/s^2, m along the route; the radar's noise floor in dB at 10 m, the share of its
-        azimuths with an interference streak; ``mount_change=T,DX,DY,DYAW`` and
-        ``latency_change=T,STEP`` as the module says). ``speed`` alone drives at that constant speed
-        (start and top speed the same)."""
+        azimuths with an interference streak; ``mount_change=T,DX,DY,DYAW``, ``latency_change=T,STEP``
+        and ``mount_drift=T0,T1,DX,DY,DYAW`` as the module says). ``speed`` alone drives at that
+        constant speed (start and top speed the same)."""
         parts = spec.split(":")
         if parts[0] != "sim" or len(parts) < 4:
             raise ValueError(f"{spec!r} is not sim:SCENE:SEED:DURATION[:RIG][:KEY=VALUE...]")
@@ -159,6 +161,8 @@ class SimConfig:
             if value and (len(value) != n or not all(np.isfinite(value)) or not value[0] >= 0):
                 raise ValueError(f"{name} {value!r} is not {n} finite numbers from a time >= 0 s")
             object.__setattr__(self, name, tuple(float(v) for v in value))
+        if self.mount_drift and not self.mount_drift[1] > self.mount_drift[0]:
+            raise ValueError(f"mount_drift {self.mount_drift!r}: its end T1 is not after its start T0")
 
 
 class Simulation:
@@ -210,13 +214,19 @@ class Simulation:
         return c.radar_time_offset + (c.latency_change[1] if c.latency_change and t >= c.latency_change[0] else 0.0)
 
     def T_base_radar(self, t: float) -> np.ndarray:
-        """The radar's mount on the base for a sweep that starts at drive time ``t`` (``mount_change``)."""
+        """The radar's mount on the base for a sweep that starts at drive time ``t`` (``mount_change``,
+        ``mount_drift``)."""
         c = self.config
-        if not c.mount_change or t < c.mount_change[0]:
+        move = np.zeros(3)  # dx m, dy m, dyaw deg
+        if c.mount_change and t >= c.mount_change[0]:
+            move += c.mount_change[1:]
+        if c.mount_drift:
+            t0, t1 = c.mount_drift[:2]
+            move += np.asarray(c.mount_drift[2:]) * float(np.clip((t - t0) / max(t1 - t0, 1e-9), 0.0, 1.0))
+        if not move.any():
             return self.rig.T_base("radar")
-        _, dx, dy, dyaw = c.mount_change
         x, y, z, roll, pitch, yaw = self.rig.radar
-        return matrix_from_xyzrpy([x + dx, y + dy, z, roll, pitch, yaw + dyaw * DEG])
+        return matrix_from_xyzrpy([x + move[0], y + move[1], z, roll, pitch, yaw + move[2] * DEG])
 
     def T_lidar_radar(self, t: float) -> np.ndarray:
         """The true T_lidar_radar of a radar sweep that starts at drive time ``t``."""
@@ -330,14 +340,16 @@ class Simulation:
 
     def changes(self) -> list[dict]:
         """The changes of the radar's mounting and lateness, in time order: ``stamp`` (absolute s: the first
-        radar sweep that has it starts then or later), ``kind`` (``mount`` or ``latency``), and the truth
-        from then on: ``T_lidar_radar`` (x, y m; yaw rad, yaw_deg) and ``time_offset`` (s, ARCHITECTURE.md)."""
+        radar sweep that has it starts then or later), ``kind`` (``mount``, ``latency`` or ``drift``, whose
+        ``end`` is the absolute s it stops at), and the truth from then on (a drift's from its end):
+        ``T_lidar_radar`` (x, y m; yaw rad, yaw_deg) and ``time_offset`` (s, ARCHITECTURE.md)."""
         c, out = self.config, []
-        for kind, change in (("mount", c.mount_change), ("latency", c.latency_change)):
+        for kind, change in (("mount", c.mount_change), ("latency", c.latency_change), ("drift", c.mount_drift)):
             if change:
-                t = float(change[0])
+                t = float(change[1] if kind == "drift" else change[0])
                 x, y, yaw = planar(self.T_lidar_radar(t))
-                out.append({"stamp": self.start + t, "kind": kind,
+                out.append({"stamp": self.start + float(change[0]), "kind": kind,
+                            **({"end": self.start + t} if kind == "drift" else {}),
                             "T_lidar_radar": {"x": float(x), "y": float(y), "yaw": float(yaw),
                                               "yaw_deg": float(np.degrees(yaw))},
                             "time_offset": float(self.radar_time_offset(t) - c.lidar_time_offset)})
