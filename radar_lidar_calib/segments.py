@@ -20,6 +20,27 @@ from .statistics import TABLE_COLUMNS, wrap
 CAUSES = ("detected", "rejected", "operator", "restored")
 #: standard errors (of the difference of two segments' estimates) that make an axis "changed"
 CHANGED_SE = 3.0
+#: the share of the time offset's variance that the translation explains from which the two are one
+#: unknown (straight at one speed: an along-track step and a latency step move every pair alike)
+SAME_UNKNOWN = 0.9
+
+
+def same_unknown(cov4) -> np.ndarray | None:
+    """m/s: the translation (x, y) that moves with the time offset where the motion so far cannot tell
+    them apart, ``C[xy, tau] / C[tau, tau]`` of the (x, y, yaw, time offset) covariance ``cov4``; None
+    where they are told apart (the translation explains under :data:`SAME_UNKNOWN` of the offset's
+    variance) or the covariance is unknown."""
+    C = np.asarray(cov4, float).reshape(4, 4)
+    if not np.all(np.isfinite(C)) or not C[3, 3] > 0:
+        return None
+    cross, block = C[:2, 3], C[:2, :2]
+    try:
+        explained = float(cross @ np.linalg.solve(block, cross)) / float(C[3, 3])
+    except np.linalg.LinAlgError:
+        return None
+    return cross / C[3, 3] if explained >= SAME_UNKNOWN else None
+
+
 _SUMMARY_KEYS = ("estimate", "covariance", "standard_error", "std", "time_offset", "time_offset_std",
                  "covariance_with_time_offset", "pairs_used", "pairs_total", "converged", "time_offset_observable")
 
@@ -71,7 +92,10 @@ def change_record(stamp: float, start: float, cause: str, axis: str, step, befor
     detector's size of it; and, once the new segment has an estimate (``after``, a summary), the
     difference of the two segments' estimates with its standard error and what changed (the axes
     whose difference exceeds :data:`CHANGED_SE` standard errors: ``x``, ``y``, ``yaw``,
-    ``time_offset``)."""
+    ``time_offset``). Where the motion cannot tell the translation from the time offset
+    (:func:`same_unknown`) and the alarm was on x or y, ``what`` says ``x or time_offset`` and
+    ``same_unknown`` gives the change both ways: the translation (m) with the offset held, or the
+    offset step (s) with the translation held."""
     out = {"stamp": float(stamp), "start": float(start), "cause": cause, "axis": axis,
            "step": dict(zip(("x", "y", "yaw"), (_finite(v) for v in step))), "what": [], "difference": None}
     if after is None or not np.all(np.isfinite(after["estimate"])) or not np.all(np.isfinite(before["estimate"])):
@@ -86,6 +110,15 @@ def change_record(stamp: float, start: float, cause: str, axis: str, step, befor
     out["difference"] = {k: float(v) for k, v in zip(names, d)}
     out["difference_std"] = {k: _plain(v) for k, v in zip(names, se)}
     out["what"] = [k for k, v, s in zip(names, d, se) if np.isfinite(s) and abs(v) > CHANGED_SE * s]
+    g = same_unknown(np.asarray(after["covariance_with_time_offset"], float)
+                     + np.asarray(before["covariance_with_time_offset"], float))
+    if g is not None and axis in ("x", "y"):
+        # the data do not change along (g, 1) ds: the translation's difference, moved into the offset
+        s_ = -float(d[:2] @ g) / float(g @ g)
+        axes = [a for a, v in zip(("x", "y"), g) if abs(v) >= 0.3 * float(np.hypot(*g))]
+        out["what"] = [k for k in out["what"] if k not in (*axes, "time_offset")] + [f"{' and '.join(axes)} or time_offset"]
+        out["same_unknown"] = {"axes": axes, "translation_per_time_offset": g.tolist(),
+                               "translation": d[:2].tolist(), "time_offset": float(d[3] + s_)}
     return out
 
 
@@ -105,8 +138,15 @@ def describe(change: dict) -> str:
         parts = [f"x {100 * d['x']:+.1f} cm", f"y {100 * d['y']:+.1f} cm", f"yaw {np.degrees(d['yaw']):+.2f} deg",
                  f"time offset {1e3 * d['time_offset']:+.1f} ms"]
         head += f"; the new segment differs by {', '.join(parts)}"
-        if change["what"]:
-            head += f" ({', '.join(change['what'])} beyond {CHANGED_SE:g} standard errors)"
+        beyond = [w for w in change["what"] if " or " not in w]
+        if beyond:
+            head += f" ({', '.join(beyond)} beyond {CHANGED_SE:g} standard errors)"
+    same = change.get("same_unknown")
+    if same:
+        moved = ", ".join(f"{a} {100 * v:+.1f} cm" for a, v in zip(("x", "y"), same["translation"]) if a in same["axes"])
+        head += (f"; driving straight at one speed, a step of {' and '.join(same['axes'])} and one of the time offset "
+                 f"are the same unknown: this is {moved} or a time offset {1e3 * same['time_offset']:+.1f} ms "
+                 "(turn or vary the speed to tell them apart)")
     return head
 
 

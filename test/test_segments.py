@@ -73,6 +73,39 @@ def test_a_knock_closes_the_segment_at_its_change_point_and_the_estimate_follows
     assert "changed" in r["advice"] and "more pairs" not in r["advice"]
 
 
+def test_a_step_on_a_straight_road_at_one_speed_is_reported_as_the_translation_or_the_time_offset():
+    """Converged with turns, then a road driven straight at one speed: the along-track offset and the
+    time offset are one unknown there, so a 10 cm step along the track is named as that or as the
+    latency step (10 m/s: 10 ms) that moves every pair alike; once the drive turns again, x alone."""
+    cal = Calibrator(defaults())
+    drive = Drive(cal, seed=3)
+    drive.pairs(160)
+    straight = Drive(cal, seed=4)
+    straight.k = drive.k
+
+    def pairs(n, mount):  # straight at 10 m/s
+        for _ in range(n):
+            pair = BevPair(straight.stamp(), BLANK, BLANK, straight.stamp(), straight.stamp(), "imu+odometry",
+                           radar_deskewed=True, lidar_twist=np.array([-10.0, 0.0, 0.0]))
+            cal.take(pair, mount[0] + 0.01 * straight.rng.normal(), mount[1] + 0.01 * straight.rng.normal(),
+                     mount[2] + math.radians(0.03) * straight.rng.normal(), 0.5)
+            straight.k += 1
+
+    moved = (OLD[0] + 0.10, OLD[1], OLD[2])
+    pairs(40, OLD)
+    pairs(120, moved)
+    (change,) = cal.result()["changes"]
+    assert change["axis"] == "x" and change["what"] == ["x or time_offset"]
+    same = change["same_unknown"]
+    assert same["axes"] == ["x"] and abs(same["translation"][0] - 0.10) < 0.01
+    assert abs(same["time_offset"] - 0.010) < 0.001  # 10 cm at 10 m/s: a pair's x moves by -vx tau
+    assert "same unknown" in describe(change) and "ms" in describe(change)
+    drive.k = straight.k
+    drive.pairs(200, moved)  # speed and turns again: the new segment tells the two apart
+    (change,) = cal.result()["changes"]
+    assert "same_unknown" not in change and "x" in change["what"] and "time_offset" not in change["what"]
+
+
 def test_no_change_no_segment_an_outlier_pair_and_a_stretch_of_bad_scenes_included():
     cal = Calibrator(defaults())
     drive = Drive(cal, seed=1)
