@@ -58,7 +58,8 @@ def cmd_simulate(args) -> int:
                                                    ("stops", args.stops), ("radar_floor", args.radar_floor),
                                                    ("radar_interference", args.radar_interference),
                                                    ("mount_change", args.mount_change),
-                                                   ("latency_change", args.latency_change))
+                                                   ("latency_change", args.latency_change),
+                                                   ("mount_drift", args.mount_drift))
                           if v is not None)
         config = dataclasses.replace(SimConfig.from_spec(f"sim:{args.scene}:{args.seed}:{args.duration}:{args.rig}"
                                                          f"{options}"), radar_preset=args.radar_preset or "mulran")
@@ -384,6 +385,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "as after a knock or a re-mount (ground_truth.yaml lists it under changes)")
     p.add_argument("--latency-change", metavar="T,STEP",
                    help="at drive time T (s) the radar's stamps become STEP s later (a driver restart)")
+    p.add_argument("--mount-drift", metavar="T0,T1,DX,DY,DYAW",
+                   help="from drive time T0 to T1 (s) the radar's mount moves linearly by DX, DY (m) and DYAW (deg), "
+                        "then holds (a creeping bracket)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_simulate)
 

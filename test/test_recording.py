@@ -205,11 +205,12 @@ def test_simulate_command(tmp_path, capsys):
     assert main(["simulate", "--duration", "0.5", "--out", str(out), "--quiet"]) == 1
     assert "not empty" in capsys.readouterr().err
     assert main(["simulate", "--duration", "0.25", "--out", str(tmp_path / "m"), "--format", "mulran",
-                 "--rig", "sideways", "--quiet", "--mount-change", "0.1,0.05,0,1", "--latency-change", "0.2,0.02"]) == 0
+                 "--rig", "sideways", "--quiet", "--mount-change", "0.1,0.05,0,1", "--latency-change", "0.2,0.02",
+                 "--mount-drift", "0.15,0.2,0,0,0.5"]) == 0
     truth = read_ground_truth(tmp_path / "m" / "ground_truth.yaml")
     assert truth.doc["rig"] == "sideways"
     assert [(c["kind"], round(c["stamp"] - truth.doc["start_time"], 6)) for c in truth.doc["changes"]] == \
-        [("mount", 0.1), ("latency", 0.2)] and truth.doc["changes"][1]["time_offset"] == 0.02
+        [("mount", 0.1), ("drift", 0.15), ("latency", 0.2)] and truth.doc["changes"][2]["time_offset"] == 0.02
     assert main(["simulate", "--duration", "0.25", "--out", str(tmp_path / "n"), "--mount-change", "0.1,0.05",
                  "--quiet"]) == 1
     assert "mount_change takes 4 numbers" in capsys.readouterr().err
