@@ -22,6 +22,17 @@ the time offset moves each pair by its own motion (along the track, and across i
 shows on the same statistics. The change point is the maximising ``k``; the step, the median
 residual (m, m, rad) since then.
 
+A slow drift (a bracket creeping) moves the reference with it and widens its scatter, so the step
+statistic stays low. A third test therefore fits a line to the same standardised residuals over the
+last ``drift_window`` tested pairs (from ``drift_min`` on), per axis, against time:
+
+    D = b^2 sum (t - tbar)^2 / (f v),      v = the residuals' variance about the line,
+
+(at least :data:`DRIFT_FLOOR`: the ramp widens the scatter the residuals are scaled by, so ``v`` is
+not floored at 1 as in the step test), and alarms past ``drift_threshold``; the rate (m/s, rad/s)
+is ``b`` times the scatter. A step inside
+the window looks like a trend too and may raise it first; either way the segment closes.
+
 A second test, a Bernoulli CUSUM, watches the share of pairs left out (gated out or scored low)
 whose registration is also more than ``clip`` scatters off the reference on some axis (a pair
 scored low in a feature-poor stretch but where the reference puts it is no sign of a change), from
@@ -47,6 +58,10 @@ from .statistics import predict, wrap
 AXES = ("x", "y", "yaw")
 #: the smallest share of rejected pairs the Bernoulli CUSUM starts from
 REJECTED_FLOOR = 0.05
+#: the drift test's least variance about its line (scatters squared): a drift widens the reference's
+#: scatter with its own ramp, so the residuals about the line fall below 1; this keeps a window of
+#: near-identical pairs from counting as certain
+DRIFT_FLOOR = 1.0 / 16.0
 
 
 @dataclass(frozen=True)
@@ -71,6 +86,9 @@ class ChangeConfig:
     # convergence limits (``ready``; or the reference is held): before, the estimate is still being found
     moving: float = 0.5  # m/s: a pair slower (and turning under STILL_YAW_RATE) is not tested: standing still,
     # the radar sees one scene again and again, and its registrations are one measurement, not many
+    drift_window: int = 480  # pairs (2 min at 4 a second) the drift test fits its line over
+    drift_min: int = 240  # tested pairs before the drift test starts
+    drift_threshold: float = 25.0  # its statistic's (chi-square units)
 
     @classmethod
     def from_params(cls, params: dict) -> "ChangeConfig":
@@ -92,6 +110,21 @@ def long_run_factor(z: np.ndarray, lags: int, prior: float) -> np.ndarray:
     return np.maximum(np.where(var > 0, lr / np.where(var > 0, var, 1.0), prior), 1.0)
 
 
+def trend_statistic(t: np.ndarray, z: np.ndarray, factor) -> tuple[np.ndarray, np.ndarray]:
+    """Per axis, the drift test's statistic ``b^2 sum (t - tbar)^2 / (f v)`` of a line fitted to ``z``
+    (m, 3) against ``t`` (m,) and its slope ``b`` (per unit of ``t``), with ``factor`` the long-run
+    variance factor per axis (module docstring). Sums only, no BLAS."""
+    dt = t - t.mean()
+    sxx = float((dt * dt).sum())
+    if len(t) < 3 or not sxx > 0:
+        return np.zeros(z.shape[1]), np.zeros(z.shape[1])
+    zc = z - z.mean(axis=0)
+    b = (dt[:, None] * zc).sum(axis=0) / sxx
+    e = zc - b * dt[:, None]
+    v = np.maximum((e * e).sum(axis=0) / (len(t) - 2), DRIFT_FLOOR)
+    return b * b * sxx / (np.asarray(factor, float) * v), b
+
+
 def window_glr(z: np.ndarray, factor) -> tuple[np.ndarray, np.ndarray]:
     """The studentised GLR of a mean step in ``z`` (m, 3), the window's clipped standardised residuals,
     oldest first: per axis (its largest value, the index k of the change point it is at), with
@@ -111,13 +144,15 @@ def window_glr(z: np.ndarray, factor) -> tuple[np.ndarray, np.ndarray]:
 class Change:
     """An alarm: when (``stamp``, s, the pair that raised it), from when (``start``, s, the estimated
     change point), on what (``axis``: x, y, yaw, or ``rejected`` for the share gated out), the step
-    (x, y m, yaw rad: the median residual since ``start``; nan for ``rejected``) and the pairs since."""
+    (x, y m, yaw rad: the median residual since ``start``; nan for ``rejected``) and the pairs since;
+    ``rate`` when the drift test raised it (its change point the window's first pair)."""
 
     stamp: float
     start: float
     axis: str
     step: tuple
     pairs: int
+    rate: tuple = ()  # a drift's (x, y m/s; yaw rad/s), from the drift test; () for a step
 
 
 #: rad/s: a pair turning slower than this, and slower than :attr:`ChangeConfig.moving`, stands still
@@ -180,6 +215,7 @@ class ChangeDetector:
 
     def __post_init__(self):
         self.peak = np.zeros(3)  # the largest GLR statistic per axis, over every segment
+        self.peak_drift = np.zeros(3)  # the largest drift statistic per axis, over every segment
         self.peak_rejected = 0.0  # the largest of the Bernoulli CUSUM
         # whether the reference is known well enough to test the next pair against (the calibration
         # sets it before each pair, by :attr:`ChangeConfig.known`); a held reference is tested regardless
@@ -193,6 +229,9 @@ class ChangeDetector:
         self.rejected = 0  # gated out or scored low, once testing started
         self.tested = 0  # pairs fed while testing
         self.statistic = np.zeros(3)  # the GLR statistic per axis after the last pair
+        self.drift = np.zeros(3)  # the drift test's per axis after the last pair
+        self._drift_rows: deque = deque(maxlen=max(int(c.drift_window), 1))
+        self._drift_stamps: deque = deque(maxlen=max(int(c.drift_window), 1))
         self.newest_off = 0.0  # the newest tested pair's largest |r / s| (clip: a pair left out far)
         self.bernoulli = 0.0
         self._since_rejected: list = []  # stamps since the Bernoulli CUSUM last stood at 0
@@ -276,11 +315,33 @@ class ChangeDetector:
         self.statistic, first = window_glr(z, self.factor)
         self.peak = np.maximum(self.peak, self.statistic)
         k = int(np.argmax(self.statistic))
-        if self.statistic[k] <= c.threshold:
+        if self.statistic[k] > c.threshold:
+            since = int(first[k])
+            step = tuple(float(v) for v in np.median(r[since:], axis=0))
+            change = Change(float(stamp), self._stamps[since], AXES[k], step, len(r) - since)
+            self.reset()
+            return change
+        return self._drifted(stamp, row, s)
+
+    def _drifted(self, stamp: float, row: np.ndarray, s: np.ndarray) -> Change | None:
+        """The drift test (module docstring) with the newest accepted, tested pair ``row``."""
+        c = self.config
+        self._drift_rows.append(row)
+        self._drift_stamps.append(float(stamp))
+        if len(self._drift_rows) < c.drift_min:
             return None
-        since = int(first[k])
-        step = tuple(float(v) for v in np.median(r[since:], axis=0))
-        change = Change(float(stamp), self._stamps[since], AXES[k], step, len(r) - since)
+        rows = np.array(self._drift_rows)
+        r = rows[:, :3] - predict(self.reference.theta, rows)
+        r[:, 2] = wrap(r[:, 2])
+        t = np.array(self._drift_stamps)
+        self.drift, b = trend_statistic(t, np.clip(r / s, -c.clip, c.clip), self.factor)
+        self.peak_drift = np.maximum(self.peak_drift, self.drift)
+        k = int(np.argmax(self.drift))
+        if self.drift[k] <= c.drift_threshold:
+            return None
+        n = min(len(self._rows), len(r))  # the new segment takes the step window's pairs
+        step = tuple(float(v) for v in np.median(r[-n:], axis=0))
+        change = Change(float(stamp), self._stamps[0], AXES[k], step, n, tuple(float(v) for v in b * s))
         self.reset()
         return change
 

@@ -356,8 +356,8 @@ class Calibrator:
             if change is not None and self.checking_restored:  # the change point is the restart
                 self._split(change.stamp, change.start, "restored", change.axis, change.step, self.restored_pairs)
             elif change is not None:
-                self._split(change.stamp, change.start, "rejected" if change.axis == "rejected" else "detected",
-                            change.axis, change.step)
+                cause = "rejected" if change.axis == "rejected" else "drift" if change.rate else "detected"
+                self._split(change.stamp, change.start, cause, change.axis, change.step, rate=change.rate)
             elif self.confirming is not None:
                 confirmed = self.confirming.update(m.stamp, self.stats.row(m), m.accepted)
                 if confirmed is False:
@@ -376,12 +376,14 @@ class Calibrator:
 
     # ------------------------------------------------------------------ segments
 
-    def _split(self, stamp: float, start: float, cause: str, axis: str, step, at: int | None = None) -> None:
+    def _split(self, stamp: float, start: float, cause: str, axis: str, step, at: int | None = None,
+               rate=()) -> None:
         """Close the current segment at ``start`` (s, the change point): its pairs from there on go to
         a new segment's statistics, gated again, and its own bootstrap starts around the old estimate
         (``cause`` rejected or operator: the full bootstrap, the change may lie outside any search
         around it). ``at``: the new segment's first pair by its place in the segment's pairs instead
-        (a restart's: a recording played again may bring stamps the restored pairs already had)."""
+        (a restart's: a recording played again may bring stamps the restored pairs already had);
+        ``rate`` a drift's (x, y m/s, yaw rad/s)."""
         ms = self.stats.measurements
         if at is not None:
             before, after = list(ms[:at]), list(ms[at:])
@@ -394,7 +396,8 @@ class Calibrator:
         first = before[0].stamp if before else start
         self.segments.append(Segment.of(old, first, before[-1].stamp if before else start, cause))
         self.changes.append({"stamp": float(stamp), "start": float(start if after else stamp), "cause": cause,
-                             "axis": axis, "step": [float(v) for v in step]})
+                             "axis": axis, "step": [float(v) for v in step],
+                             **({"rate": [float(v) for v in rate]} if len(rate) else {})})
         self.alarms += 1
         estimate = old.estimate
         self.stats = RunningStatistics(self.stats.config)
@@ -499,7 +502,8 @@ class Calibrator:
                 "confirming": self.confirming is not None, "testing": bool(self.watch and self.detector.testing),
                 "tested_since": self.detector.first_tested,
                 "peak": dict(zip(("x", "y", "yaw"), (float(v) / c.threshold for v in d.peak))),
-                "peak_rejected": float(d.peak_rejected) / c.rejected_threshold, "level": d.level()}
+                "peak_rejected": float(d.peak_rejected) / c.rejected_threshold, "level": d.level(),
+                "peak_drift": dict(zip(("x", "y", "yaw"), (float(v) / c.drift_threshold for v in d.peak_drift)))}
 
     def change_records(self) -> list[dict]:
         """Every change (:func:`.segments.change_record`), the segments' difference included."""
@@ -508,7 +512,8 @@ class Calibrator:
             before = self.segments[i].summary
             after = self.segments[i + 1].summary if i + 1 < len(self.segments) else (
                 self.stats.summary() if self.stats.used else None)
-            out.append(change_record(c["stamp"], c["start"], c["cause"], c["axis"], c["step"], before, after))
+            out.append(change_record(c["stamp"], c["start"], c["cause"], c["axis"], c["step"], before, after,
+                                     c.get("rate")))
         return out
 
     def segment_records(self, summary: dict | None = None) -> list[dict]:

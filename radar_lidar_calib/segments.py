@@ -14,10 +14,10 @@ import numpy as np
 
 from .statistics import TABLE_COLUMNS, wrap
 
-#: why a segment started: a detected change on an axis, the share of pairs gated out (a change too
-#: large for the search: back to the full bootstrap), the operator, a restored estimate the new pairs
-#: disagreed with
-CAUSES = ("detected", "rejected", "operator", "restored")
+#: why a segment started: a detected change on an axis, a drift (the drift test), the share of pairs
+#: gated out (a change too large for the search: back to the full bootstrap), the operator, a restored
+#: estimate the new pairs disagreed with
+CAUSES = ("detected", "drift", "rejected", "operator", "restored")
 #: standard errors (of the difference of two segments' estimates) that make an axis "changed"
 CHANGED_SE = 3.0
 #: the share of the time offset's variance that the translation explains from which the two are one
@@ -86,18 +86,21 @@ def segment_record(summary: dict, start, end, ended_by: str = "") -> dict:
             "ended_by": ended_by}
 
 
-def change_record(stamp: float, start: float, cause: str, axis: str, step, before: dict, after: dict | None) -> dict:
+def change_record(stamp: float, start: float, cause: str, axis: str, step, before: dict, after: dict | None,
+                  rate=None) -> dict:
     """A change for the result JSON: when it was detected (``stamp``, s), the estimated change point
     (``start``), its cause (:data:`CAUSES`) and the axis that alarmed; ``step`` (x, y m, yaw rad) the
-    detector's size of it; and, once the new segment has an estimate (``after``, a summary), the
-    difference of the two segments' estimates with its standard error and what changed (the axes
-    whose difference exceeds :data:`CHANGED_SE` standard errors: ``x``, ``y``, ``yaw``,
-    ``time_offset``). Where the motion cannot tell the translation from the time offset
-    (:func:`same_unknown`) and the alarm was on x or y, ``what`` says ``x or time_offset`` and
-    ``same_unknown`` gives the change both ways: the translation (m) with the offset held, or the
-    offset step (s) with the translation held."""
+    detector's size of it (a drift's ``rate``, m/s and rad/s, goes in as ``rate_per_minute``); and,
+    once the new segment has an estimate (``after``, a summary), the difference of the two segments'
+    estimates with its standard error and what changed (the axes whose difference exceeds
+    :data:`CHANGED_SE` standard errors: ``x``, ``y``, ``yaw``, ``time_offset``). Where the motion
+    cannot tell the translation from the time offset (:func:`same_unknown`) and the alarm was on x
+    or y, ``what`` says ``x or time_offset`` and ``same_unknown`` gives the change both ways: the
+    translation (m) with the offset held, or the offset step (s) with the translation held."""
     out = {"stamp": float(stamp), "start": float(start), "cause": cause, "axis": axis,
            "step": dict(zip(("x", "y", "yaw"), (_finite(v) for v in step))), "what": [], "difference": None}
+    if rate is not None and len(rate):  # a drift: per minute (m, m, rad)
+        out["rate_per_minute"] = dict(zip(("x", "y", "yaw"), (_finite(60.0 * float(v)) for v in rate)))
     if after is None or not np.all(np.isfinite(after["estimate"])) or not np.all(np.isfinite(before["estimate"])):
         return out
     d = np.array(after["estimate"], float) - np.array(before["estimate"], float)
@@ -131,6 +134,12 @@ def describe(change: dict) -> str:
         head = f"the pairs after the restart disagree with the restored estimate ({change['axis']}) {when}"
     elif change["cause"] == "rejected":
         head = f"most pairs fell outside the search around the estimate {when}: the mounting moved far; bootstrapping again"
+    elif change["cause"] == "drift":
+        rate = change.get("rate_per_minute") or {}
+        r = rate.get(change["axis"])
+        per = "" if r is None else (f" by {np.degrees(r):+.3f} deg a minute" if change["axis"] == "yaw"
+                                    else f" by {100 * r:+.2f} cm a minute")
+        head = f"the radar's mounting drifts ({change['axis']}{per}) {when}"
     else:
         head = f"the radar's mounting or time offset changed ({change['axis']}) {when}"
     d = change.get("difference")

@@ -1,10 +1,11 @@
 """The change detector against analytic cases: white and serially correlated residuals, a step (its
 change point and size), one outlier, a stretch that passes, a scattered stretch, the estimate
-converging, and every pair gated out."""
+converging, every pair gated out, and a slow drift."""
 import numpy as np
 import pytest
 
-from radar_lidar_calib.change import ChangeConfig, ChangeDetector, long_run_factor, window_glr
+from radar_lidar_calib.change import (ChangeConfig, ChangeDetector, DRIFT_FLOOR, long_run_factor, trend_statistic,
+                                      window_glr)
 from radar_lidar_calib.statistics import Fit
 
 SCALE = np.array([0.04, 0.03, np.radians(0.08)])  # m, m, rad: a street's per-pair scatter
@@ -51,6 +52,37 @@ def test_the_windowed_glr_is_the_likelihood_ratio_of_a_step_at_its_change_point(
     scattered[18:, 0] = np.tile([8.0, -4.0], 6)  # a mean of 2, scattered by 6: studentised away
     T, _ = window_glr(scattered, np.ones(3))
     assert T[0] < 20.0  # (a step of 2 there, clean, gives 48; what is left is its last pair alone)
+
+
+def test_the_trend_statistic_is_the_slope_squared_over_its_variance():
+    t = np.arange(400) * 0.25
+    rng = np.random.default_rng(5)
+    noise = rng.standard_normal((400, 3))
+    z = noise.copy()
+    z[:, 2] += 0.02 * t  # 0.02 scatters a second on yaw
+    D, b = trend_statistic(t, z, np.full(3, 4.0))
+    sxx = ((t - t.mean()) ** 2).sum()
+    assert b[2] == pytest.approx(0.02, abs=0.005) and abs(b[0]) < 0.005
+    e = z[:, 2] - z[:, 2].mean() - b[2] * (t - t.mean())
+    assert D[2] == pytest.approx(b[2] ** 2 * sxx / (4.0 * (e @ e / 398)))
+    assert D[0] < 10.0 and D[1] < 10.0  # no trend: chi-square over 4
+    clean = np.zeros((400, 3))
+    clean[:, 0] = 0.01 * t  # a line without scatter: its variance is the floor's
+    D, b = trend_statistic(t, clean, np.ones(3))
+    assert b[0] == pytest.approx(0.01) and D[0] == pytest.approx(0.01 ** 2 * sxx / DRIFT_FLOOR)
+
+
+def test_a_drift_the_step_test_misses_is_found_with_its_rate():
+    """Yaw creeping 0.004 scatters a pair (the scatter widened by the ramp: the pairs scatter by half
+    of it about the line): the drift test alarms before the residuals reach a step the GLR finds."""
+    z = 0.5 * np.random.default_rng(6).standard_normal((1000, 3))
+    z[:, 2] += 0.004 * np.arange(1000)
+    alarms, _ = _run(z)
+    i, change = alarms[0]
+    assert change.axis == "yaw" and change.rate and 0.004 * i < 1.9  # before 1.9 scatters: the GLR's reach
+    assert change.rate[2] == pytest.approx(0.016 * SCALE[2], rel=0.25)  # rad/s: 0.004 scatters a pair, 4 a second
+    assert abs(change.rate[0]) < 0.25 * 0.016 * SCALE[0]
+    assert _run(0.5 * np.random.default_rng(6).standard_normal((3000, 3)))[0] == []  # no trend, no alarm
 
 
 def test_white_residuals_never_alarm_and_their_long_run_factor_is_one():

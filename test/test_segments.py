@@ -22,8 +22,8 @@ class Drive:
     """Registrations as a calibration takes them: 4 pairs a second, noise of 1 cm and 0.03 deg, the
     speed varying (so the time offset is told apart) and the radar's mounting given per pair."""
 
-    def __init__(self, cal: Calibrator, seed: int = 0, noise: float = 0.01):
-        self.cal, self.rng, self.k, self.noise = cal, np.random.default_rng(seed), 0, noise
+    def __init__(self, cal: Calibrator, seed: int = 0, noise: float = 0.01, yaw_noise: float = 0.03):
+        self.cal, self.rng, self.k, self.noise, self.yaw_noise = cal, np.random.default_rng(seed), 0, noise, yaw_noise
 
     def stamp(self) -> float:
         return 100.0 + 0.25 * self.k
@@ -37,7 +37,7 @@ class Drive:
                            radar_deskewed=deskewed, lidar_twist=np.array([-speed, 0.0, 0.1 * np.sin(k)]))
             x = mount[0] + (0.0 if deskewed else 1.4)  # a raw sweep lags behind until the mounting is known
             cal.take(pair, x + self.noise * self.rng.normal(), mount[1] + 0.01 * self.rng.normal(),
-                     mount[2] + math.radians(0.03) * self.rng.normal(), score)
+                     mount[2] + math.radians(self.yaw_noise) * self.rng.normal(), score)
             self.k += 1
 
 
@@ -250,6 +250,26 @@ def test_a_slow_drift_is_followed_by_segments_within_a_tenth_of_a_degree():
         errors.append(abs(math.degrees(math.remainder(cal.stats.estimate[2] - yaw, 2 * math.pi))))
     assert len(cal.changes) >= 3 and all(c["axis"] == "yaw" for c in cal.changes)
     assert max(errors) < 0.15
+
+
+def test_a_drift_of_a_degree_in_ten_minutes_is_reported_with_its_rate_and_followed():
+    """The issue's rate, 0.1 deg a minute, on registrations scattered by 0.07 deg in yaw (an image-level
+    street's or campus's: 0.04-0.09 deg): the drift test names it within 2 minutes, with its rate, and
+    the segments it closes keep the running estimate within 0.15 deg of the mount over 5 minutes."""
+    cal = Calibrator(defaults())
+    drive = Drive(cal, seed=13, yaw_noise=0.07)
+    drive.pairs(120)
+    start, errors = drive.stamp(), []
+    for k in range(1200):
+        yaw = OLD[2] + math.radians(0.1) * k / 240
+        drive.pairs(1, (OLD[0], OLD[1], yaw))
+        errors.append(abs(math.degrees(math.remainder(cal.stats.estimate[2] - yaw, 2 * math.pi))))
+    changes = cal.result()["changes"]
+    first = changes[0]
+    assert first["cause"] == "drift" and first["axis"] == "yaw" and first["stamp"] - start < 120.0
+    assert math.degrees(first["rate_per_minute"]["yaw"]) == pytest.approx(0.1, rel=0.4)
+    assert "drifts (yaw by +0.0" in describe(first) and "deg a minute" in describe(first)
+    assert len(changes) >= 2 and max(errors) < 0.15
 
 
 def test_an_alarm_the_pairs_after_it_do_not_confirm_is_undone_and_a_real_one_stays():
