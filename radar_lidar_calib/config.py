@@ -149,6 +149,10 @@ PARAMETERS = {p.name: p for p in [
        "seen again and again) are not tested", range=(0.0, 100.0)),
     _p("change.confirm", 4.0, "their statistic (chi-square units, per axis) against the estimate before the "
        "alarm below which the alarm is undone and the segments merged again", range=(0.0, 1e6)),
+    _p("change.drift_window", 480, "tested pairs the drift test fits its line over", range=(10, 100000)),
+    _p("change.drift_min", 240, "tested pairs of a segment before the drift test starts", range=(3, 100000)),
+    _p("change.drift_threshold", 25.0, "the drift test's statistic (chi-square units, per axis) that is a drift",
+       range=(1.0, 1e6)),
     # the nodes
     _p("node.max_pending_pairs", 2, "pairs waiting for registration; when full the oldest is dropped (counted)",
        range=(1, 100)),
