@@ -91,8 +91,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     config = ChangeConfig()
     lines = ["| drive | pairs | alarm without a change | largest GLR x, y, yaw / threshold (to the alarm) "
-             "| rejected CUSUM | largest statistic / threshold |",
-             "|---|---|---|---|---|---|"]
+             "| rejected CUSUM | drift test x, y, yaw / threshold | largest statistic / threshold |",
+             "|---|---|---|---|---|---|---|"]
     results = {f.name: json.loads(f.read_text()) for f in sorted(args.dumps.glob("*.json"))}
     alarms, worst = 0, (0.0, "")
     for name, r in results.items():
@@ -100,10 +100,12 @@ def main(argv=None) -> int:
         change, det = replay(ms, config)
         alarms += change is not None
         alarm = "no" if change is None else f"{change.axis} at {change.stamp - ms[0].stamp:.1f} s"
-        ratio = max(float(det.peak.max()) / config.threshold, det.peak_rejected / config.rejected_threshold)
+        ratio = max(float(det.peak.max()) / config.threshold, det.peak_rejected / config.rejected_threshold,
+                    float(det.peak_drift.max()) / config.drift_threshold)
         worst = max(worst, (ratio, name[:-5]))
         lines.append(f"| `{name[:-5]}` | {len(ms)} | {alarm} | {', '.join(f'{v:.1f}' for v in det.peak)} "
-                     f"/ {config.threshold:g} | {det.peak_rejected:.1f} / {config.rejected_threshold:g} | {ratio:.2f} |")
+                     f"/ {config.threshold:g} | {det.peak_rejected:.1f} / {config.rejected_threshold:g} "
+                     f"| {', '.join(f'{v:.1f}' for v in det.peak_drift)} / {config.drift_threshold:g} | {ratio:.2f} |")
     lines += ["", f"False alarms: {alarms} of {len(results)} drives; the largest statistic / threshold without a "
               f"change: {worst[0]:.2f} (`{worst[1]}`)."]
     lines += ["", "| step | places | knocks | detected | within 2 / 5 / 15 / 20 s | delay median (s) | worst (s) "

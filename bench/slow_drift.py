@@ -9,7 +9,8 @@ running estimate (``~/estimate``: the current segment's robust estimate) is comp
 that pair's stamp. Reports the largest error once the first segment has converged, the changes the
 watch raised (their stamps after the drift's start and sizes) and the drift rate they tell, and the
 share of the drift during which the current segment had not converged (``change_pending``: no accepted
-calibration is published then).
+calibration is published then). A spec without ``mount_drift`` is an unchanged drive: its changes
+are false alarms, and ``watch`` has the largest statistics.
 """
 from __future__ import annotations
 
@@ -40,7 +41,8 @@ def run(spec: str) -> dict:
     from radar_lidar_calib.translate import make_translator
 
     sim = Simulation(SimConfig.from_spec(spec))
-    (drift,) = [c for c in sim.changes() if c["kind"] == "drift"]
+    drifts = [c for c in sim.changes() if c["kind"] == "drift"]  # none: an unchanged drive (false alarms)
+    drift = drifts[0] if drifts else {"stamp": sim.start, "end": sim.start + sim.config.duration}
     lateness = sim.radar_time_offset(0.0)
     params = {**defaults(), **sim.parameters()}
     cal = Calibrator(params, make_translator("none", BevGrid.from_params(params)), "mi")
@@ -84,7 +86,8 @@ def run(spec: str) -> dict:
             "final_error": {"x_cm": 100 * float(a[-1, 1]), "y_cm": 100 * float(a[-1, 2]), "yaw_deg": float(a[-1, 3])},
             "changes": changes, "segments": len(r["segments"]),
             "drift_rate_deg_per_min": math.degrees(planar(sim.T_lidar_radar(sim.config.mount_drift[1]))[2]
-                                                   - planar(sim.T_lidar_radar(sim.config.mount_drift[0]))[2]) / (span / 60),
+                                                   - planar(sim.T_lidar_radar(sim.config.mount_drift[0]))[2]) / (span / 60)
+            if drifts else 0.0, "watch": r["change_watch"],
             "rate_told_deg_per_min": told,
             "not_converged_share_of_drift": float(1.0 - during[:, 4].mean()) if len(during) else None,
             "converged_at_end": bool(r["converged"]), "rows": a.tolist()}
