@@ -32,6 +32,9 @@ KINDS = {"0.5 deg yaw": (0.0, 0.0, 0.5), "5 cm x": (0.05, 0.0, 0.0), "5 cm y": (
          "2 deg yaw": (0.0, 0.0, 2.0), "15 cm x": (0.15, 0.0, 0.0), "15 cm y": (0.0, 0.15, 0.0),
          "30 ms latency": ("latency", 0.03), "1.5 m, 10 deg": (1.5, 0.0, 10.0),
          "10 cm, -5 cm, 1.5 deg": (0.10, -0.05, 1.5)}
+#: the issue's delays (s) a knock of each kind is to be found within
+LIMITS = {"0.5 deg yaw": 5.0, "5 cm x": 15.0, "5 cm y": 15.0, "2 deg yaw": 2.0, "15 cm x": 2.0, "15 cm y": 2.0,
+          "30 ms latency": 20.0, "1.5 m, 10 deg": 10.0, "10 cm, -5 cm, 1.5 deg": 10.0}
 SCENES = ("street_canyon", "open_campus")
 #: the unchanged drives (kind ``none``): every scene, and the rigs
 NULL_SCENES = ("street_canyon", "open_campus", "parking_lot", "feature_poor_road")
@@ -57,6 +60,15 @@ def _samples(sim, t_max: float, start: float | None = None):
     for sensor, sample in simulation_samples(sim, pairable_only=t_max):
         if start is None or sample.stamp >= sim.start + start:
             yield sensor, sample
+
+
+def stood(sim, t: float, span: float = 5.0, moving: float = 0.5) -> float:
+    """s the vehicle stands (slower than ``moving`` m/s, ``change.moving``) in the ``span`` s from drive
+    time ``t``: pairs standing still are not tested, so a knock at a stop is found when it moves on."""
+    times = t + np.arange(0.0, span + 1e-9, 0.05)
+    xy = sim.drive.pose(times)[:, :2, 3]
+    speed = np.linalg.norm(np.diff(xy, axis=0), axis=1) / 0.05
+    return float((speed < moving).sum() * 0.05)
 
 
 def trial(job: tuple) -> dict:
@@ -96,7 +108,7 @@ def trial(job: tuple) -> dict:
            "detected": first is not None, "delay": None if first is None else first["stamp"] - t_knock,
            "change_point_error": None if first is None else first["start"] - t_knock,
            "axis": None if first is None else first["axis"], "cause": None if first is None else first["cause"],
-           "segments": len(r["segments"]), "converged": bool(r["converged"]),
+           "segments": len(r["segments"]), "converged": bool(r["converged"]), "stood": stood(sim, knock),
            # a pair is tested once the estimate is known (change.known): was the first segment tested by the knock?
            "tested_at_knock": bool(r["changes"]) or (r["change_watch"].get("tested_since") or math.inf) <= t_knock,
            "error": err.tolist(), "se": se.tolist(), "time_offset_error": tau_err,
@@ -175,19 +187,26 @@ def table(rows: list[dict]) -> str:
     rows = [r for r in rows if r["kind"] != "none"]
     if nulls:
         return null_table(nulls) + ("\n\n" + table(rows) if rows else "")
-    lines = ["| knock | trials | tested at the knock | detected | delay median (s) | worst (s) | false alarms "
-             "before it | axes | new segment converged | honest | error median x, y (cm), yaw (deg) |",
-             "|---" * 11 + "|"]
+    lines = ["| knock | trials | at a stop | tested at the knock | detected | delay median (s) | worst (s) "
+             "| moving: delay median, worst (s) | within the limit: all, moving | false alarms before it | axes "
+             "| new segment converged | honest | error median x, y (cm), yaw (deg) |", "|---" * 14 + "|"]
     for kind in KINDS:
         rs = [r for r in rows if r["kind"] == kind]
         if not rs:
             continue
         d = np.array([r["delay"] for r in rs if r["detected"]], float)
+        # standing 1 s or more in the 5 s after the knock: found when the vehicle moves on
+        stop = [r.get("stood", 0.0) >= 1.0 for r in rs]
+        dm = np.array([r["delay"] for r, at in zip(rs, stop) if r["detected"] and not at], float)
         err = np.array([r["error"] for r in rs], float)
         med = np.median(np.abs(err), axis=0)
-        lines.append(f"| {kind} | {len(rs)} | {sum(r.get('tested_at_knock', True) for r in rs)} | {len(d)} "
+        lines.append(f"| {kind} | {len(rs)} | {sum(stop)} | {sum(r.get('tested_at_knock', True) for r in rs)} | {len(d)} "
                      f"| {np.median(d) if len(d) else math.nan:.1f} "
-                     f"| {d.max() if len(d) else math.nan:.1f} | {sum(r['false_alarms'] for r in rs)} "
+                     f"| {d.max() if len(d) else math.nan:.1f} "
+                     f"| {np.median(dm) if len(dm) else math.nan:.1f}, {dm.max() if len(dm) else math.nan:.1f} "
+                     f"| {(d <= LIMITS[kind]).sum()} of {len(rs)} ({LIMITS[kind]:g} s), "
+                     f"{(dm <= LIMITS[kind]).sum()} of {len(rs) - sum(stop)} "
+                     f"| {sum(r['false_alarms'] for r in rs)} "
                      f"| {', '.join(sorted({r['axis'] for r in rs if r['axis']}))} "
                      f"| {sum(r['converged'] for r in rs)} | {sum(r['honest'] for r in rs)} "
                      f"| {100 * med[0]:.1f}, {100 * med[1]:.1f}, {math.degrees(med[2]):.3f} |")
