@@ -71,7 +71,7 @@ def run(spec: str) -> dict:
     after = a[first:]
     span = drift["end"] - drift["stamp"]
     changes = [{"after_start": c["stamp"] - drift["stamp"], "axis": c["axis"], "cause": c["cause"],
-                "step": c.get("step")} for c in r["changes"]]
+                "step": c.get("step"), "rate_per_minute": c.get("rate_per_minute")} for c in r["changes"]]
     seg = [s for s in r["segments"] if s["start"] is not None and np.isfinite(s["yaw"])]
     told = None
     if len(seg) >= 2:  # the rate the segments tell: each is the mean mount over its span, at its middle
