@@ -235,6 +235,7 @@ class ChangeDetector:
         self.newest_off = 0.0  # the newest tested pair's largest |r / s| (clip: a pair left out far)
         self.bernoulli = 0.0
         self._since_rejected: list = []  # stamps since the Bernoulli CUSUM last stood at 0
+        self._before = (0, 0)  # (rejected, tested) when it last stood at 0: the share it tests against
         self._rows: deque = deque(maxlen=max(int(c.window), 1))  # the window's accepted rows
         self._stamps: deque = deque(maxlen=max(int(c.window), 1))
         # the long-run variance, kept running (O(lags) a pair): the residuals against the reference
@@ -372,7 +373,9 @@ class ChangeDetector:
 
     def _rejections(self, stamp: float, accepted: bool) -> Change | None:
         """The Bernoulli CUSUM on the pairs left out and off the reference (``accepted`` False)."""
-        p0 = max(self.rejected / self.tested, REJECTED_FLOOR) if self.tested else REJECTED_FLOOR
+        # the share before the run under test: the run's own pairs would raise it and slow the test
+        rejected, tested = self._before
+        p0 = max(rejected / tested, REJECTED_FLOOR) if tested else REJECTED_FLOOR
         p0 = min(p0, 0.9)
         p1 = 0.5 * (1.0 + p0)
         step = np.log((1.0 - p1) / (1.0 - p0)) if accepted else np.log(p1 / p0)
@@ -380,6 +383,7 @@ class ChangeDetector:
         self.peak_rejected = max(self.peak_rejected, self.bernoulli)
         if self.bernoulli == 0.0:
             self._since_rejected = []
+            self._before = (self.rejected + (not accepted), self.tested + 1)
         else:
             self._since_rejected.append(stamp)
         if self.bernoulli > self.config.rejected_threshold:
