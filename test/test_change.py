@@ -173,6 +173,19 @@ def test_every_pair_gated_out_alarms_as_a_change_too_large_for_the_search():
     assert _run(z, accepted)[0] == []  # every pair scored low, but where the reference puts them: a poor scene
 
 
+def test_a_re_mount_soon_after_testing_starts_alarms_within_ten_pairs():
+    """Tested for only 30 pairs, then every pair gated out far from the estimate: the share the
+    CUSUM tests against is the one before that run (the 5 % floor), not one the run's own pairs
+    raise, so each adds log(0.525 / 0.05) and 9 of them pass 20 nats."""
+    z = np.random.default_rng(8).standard_normal((120, 3))
+    accepted = np.ones(120, bool)
+    accepted[70:] = False  # testing starts at pair 40 (start_pairs); the radar re-mounted at 70
+    z[70:, 0] += 40.0
+    alarms, _ = _run(z, accepted)
+    i, change = alarms[0]
+    assert change.axis == "rejected" and 70 < i <= 80 and change.start == pytest.approx(70 * 0.25)
+
+
 def test_a_feature_poor_road_rejecting_a_third_does_not_alarm():
     z = np.random.default_rng(6).standard_normal((600, 3))
     accepted = np.random.default_rng(7).random(600) > 0.33  # a steady share gated out or scored low
