@@ -36,7 +36,8 @@ the window looks like a trend too and may raise it first; either way the segment
 A second test, a Bernoulli CUSUM, watches the share of pairs left out (gated out or scored low)
 whose registration is also more than ``clip`` scatters off the reference on some axis (a pair
 scored low in a feature-poor stretch but where the reference puts it is no sign of a change), from
-the share seen so far ``p0`` (at least :data:`REJECTED_FLOOR`) to ``p1 = (1 + p0) / 2`` (nats against
+the share before its current run ``p0`` (at least :data:`REJECTED_FLOOR`; the run's own pairs would
+raise it and slow the test) to ``p1 = (1 + p0) / 2`` (nats against
 ``rejected_threshold``): a change too large for the search window and the gate makes every pair
 land outside it, and nothing would reach the first test. Its alarm sends the calibration back to
 the full bootstrap.
